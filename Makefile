@@ -1,0 +1,38 @@
+# The two commands a new user runs: `make reproduce` (the whole study) and `make test`.
+# Both build the same pinned environment in .venv first.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+CORES  ?= 2
+PROFILE ?=
+
+.PHONY: reproduce test lint env clean-results
+
+env: $(STAMP)
+
+# torch goes first and with its dependencies (a CUDA build pulls its nvidia-* wheels); the
+# rest comes from the lock without resolution, which keeps lpips from dragging in
+# torchvision (it breaks the torch build, see DESIGN.md).
+$(STAMP): requirements/lock.txt pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet torch==2.13.0
+	$(BIN)/pip install --quiet --no-deps -r requirements/lock.txt
+	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python -c "import torch, nuscenes, snakemake, dvc, lpips, allogrid"
+	touch $(STAMP)
+
+reproduce: $(STAMP)
+ifneq ($(PROFILE),)
+	cp profiles/$(PROFILE).yaml params.yaml
+endif
+	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/snakemake --cores $(CORES)
+
+test: $(STAMP)
+	PATH=$(CURDIR)/$(BIN):$$PATH ALLOGRID_NO_PROGRESS=1 $(BIN)/python -m pytest $(PYTEST_ARGS)
+
+lint: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/snakefmt --check Snakefile workflow/rules
+	$(BIN)/snakemake --lint

@@ -1,0 +1,75 @@
+# allogrid parameters: the embedded default profile (synthetic data, sized for 2 CPU cores).
+# One section per stage; every stage reads only the sections it declares in dvc.yaml and in
+# workflow/rules/*.smk. Validated against workflow/schemas/params.schema.json at start-up.
+# Other profiles: profiles/paper.yaml (nuScenes trainval/test at the paper's scale) and
+# profiles/micro.yaml (the test suite). Select one with `make reproduce PROFILE=paper`.
+
+dataset:
+  source: synth            # synth | nuscenes
+  version: v1.0-synth      # synth: any name; nuscenes: v1.0-mini | v1.0-trainval | v1.0-test
+  root: resources/synth    # the dataroot every later stage reads
+
+synth:
+  seed: 0
+  scenes_train: 8
+  scenes_test: 4
+  duration_s: 20.0         # like nuScenes' scenes
+  world_size_m: 400.0      # side of the square world a scene is generated in
+  agent_density: 1.0       # multiplier on the number of agents per km of road
+
+download:
+  mini_url: https://www.nuscenes.org/data/v1.0-mini.tgz
+  mini_sha256: null        # nuScenes publishes no checksum; the measured one lands in the manifest
+  archives: []             # trainval/test: list of {url or path, sha256 (optional)}
+  min_free_gb: 10
+
+sequence:
+  frames_in: 10            # X_{t-9..t}
+  frames_out: 25           # Y_{t+1..t+25}
+  dt_s: 0.1                # grid period (every other 20 Hz sweep)
+  per_scene: 5             # sequences per 20 s scene
+  warmup_s: 2.0            # filter warm-up before the first sequence starts
+
+grids:
+  size_m: 60.0
+  resolution_m: 0.5        # paper: 0.1
+  allo_behind_m: 10.0
+  allo_ahead_m: 50.0
+
+sequences:
+  train_stride: 5          # frames between the starts of overlapping training windows
+
+models:
+  prednet:
+    input_size: 64         # paper: 160
+    lr: 1.0e-3
+    batch_size: 4
+    alpha: 0.05
+    beta: 0.8
+  predrnn:
+    input_size: 64         # paper: 192
+    lr: 1.0e-4
+    batch_size: 4
+    alpha: 0.2
+    beta: 0.8
+  lmc:
+    input_size: 64         # paper: 192
+    lr: 2.0e-4
+    batch_size: 4
+    alpha: 0.2
+    beta: 0.8
+
+train:
+  nets: [prednet, predrnn, lmc]
+  frames: [allo, ego]
+  epochs: 2                # paper: 30
+  seed: 0
+  device: auto             # auto | cpu | cuda | mps
+
+evaluate:
+  baselines: [persistence]
+  bootstrap_samples: 1000
+  seed: 0
+
+report:
+  qualitative_sequences: 2

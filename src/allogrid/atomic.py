@@ -1,0 +1,56 @@
+"""Outputs that appear complete or not at all.
+
+Every stage writes into a temporary sibling and renames it into place only once the
+content is whole, so an interrupted run (Ctrl-C, SIGKILL, a failed job) never leaves a
+file or folder that a workflow manager would take for finished.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+
+def _tmp_sibling(path: Path, directory: bool) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    prefix = f".{path.name}.partial-"
+    if directory:
+        return Path(tempfile.mkdtemp(prefix=prefix, dir=path.parent))
+    fd, name = tempfile.mkstemp(prefix=prefix, dir=path.parent, suffix=path.suffix)
+    os.close(fd)
+    return Path(name)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, directory: bool = False) -> Iterator[Path]:
+    """Yield a temporary path; on success it replaces ``path``, on any error it is removed.
+
+    >>> with atomic_path("out.npz") as tmp:
+    ...     np.savez(tmp, a=a)
+    """
+    final = Path(path)
+    tmp = _tmp_sibling(final, directory)
+    try:
+        yield tmp
+        if final.exists() and directory:
+            _remove(final)
+        os.replace(tmp, final)
+    except BaseException:
+        _remove(tmp)
+        raise
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)

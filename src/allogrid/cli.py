@@ -1,0 +1,64 @@
+"""The ``allogrid`` command line: one subcommand per pipeline stage.
+
+Snakemake rules and DVC stages call these subcommands and nothing else. Each subcommand
+lives in ``allogrid.commands.<name>`` and exposes ``add_arguments(parser)`` and
+``run(args)``; heavy imports (torch, nuscenes) happen inside ``run`` so that ``--help`` and
+parameter validation stay fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from allogrid.errors import AllogridError
+
+# subcommand -> module under allogrid.commands; adding a stage is one line here.
+COMMANDS: dict[str, str] = {
+}
+
+log = logging.getLogger("allogrid")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="allogrid", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="STAGE")
+    for name, module_name in COMMANDS.items():
+        module = importlib.import_module(f"allogrid.commands.{module_name}")
+        doc = (module.__doc__ or "").strip()
+        p = sub.add_parser(name, help=doc.splitlines()[0] if doc else None, description=doc)
+        p.add_argument("--params", default="params.yaml", help="params file (default: params.yaml)")
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def configure_logging(verbose: bool) -> None:
+    from allogrid.progress import TqdmLoggingHandler
+
+    handler = TqdmLoggingHandler()
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s", "%H:%M:%S"))
+    root = logging.getLogger()
+    root.handlers[:] = [handler]
+    root.setLevel(logging.DEBUG if verbose else logging.INFO)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    configure_logging(args.verbose)
+    try:
+        result = args._run(args)
+    except AllogridError as exc:
+        print(f"allogrid {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"allogrid {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return int(result or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,56 @@
+"""Loading and validating ``params.yaml``, the one source of every parameter.
+
+Snakemake (``configfile:``) and DVC (``params:``) read the same file; the command line reads
+it again here and validates it against ``params.schema.yaml`` so a wrong key or type fails
+at start-up with its dotted name, before any work is done.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from allogrid.errors import AllogridError
+
+SCHEMA_RESOURCE = "params.schema.yaml"
+
+
+def load_schema() -> dict[str, Any]:
+    text = resources.files("allogrid").joinpath(SCHEMA_RESOURCE).read_text()
+    return yaml.safe_load(text)
+
+
+def _dotted(path) -> str:
+    return ".".join(str(p) for p in path) or "<top level>"
+
+
+def validate(params: dict[str, Any], source: str = "params") -> dict[str, Any]:
+    """Raise AllogridError naming the first offending key; return ``params`` unchanged."""
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(load_schema())
+    errors = sorted(validator.iter_errors(params), key=lambda e: list(e.absolute_path))
+    if errors:
+        lines = []
+        for err in errors[:10]:
+            where = _dotted(err.absolute_path)
+            lines.append(f"  {where}: {err.message}")
+        raise AllogridError(f"invalid parameters in {source}:\n" + "\n".join(lines))
+    return params
+
+
+def load(path: str | Path = "params.yaml") -> dict[str, Any]:
+    """Read and validate a params file."""
+    path = Path(path)
+    if not path.is_file():
+        raise AllogridError(f"params file not found: {path} (expected a YAML file like params.yaml)")
+    try:
+        params = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise AllogridError(f"params file {path} is not valid YAML: {exc}") from exc
+    if not isinstance(params, dict):
+        raise AllogridError(f"params file {path} must hold a mapping of sections, got {type(params).__name__}")
+    return validate(params, source=str(path))

@@ -1,0 +1,115 @@
+# JSON schema (draft 2020-12, written as YAML) of params.yaml. One block per section;
+# additionalProperties: false everywhere, so a misspelt key fails with its name.
+$schema: https://json-schema.org/draft/2020-12/schema
+type: object
+additionalProperties: false
+required: [dataset, synth, download, sequence, grids, sequences, models, train, evaluate, report]
+$defs:
+  posint: {type: integer, minimum: 1}
+  nonnegint: {type: integer, minimum: 0}
+  posnum: {type: number, exclusiveMinimum: 0}
+  prob: {type: number, minimum: 0, maximum: 1}
+  sha256: {type: [string, "null"], pattern: "^[0-9a-f]{64}$"}
+properties:
+  dataset:
+    type: object
+    additionalProperties: false
+    required: [source, version, root]
+    properties:
+      source: {enum: [synth, nuscenes]}
+      version: {type: string, pattern: "^v1\\.0-[a-z]+$"}
+      root: {type: string, minLength: 1}
+  synth:
+    type: object
+    additionalProperties: false
+    required: [seed, scenes_train, scenes_test, duration_s, world_size_m, agent_density]
+    properties:
+      seed: {$ref: "#/$defs/nonnegint"}
+      scenes_train: {$ref: "#/$defs/posint"}
+      scenes_test: {$ref: "#/$defs/posint"}
+      duration_s: {type: number, minimum: 1}
+      world_size_m: {type: number, minimum: 100}
+      agent_density: {type: number, minimum: 0}
+  download:
+    type: object
+    additionalProperties: false
+    required: [mini_url, mini_sha256, archives, min_free_gb]
+    properties:
+      mini_url: {type: string}
+      mini_sha256: {$ref: "#/$defs/sha256"}
+      archives:
+        type: array
+        items:
+          type: object
+          additionalProperties: false
+          properties:
+            url: {type: string}
+            path: {type: string}
+            sha256: {$ref: "#/$defs/sha256"}
+            size: {type: [integer, "null"], minimum: 1}
+      min_free_gb: {type: number, minimum: 0}
+  sequence:
+    type: object
+    additionalProperties: false
+    required: [frames_in, frames_out, dt_s, per_scene, warmup_s]
+    properties:
+      frames_in: {$ref: "#/$defs/posint"}
+      frames_out: {$ref: "#/$defs/posint"}
+      dt_s: {$ref: "#/$defs/posnum"}
+      per_scene: {$ref: "#/$defs/posint"}
+      warmup_s: {type: number, minimum: 0}
+  grids:
+    type: object
+    additionalProperties: false
+    required: [size_m, resolution_m, allo_behind_m, allo_ahead_m]
+    properties:
+      size_m: {$ref: "#/$defs/posnum"}
+      resolution_m: {$ref: "#/$defs/posnum"}
+      allo_behind_m: {type: number, minimum: 0}
+      allo_ahead_m: {$ref: "#/$defs/posnum"}
+  sequences:
+    type: object
+    additionalProperties: false
+    required: [train_stride]
+    properties:
+      train_stride: {$ref: "#/$defs/posint"}
+  models:
+    type: object
+    # one block per registered network; the network's own constructor checks its keys
+    additionalProperties:
+      type: object
+      required: [input_size, lr, batch_size, alpha, beta]
+      properties:
+        input_size: {type: integer, minimum: 8}
+        lr: {$ref: "#/$defs/posnum"}
+        batch_size: {$ref: "#/$defs/posint"}
+        alpha: {type: number, minimum: 0}
+        beta: {type: number, minimum: 0}
+  train:
+    type: object
+    additionalProperties: false
+    required: [nets, frames, epochs, seed, device]
+    properties:
+      nets: {type: array, items: {type: string}, minItems: 1, uniqueItems: true}
+      frames:
+        type: array
+        items: {enum: [allo, ego]}
+        minItems: 1
+        uniqueItems: true
+      epochs: {$ref: "#/$defs/posint"}
+      seed: {$ref: "#/$defs/nonnegint"}
+      device: {enum: [auto, cpu, cuda, mps]}
+  evaluate:
+    type: object
+    additionalProperties: false
+    required: [baselines, bootstrap_samples, seed]
+    properties:
+      baselines: {type: array, items: {type: string}, uniqueItems: true}
+      bootstrap_samples: {$ref: "#/$defs/posint"}
+      seed: {$ref: "#/$defs/nonnegint"}
+  report:
+    type: object
+    additionalProperties: false
+    required: [qualitative_sequences]
+    properties:
+      qualitative_sequences: {$ref: "#/$defs/nonnegint"}

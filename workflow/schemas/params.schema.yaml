@@ -1,0 +1,1 @@
+../../src/allogrid/params.schema.yaml
