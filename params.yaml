@@ -36,9 +36,6 @@ grids:
   allo_behind_m: 10.0
   allo_ahead_m: 50.0
 
-sequences:
-  train_stride: 5          # frames between the starts of overlapping training windows
-
 models:
   prednet:
     input_size: 64         # paper: 160

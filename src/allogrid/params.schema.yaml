@@ -3,7 +3,7 @@
 $schema: https://json-schema.org/draft/2020-12/schema
 type: object
 additionalProperties: false
-required: [dataset, synth, download, sequence, grids, sequences, models, train, evaluate, report]
+required: [dataset, synth, download, sequence, grids, models, train, evaluate, report]
 $defs:
   posint: {type: integer, minimum: 1}
   nonnegint: {type: integer, minimum: 0}
@@ -67,12 +67,6 @@ properties:
       resolution_m: {$ref: "#/$defs/posnum"}
       allo_behind_m: {type: number, minimum: 0}
       allo_ahead_m: {$ref: "#/$defs/posnum"}
-  sequences:
-    type: object
-    additionalProperties: false
-    required: [train_stride]
-    properties:
-      train_stride: {$ref: "#/$defs/posint"}
   models:
     type: object
     # one block per registered network; the network's own constructor checks its keys
