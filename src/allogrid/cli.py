@@ -17,6 +17,8 @@ from allogrid.errors import AllogridError
 
 # subcommand -> module under allogrid.commands; adding a stage is one line here.
 COMMANDS: dict[str, str] = {
+    "scenes": "scenes",
+    "sequences": "sequences",
 }
 
 log = logging.getLogger("allogrid")

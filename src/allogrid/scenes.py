@@ -1,0 +1,47 @@
+"""Which scenes a run uses, known from the parameters alone, before any data exists.
+
+The workflow needs the scene names to plan one grids job per scene (Snakemake) and one
+``grids@<scene>`` stage per scene (DVC, through ``workflow/scenes.yaml``). Synthetic scene
+names follow from the generator's counts; nuScenes' from the devkit's official split lists.
+"""
+
+from __future__ import annotations
+
+from allogrid.errors import AllogridError
+
+SPLITS = ("train", "test")
+
+
+def synth_scene_name(split: str, index: int) -> str:
+    return f"synth-{split}-{index:04d}"
+
+
+def _nuscenes_splits(params: dict) -> dict[str, list[str]]:
+    from nuscenes.utils.splits import create_splits_scenes
+
+    official = create_splits_scenes()
+    version = params["dataset"]["version"]
+    test_version = params["dataset"].get("test_version")
+    if version == "v1.0-mini":
+        return {"train": official["mini_train"], "test": official["mini_val"]}
+    if version == "v1.0-trainval" and test_version == "v1.0-test":
+        # the paper: all 850 trainval scenes train, the 150 test scenes test
+        return {"train": official["train"] + official["val"], "test": official["test"]}
+    if version == "v1.0-trainval":
+        return {"train": official["train"], "test": official["val"]}
+    raise AllogridError(
+        f"dataset.version {version!r} (test_version {test_version!r}) has no split: expected "
+        "v1.0-mini, or v1.0-trainval with optional dataset.test_version v1.0-test"
+    )
+
+
+def scene_names(params: dict, split: str) -> list[str]:
+    """The names of the scenes of ``split`` ("train", "test" or "all")."""
+    if split == "all":
+        return [name for s in SPLITS for name in scene_names(params, s)]
+    if split not in SPLITS:
+        raise AllogridError(f"unknown split {split!r}: expected one of {SPLITS} or 'all'")
+    if params["dataset"]["source"] == "synth":
+        count = params["synth"][f"scenes_{split}"]
+        return [synth_scene_name(split, i) for i in range(count)]
+    return list(_nuscenes_splits(params)[split])

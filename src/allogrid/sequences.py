@@ -1,0 +1,201 @@
+"""From per-scene grid windows to the train and test sets the networks read.
+
+The grids stage renders, for every scene, windows of ``frames_in + frames_out`` frames in
+both views. This module gathers them into one array per split and frame kind, at every
+input size a network asks for, and prepares the test set as the paper does (Section V-A):
+outside the common region of each frame both grids are blacked out, inputs and targets
+alike, so allo- and ego-centric predictions are scored on the same part of the scene.
+
+Outputs (one folder per frame kind, see docs/architecture.md):
+
+- ``train_<size>.npy``  uint8 (N, T, 3, size, size), all windows of the training scenes
+- ``test_<size>.npy``   uint8 (N, T, 3, size, size), the disjoint test windows, masked
+- ``test_mask_<size>.npy`` bool (N, T, size, size), the common region at that size
+- ``test_ego_pose.npy`` float64 (N, T, 3), ego x, y [m] and yaw [rad] in the global frame
+- ``meta.json``         which scene and window every row came from, sizes, counts
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from allogrid.atomic import atomic_path
+from allogrid.errors import AllogridError
+
+log = logging.getLogger(__name__)
+
+FRAME_KINDS = ("allo", "ego")
+
+
+@dataclass(frozen=True)
+class WindowRef:
+    """One window of one scene's grid file."""
+
+    scene: str
+    path: Path
+    index: int  # row in the file's window axis
+    start_frame: int  # first frame's index among the scene's 10 Hz frames
+
+
+def _open_grid_file(path: Path):
+    if not path.is_file():
+        raise AllogridError(f"grid file not found: {path} (expected the output of `allogrid grids`)")
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise AllogridError(f"grid file {path} is unreadable or corrupt: {exc}") from exc
+    for key in ("ego", "allo", "common_ego", "common_allo", "window_start", "ego_pose"):
+        if key not in data.files:
+            raise AllogridError(f"grid file {path} lacks the array '{key}' (has {sorted(data.files)})")
+    return data
+
+
+def scene_of(path: Path) -> str:
+    return path.name.removesuffix(".npz")
+
+
+def list_windows(paths: Sequence[Path], window_len: int, disjoint_only: bool, per_scene: int | None) -> list[WindowRef]:
+    """The windows to take from each file.
+
+    For the test set only windows that do not overlap are kept (starts a multiple of the
+    window length after the first, as the paper's five 3.5 s sequences per scene), at most
+    ``per_scene`` of them; the training set takes every window the grids stage rendered.
+    """
+    refs: list[WindowRef] = []
+    for path in paths:
+        starts = np.asarray(_open_grid_file(path)["window_start"]).astype(int)
+        if starts.size == 0:
+            log.warning("%s holds no window (scene too short for one sequence?)", path)
+            continue
+        keep = np.ones(starts.size, dtype=bool)
+        if disjoint_only:
+            keep = (starts - starts[0]) % window_len == 0
+        idx = np.flatnonzero(keep)
+        if per_scene is not None:
+            idx = idx[:per_scene]
+        refs.extend(WindowRef(scene_of(path), path, int(i), int(starts[i])) for i in idx)
+    return refs
+
+
+def resize_frames(frames_u8: np.ndarray, size: int) -> np.ndarray:
+    """(N, T, C, H, W) uint8 -> (N, T, C, size, size) uint8, area-averaged when shrinking.
+
+    Area averaging keeps probabilities meaningful (a 4x4 block's mean occupancy) where
+    nearest-neighbour sampling would drop thin structure such as poles and walls.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    n, t, c, h, w = frames_u8.shape
+    if (h, w) == (size, size):
+        return np.ascontiguousarray(frames_u8)
+    x = torch.from_numpy(np.ascontiguousarray(frames_u8)).reshape(n * t, c, h, w).float()
+    mode = "area" if size <= min(h, w) else "bilinear"
+    kwargs = {} if mode == "area" else {"align_corners": False}
+    y = F.interpolate(x, size=(size, size), mode=mode, **kwargs)
+    return y.round().clamp(0, 255).to(torch.uint8).reshape(n, t, c, size, size).numpy()
+
+
+def resize_masks(masks: np.ndarray, size: int) -> np.ndarray:
+    """(N, T, H, W) bool -> (N, T, size, size) bool: a cell is in when most of it is."""
+    frac = resize_frames(masks[:, :, None].astype(np.uint8) * 255, size)[:, :, 0]
+    return frac >= 128
+
+
+def _load_windows(refs: Sequence[WindowRef], frame: str, with_mask: bool):
+    """Group by file so each compressed file is decompressed once."""
+    frames, masks, poses = [], [], []
+    by_path: dict[Path, list[int]] = {}
+    for ref in refs:
+        by_path.setdefault(ref.path, []).append(ref.index)
+    for path, rows in by_path.items():
+        data = _open_grid_file(path)
+        frames.append(np.asarray(data[frame])[rows])
+        poses.append(np.asarray(data["ego_pose"])[rows])
+        if with_mask:
+            masks.append(np.asarray(data[f"common_{frame}"])[rows].astype(bool))
+    yield from zip(by_path, frames, masks if with_mask else [None] * len(frames), poses, strict=True)
+
+
+def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out_dir: Path, split: str, masked: bool) -> dict:
+    """Write ``<split>_<size>.npy`` (and masks and poses when ``masked``) into ``out_dir``.
+
+    Arrays are written through memory maps one scene at a time, so a split larger than
+    memory (the paper's 4,250 training windows at 192 px are 16 GB) streams to disk.
+    ``out_dir`` is the temporary folder of an atomic write, so no file here needs its own.
+    """
+    if not refs:
+        raise AllogridError(f"no {split} windows found: check the {split} scenes and the sequence.* lengths")
+    _, t, c, _, _ = _open_grid_file(refs[0].path)[frame].shape
+    n = len(refs)
+
+    def memmap(name, dtype, shape):
+        return np.lib.format.open_memmap(out_dir / name, mode="w+", dtype=dtype, shape=shape)
+
+    frames_out = {s: memmap(f"{split}_{s}.npy", np.uint8, (n, t, c, s, s)) for s in sizes}
+    masks_out = {s: memmap(f"{split}_mask_{s}.npy", bool, (n, t, s, s)) for s in sizes} if masked else {}
+    poses = np.zeros((n, t, 3), dtype=np.float64)
+    row = 0
+    for _path, x, mask, pose in _load_windows(refs, frame, with_mask=masked):
+        k = x.shape[0]
+        if masked:
+            x = x * mask[:, :, None]
+        for s in sizes:
+            xs = resize_frames(x, s)
+            if masked:
+                ms = resize_masks(mask, s)
+                # re-applied at the target size so nothing outside the region survives resampling
+                xs = xs * ms[:, :, None]
+                masks_out[s][row : row + k] = ms
+            frames_out[s][row : row + k] = xs
+        poses[row : row + k] = pose
+        row += k
+    for arr in [*frames_out.values(), *masks_out.values()]:
+        arr.flush()
+    np.save(out_dir / f"{split}_ego_pose.npy", poses)
+    return {
+        "count": n,
+        "frames": int(t),
+        "windows": [{"scene": r.scene, "start_frame": r.start_frame} for r in refs],
+    }
+
+
+def build_sequences(
+    train_paths: Sequence[Path],
+    test_paths: Sequence[Path],
+    frame: str,
+    sizes: Sequence[int],
+    window_len: int,
+    test_per_scene: int,
+    out_dir: Path,
+) -> dict:
+    """Write the train and test sets of one frame kind into ``out_dir`` (atomically)."""
+    if frame not in FRAME_KINDS:
+        raise AllogridError(f"unknown frame kind {frame!r}: expected one of {FRAME_KINDS}")
+    sizes = sorted({int(s) for s in sizes})
+    out_dir = Path(out_dir)
+    with atomic_path(out_dir, directory=True) as tmp_dir:
+        train_refs = list_windows([Path(p) for p in train_paths], window_len, disjoint_only=False, per_scene=None)
+        test_refs = list_windows([Path(p) for p in test_paths], window_len, disjoint_only=True, per_scene=test_per_scene)
+        meta = {
+            "frame": frame,
+            "sizes": sizes,
+            "channels": ["unknown", "dynamic", "static"],
+            "train": build_split(train_refs, frame, sizes, tmp_dir, "train", masked=False),
+            "test": build_split(test_refs, frame, sizes, tmp_dir, "test", masked=True),
+        }
+        (tmp_dir / "meta.json").write_text(json.dumps(meta, indent=1))
+    log.info("%s: %d train and %d test windows at sizes %s", frame, meta["train"]["count"], meta["test"]["count"], sizes)
+    return meta
+
+
+def input_sizes(params: dict) -> list[int]:
+    """Every input size a network of this run asks for (one array per size is written)."""
+    models = params["models"]
+    return sorted({int(models[net]["input_size"]) for net in params["train"]["nets"] if net in models})
