@@ -1,0 +1,90 @@
+"""The prediction API the evaluation stage uses, for trained networks and baselines alike.
+
+>>> p = load_predictor("predrnn", "allo")            # reads results/models/predrnn_allo/model.pt
+>>> pred = p.predict(inputs)                         # (B, frames_in, 3, H, W) -> (B, frames_out, 3, H, W)
+
+``inputs`` may be a torch tensor or a numpy array, uint8 (x255, as stored by the sequences
+stage) or float in [0, 1]; predictions are float32 CPU tensors in [0, 1]. Baselines need no
+checkpoint; their ``input_size`` is ``None`` (any size) unless one is passed.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from allogrid.errors import AllogridError
+from allogrid.models import registry
+
+log = logging.getLogger(__name__)
+
+MODEL_FORMAT = 1  # bump when the layout of model.pt changes
+
+
+class Predictor:
+    def __init__(self, name: str, module: torch.nn.Module, input_size: int | None,
+                 frames_in: int, frames_out: int, device: torch.device):
+        self.name = name
+        self.module = module.to(device).eval()
+        self.input_size = input_size
+        self.frames_in = frames_in
+        self.frames_out = frames_out
+        self.device = device
+
+    def _as_float(self, inputs) -> torch.Tensor:
+        x = torch.from_numpy(np.ascontiguousarray(inputs)) if isinstance(inputs, np.ndarray) else inputs
+        x = x.to(self.device)
+        x = x.float() / 255.0 if x.dtype == torch.uint8 else x.float()
+        if x.ndim != 5 or x.shape[2] != 3:
+            raise AllogridError(f"{self.name}: inputs must be (B, T, 3, H, W), got {tuple(x.shape)}")
+        if self.input_size is not None and tuple(x.shape[-2:]) != (self.input_size, self.input_size):
+            raise AllogridError(
+                f"{self.name}: inputs are {tuple(x.shape[-2:])} px but the model was trained at "
+                f"{self.input_size} x {self.input_size} (use test_{self.input_size}.npy)"
+            )
+        return x[:, -self.frames_in:]
+
+    @torch.inference_mode()
+    def predict(self, inputs, batch_size: int = 8) -> torch.Tensor:
+        x = self._as_float(inputs)
+        if x.shape[1] < self.frames_in:
+            raise AllogridError(f"{self.name}: needs {self.frames_in} input frames, got {x.shape[1]}")
+        outs = []
+        for start in range(0, x.shape[0], batch_size):
+            with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.device.type == "cuda"):
+                y = self.module(x[start:start + batch_size])
+            outs.append(y.float().clamp_(0.0, 1.0).cpu())
+        return torch.cat(outs, dim=0)
+
+
+def model_dir(net: str, frame: str, models_dir: str | Path = "results/models") -> Path:
+    return Path(models_dir) / f"{net}_{frame}"
+
+
+def load_predictor(net: str, frame: str, models_dir: str | Path = "results/models",
+                   device: str | torch.device = "cpu", *, frames_in: int = 10, frames_out: int = 25,
+                   input_size: int | None = None, config: dict[str, Any] | None = None) -> Predictor:
+    """A predictor for a registered network (from its ``model.pt``) or baseline (no file).
+
+    For baselines, ``frames_in``/``frames_out`` (``sequence`` section) and ``config``
+    (``models.<baseline>``, if any) define the model; for networks, ``model.pt`` does.
+    """
+    device = torch.device(device)
+    if not registry.is_trainable(net):
+        module = registry.create(net, frames_in=frames_in, frames_out=frames_out, **(config or {}))
+        return Predictor(net, module, input_size, frames_in, frames_out, device)
+    path = model_dir(net, frame, models_dir) / "model.pt"
+    if not path.is_file():
+        raise AllogridError(f"no trained model at {path}: run `allogrid train --net {net} --frame {frame}` first")
+    blob = torch.load(path, map_location="cpu", weights_only=True)
+    if blob.get("format") != MODEL_FORMAT or blob.get("net") != net:
+        raise AllogridError(f"{path}: not a {net} model of format {MODEL_FORMAT} (got net={blob.get('net')!r}, "
+                            f"format={blob.get('format')!r}); retrain it")
+    module = registry.create(net, frames_in=blob["frames_in"], frames_out=blob["frames_out"], **blob["net_config"])
+    module.load_state_dict(blob["state_dict"])
+    log.info("loaded %s (%s frame, %d px) from %s", net, frame, blob["input_size"], path)
+    return Predictor(net, module, blob["input_size"], blob["frames_in"], blob["frames_out"], device)

@@ -1,0 +1,90 @@
+"""Name -> network constructor, so that a new network is one file and one params block.
+
+Every registered class maps ``(B, frames_in, 3, H, W)`` floats in [0, 1] to
+``(B, frames_out, 3, H, W)``. Constructors take ``frames_in``, ``frames_out`` and their own
+keyword arguments; :func:`split_config` separates those from the training keys of a
+``models.<net>`` block (lr, batch size, loss weights, schedule constants), which belong to the
+method in :mod:`allogrid.training`, not to the network (OpenSTL's split).
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from typing import Any
+
+from allogrid.errors import AllogridError
+
+_REGISTRY: dict[str, type] = {}
+_TRAINABLE: dict[str, bool] = {}
+
+
+def register(name: str, *, trainable: bool = True) -> Callable[[type], type]:
+    """Class decorator: ``@register("predrnn")``. Baselines pass ``trainable=False``."""
+
+    def deco(cls: type) -> type:
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            raise ValueError(f"network name {name!r} registered twice")
+        _REGISTRY[name] = cls
+        _TRAINABLE[name] = trainable
+        cls.registry_name = name
+        return cls
+
+    return deco
+
+
+# modules whose import runs their @register decorators; a new network adds its module here
+_MODULES = ("baselines",)
+
+
+def _ensure_loaded() -> None:
+    import importlib
+
+    for module in _MODULES:
+        importlib.import_module(f"allogrid.models.{module}")
+
+
+def names(trainable: bool | None = None) -> list[str]:
+    """Registered names; ``trainable=True`` gives the networks, ``False`` the baselines."""
+    _ensure_loaded()
+    return sorted(n for n in _REGISTRY if trainable is None or _TRAINABLE[n] == trainable)
+
+
+def is_trainable(name: str) -> bool:
+    _ensure_loaded()
+    _check_name(name)
+    return _TRAINABLE[name]
+
+
+def _check_name(name: str) -> None:
+    if name not in _REGISTRY:
+        raise AllogridError(f"unknown network {name!r}: expected one of {sorted(_REGISTRY)}")
+
+
+def network_keys(name: str) -> set[str]:
+    """Keyword arguments the network's constructor accepts (besides frames_in/out)."""
+    _ensure_loaded()
+    _check_name(name)
+    sig = inspect.signature(_REGISTRY[name].__init__)
+    return {p for p in sig.parameters if p not in ("self", "frames_in", "frames_out")}
+
+
+def split_config(name: str, block: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``models.<net>`` -> (network kwargs, method kwargs)."""
+    keys = network_keys(name)
+    net = {k: v for k, v in block.items() if k in keys}
+    method = {k: v for k, v in block.items() if k not in keys}
+    return net, method
+
+
+def create(name: str, frames_in: int = 10, frames_out: int = 25, **cfg: Any):
+    """Build a registered network; unknown keys fail with the network's name."""
+    _ensure_loaded()
+    _check_name(name)
+    extra = set(cfg) - network_keys(name)
+    if extra:
+        raise AllogridError(
+            f"models.{name}: unexpected network keys {sorted(extra)}; "
+            f"the constructor accepts {sorted(network_keys(name))}"
+        )
+    return _REGISTRY[name](frames_in=frames_in, frames_out=frames_out, **cfg)

@@ -1,0 +1,44 @@
+"""Moving-box grid sequences shaped like the sequences stage's output, for tests and probes.
+
+Static blocks in B, boxes moving at constant velocity in G, R = unknown outside a view cone
+whose apex is the ego position (bottom centre, heading up, like the allo grid's first
+frame). Values are uint8 x255, shape (N, T, 3, size, size), as in ``train_<size>.npy``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def moving_boxes(n: int, frames: int, size: int, *, boxes: int = 3, blocks: int = 4,
+                 box_px: int | None = None, max_speed_px: float = 1.5, fov_deg: float = 120.0,
+                 seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    box_px = box_px or max(2, size // 10)
+    yy, xx = np.mgrid[0:size, 0:size]  # (size, size) row, column of every cell
+
+    # view cone: cells whose bearing from the ego (bottom centre) is within fov/2 of "up"
+    bearing = np.degrees(np.arctan2(np.abs(xx - size / 2), np.maximum(size - yy, 1e-6)))
+    unknown = (bearing > fov_deg / 2).astype(np.float32)  # (size, size)
+
+    out = np.zeros((n, frames, 3, size, size), np.float32)
+    out[:, :, 0] = unknown
+    for i in range(n):  # a handful of sequences; the cells themselves are array operations
+        static = np.zeros((size, size), np.float32)
+        corners = rng.integers(0, size - box_px * 2, size=(blocks, 2))
+        extents = rng.integers(box_px, box_px * 2, size=(blocks, 2))
+        for (y0, x0), (hy, hx) in zip(corners, extents, strict=True):
+            static[y0:y0 + hy, x0:x0 + hx] = 1.0
+        out[i, :, 2] = static * (1 - unknown)
+
+        start = rng.uniform(0, size - box_px, size=(boxes, 2))       # (boxes, 2) y, x [px]
+        velocity = rng.uniform(-max_speed_px, max_speed_px, size=(boxes, 2))
+        t = np.arange(frames)[:, None, None]
+        pos = start[None] + velocity[None] * t                         # (T, boxes, 2)
+        pos = np.mod(pos, size - box_px)                               # wrap instead of leaving
+        inside = ((yy[None, None] >= pos[..., 0, None, None]) & (yy[None, None] < pos[..., 0, None, None] + box_px)
+                  & (xx[None, None] >= pos[..., 1, None, None]) & (xx[None, None] < pos[..., 1, None, None] + box_px))
+        dynamic = inside.any(axis=1).astype(np.float32)                # (T, size, size)
+        out[i, :, 1] = dynamic * (1 - unknown)
+        out[i, :, 2] *= 1 - dynamic
+    return np.round(out * 255).astype(np.uint8)
