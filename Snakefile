@@ -1,0 +1,27 @@
+# allogrid: from lidar to Table I. `snakemake --cores 2` runs the whole study on params.yaml;
+# `snakemake --configfile profiles/paper.yaml ...` picks another profile. Every rule calls
+# the `allogrid` command line; the logic lives in src/allogrid/.
+from snakemake.utils import min_version
+
+min_version("9.0")
+
+
+configfile: "params.yaml"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/data.smk"
+include: "workflow/rules/grids.smk"
+include: "workflow/rules/sequences.smk"
+include: "workflow/rules/train.smk"
+include: "workflow/rules/evaluate.smk"
+include: "workflow/rules/report.smk"
+
+
+report: "workflow/report/workflow.rst"
+
+
+rule all:
+    input:
+        final_outputs(),
+    default_target: True

@@ -1,0 +1,135 @@
+# The same DAG as the Snakefile (tests/test_workflow_agree.py checks it), for `dvc repro`.
+# Every stage calls the `allogrid` command line and declares the params.yaml keys it reads.
+# Per-scene stages iterate over workflow/scenes.yaml (`allogrid scenes --write` keeps it in
+# step with params.yaml). Source folders are declared as deps so a code change reruns.
+vars:
+  - workflow/scenes.yaml
+
+stages:
+  data:
+    cmd: allogrid data --params params.yaml --jobs 2 --out resources/dataset.json
+    deps:
+      - src/allogrid/data
+    params:
+      - dataset
+      - synth
+      - download
+    outs:
+      - resources/dataset.json:
+          cache: false
+
+  lpips_weights:
+    cmd: allogrid lpips-weights --params params.yaml --out resources/lpips/alex_lpips_v0.1.pt
+    deps:
+      - src/allogrid/metrics
+    params:
+      - evaluate
+    outs:
+      - resources/lpips/alex_lpips_v0.1.pt
+
+  grids:
+    foreach: ${scenes}
+    do:
+      cmd: allogrid grids --params params.yaml --scene ${item} --out resources/grids/${item}.npz
+      deps:
+        - resources/dataset.json
+        - src/allogrid/grids
+      params:
+        - dataset
+        - grids
+        - sequence
+      outs:
+        - resources/grids/${item}.npz
+
+  grid_accuracy:
+    cmd: allogrid grid-accuracy --params params.yaml --grids-dir resources/grids --out results/grid_accuracy.json
+    deps:
+      - resources/grids
+      - src/allogrid/grids
+    params:
+      - dataset
+      - grids
+    metrics:
+      - results/grid_accuracy.json:
+          cache: false
+
+  sequences:
+    foreach: ${train.frames}
+    do:
+      cmd: allogrid sequences --params params.yaml --frame ${item} --grids-dir resources/grids --out resources/sequences/${item}
+      deps:
+        - resources/grids
+        - src/allogrid/sequences.py
+      params:
+        - sequence
+        - train.nets
+        - models.prednet.input_size
+        - models.predrnn.input_size
+        - models.lmc.input_size
+      outs:
+        - resources/sequences/${item}
+
+  train:
+    matrix:
+      net: ${train.nets}
+      frame: ${train.frames}
+    cmd: allogrid train --params params.yaml --net ${item.net} --frame ${item.frame} --data resources/sequences --out results/models/${item.net}_${item.frame}
+    deps:
+      - resources/sequences/${item.frame}
+      - src/allogrid/models
+      - src/allogrid/training
+    params:
+      - models.${item.net}
+      - train
+      - sequence
+    outs:
+      - results/models/${item.net}_${item.frame}/model.pt
+
+  evaluate:
+    matrix:
+      net: ${train.nets}
+      frame: ${train.frames}
+    cmd: allogrid evaluate --params params.yaml --net ${item.net} --frame ${item.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out results/metrics/${item.net}_${item.frame}.json
+    deps:
+      - resources/sequences/${item.frame}
+      - resources/lpips/alex_lpips_v0.1.pt
+      - results/models/${item.net}_${item.frame}/model.pt
+      - src/allogrid/metrics
+    params:
+      - evaluate
+      - models.${item.net}
+    metrics:
+      - results/metrics/${item.net}_${item.frame}.json:
+          cache: false
+
+  evaluate_baseline:
+    matrix:
+      baseline: ${evaluate.baselines}
+      frame: ${train.frames}
+    cmd: allogrid evaluate --params params.yaml --net ${item.baseline} --frame ${item.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out results/metrics/${item.baseline}_${item.frame}.json
+    deps:
+      - resources/sequences/${item.frame}
+      - resources/lpips/alex_lpips_v0.1.pt
+      - src/allogrid/metrics
+    params:
+      - evaluate
+      - models
+    metrics:
+      - results/metrics/${item.baseline}_${item.frame}.json:
+          cache: false
+
+  report:
+    cmd: allogrid report --params params.yaml --metrics results/metrics --predictions results/predictions --data resources/sequences --out results
+    deps:
+      - results/metrics
+      - resources/sequences
+      - src/allogrid/report
+    params:
+      - report
+      - evaluate
+    outs:
+      - results/table.md:
+          cache: false
+    metrics:
+      - results/metrics.json:
+          cache: false

@@ -1,0 +1,34 @@
+# Metrics per model on the common-region test set (allogrid.metrics); baselines need no model.
+
+
+rule evaluate:
+    input:
+        "resources/sequences/{frame}",
+        "resources/lpips/alex_lpips_v0.1.pt",
+        "results/models/{net}_{frame}/model.pt",
+    output:
+        "results/metrics/{net}_{frame}.json",
+    log:
+        "logs/evaluate/{net}_{frame}.log",
+    params:
+        evaluate=section("evaluate"),
+        model=model_params,
+    threads: 1
+    shell:
+        "allogrid evaluate --params {PARAMS_FILE} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output} > {log} 2>&1"
+
+
+rule evaluate_baseline:
+    input:
+        "resources/sequences/{frame}",
+        "resources/lpips/alex_lpips_v0.1.pt",
+    output:
+        "results/metrics/{baseline}_{frame}.json",
+    log:
+        "logs/evaluate/{baseline}_{frame}.log",
+    params:
+        evaluate=section("evaluate"),
+        models=section("models"),
+    threads: 1
+    shell:
+        "allogrid evaluate --params {PARAMS_FILE} --net {wildcards.baseline} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output} > {log} 2>&1"

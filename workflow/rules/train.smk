@@ -1,0 +1,20 @@
+# One network on one frame kind. GPU jobs on a cluster: see workflow/profiles/slurm/.
+
+
+rule train:
+    input:
+        "resources/sequences/{frame}",
+    output:
+        "results/models/{net}_{frame}/model.pt",
+    log:
+        "logs/train/{net}_{frame}.log",
+    params:
+        model=model_params,
+        train=section("train"),
+        sequence=section("sequence"),
+    threads: 1
+    resources:
+        mem_mb=8000,
+        gpu=0,
+    shell:
+        "allogrid train --params {PARAMS_FILE} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --out results/models/{wildcards.net}_{wildcards.frame} > {log} 2>&1"
