@@ -6,13 +6,14 @@ from snakemake.utils import validate
 
 from allogrid.scenes import scene_names
 
-
 validate(config, "../schemas/params.schema.yaml")
 
 # The command line reads the same file Snakemake read, so both see one set of values.
 # `--config key=value` overrides would not reach it, so they are refused.
 PARAMS_FILE = (
-    workflow.overwrite_configfiles[-1] if workflow.overwrite_configfiles else "params.yaml"
+    workflow.overwrite_configfiles[-1]
+    if workflow.overwrite_configfiles
+    else "params.yaml"
 )
 if workflow.config_settings.config:
     raise ValueError(
@@ -33,13 +34,38 @@ wildcard_constraints:
     frame="allo|ego",
 
 
-def section(name):
-    """A params section as Snakemake `params:` (a change reruns the rule's jobs)."""
-    return json.dumps(config[name], sort_keys=True)
+def _lookup(dotted):
+    value = config
+    for part in dotted.split("."):
+        value = value[part]
+    return value
 
 
-def model_params(wildcards):
-    return json.dumps(config["models"][wildcards.net], sort_keys=True)
+def _expand_star(dotted):
+    """`models.*.input_size` -> one key per network block of params.yaml."""
+    if ".*." not in dotted:
+        return [dotted]
+    head, tail = dotted.split(".*.", 1)
+    return [f"{head}.{name}.{tail}" for name in _lookup(head)]
+
+
+def declared(*keys):
+    """The params.yaml values a rule reads, as one JSON string keyed by dotted name.
+
+    A change to any of them reruns the rule's jobs (Snakemake's `params` rerun trigger);
+    the names are those of the stage's `params:` list in dvc.yaml, which
+    tests/test_workflow_agree.py checks. `{net}` is filled from the job's wildcards.
+    """
+
+    def resolve(wildcards):
+        names = [
+            n
+            for key in keys
+            for n in _expand_star(key.format(**dict(wildcards.items())))
+        ]
+        return json.dumps({n: _lookup(n) for n in names}, sort_keys=True)
+
+    return resolve
 
 
 def grid_files(wildcards):

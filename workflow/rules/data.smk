@@ -7,13 +7,14 @@ rule data:
         "resources/dataset.json",
     log:
         "logs/data.log",
-    params:
-        dataset=section("dataset"),
-        synth=section("synth"),
-        download=section("download"),
+    conda:
+        "../envs/allogrid.yaml"
     threads: 2
+    params:
+        declared=declared("dataset", "synth", "download"),
+        file=PARAMS_FILE,
     shell:
-        "allogrid data --params {PARAMS_FILE} --jobs {threads} --out {output} > {log} 2>&1"
+        "allogrid data --params {params.file} --jobs {threads} --out {output} > {log} 2>&1"
 
 
 rule lpips_weights:
@@ -21,7 +22,10 @@ rule lpips_weights:
         "resources/lpips/alex_lpips_v0.1.pt",
     log:
         "logs/lpips_weights.log",
+    conda:
+        "../envs/allogrid.yaml"
     params:
-        evaluate=section("evaluate"),
+        declared=declared("evaluate"),
+        file=PARAMS_FILE,
     shell:
-        "allogrid lpips-weights --params {PARAMS_FILE} --out {output} > {log} 2>&1"
+        "allogrid lpips-weights --params {params.file} --out {output} > {log} 2>&1"

@@ -10,12 +10,14 @@ rule evaluate:
         "results/metrics/{net}_{frame}.json",
     log:
         "logs/evaluate/{net}_{frame}.log",
-    params:
-        evaluate=section("evaluate"),
-        model=model_params,
+    conda:
+        "../envs/allogrid.yaml"
     threads: 1
+    params:
+        declared=declared("evaluate", "models.{net}"),
+        file=PARAMS_FILE,
     shell:
-        "allogrid evaluate --params {PARAMS_FILE} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output} > {log} 2>&1"
+        "allogrid evaluate --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output} > {log} 2>&1"
 
 
 rule evaluate_baseline:
@@ -26,9 +28,11 @@ rule evaluate_baseline:
         "results/metrics/{baseline}_{frame}.json",
     log:
         "logs/evaluate/{baseline}_{frame}.log",
-    params:
-        evaluate=section("evaluate"),
-        models=section("models"),
+    conda:
+        "../envs/allogrid.yaml"
     threads: 1
+    params:
+        declared=declared("evaluate", "models"),
+        file=PARAMS_FILE,
     shell:
-        "allogrid evaluate --params {PARAMS_FILE} --net {wildcards.baseline} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output} > {log} 2>&1"
+        "allogrid evaluate --params {params.file} --net {wildcards.baseline} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output} > {log} 2>&1"

@@ -8,15 +8,16 @@ rule grids:
         "resources/grids/{scene}.npz",
     log:
         "logs/grids/{scene}.log",
-    params:
-        dataset=section("dataset"),
-        grids=section("grids"),
-        sequence=section("sequence"),
+    conda:
+        "../envs/allogrid.yaml"
     threads: 1
     resources:
         mem_mb=4000,
+    params:
+        declared=declared("dataset", "grids", "sequence"),
+        file=PARAMS_FILE,
     shell:
-        "allogrid grids --params {PARAMS_FILE} --scene {wildcards.scene} --out {output} > {log} 2>&1"
+        "allogrid grids --params {params.file} --scene {wildcards.scene} --out {output} > {log} 2>&1"
 
 
 rule grid_accuracy:
@@ -26,8 +27,10 @@ rule grid_accuracy:
         "results/grid_accuracy.json",
     log:
         "logs/grid_accuracy.log",
+    conda:
+        "../envs/allogrid.yaml"
     params:
-        dataset=section("dataset"),
-        grids=section("grids"),
+        declared=declared("dataset", "grids"),
+        file=PARAMS_FILE,
     shell:
-        "allogrid grid-accuracy --params {PARAMS_FILE} --grids-dir resources/grids --out {output} > {log} 2>&1"
+        "allogrid grid-accuracy --params {params.file} --grids-dir resources/grids --out {output} > {log} 2>&1"

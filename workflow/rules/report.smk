@@ -10,8 +10,10 @@ rule report:
         summary="results/metrics.json",
     log:
         "logs/report.log",
+    conda:
+        "../envs/allogrid.yaml"
     params:
-        report=section("report"),
-        evaluate=section("evaluate"),
+        declared=declared("report", "evaluate"),
+        file=PARAMS_FILE,
     shell:
-        "allogrid report --params {PARAMS_FILE} --metrics results/metrics --predictions results/predictions --data resources/sequences --out results > {log} 2>&1"
+        "allogrid report --params {params.file} --metrics results/metrics --predictions results/predictions --data resources/sequences --out results > {log} 2>&1"

@@ -8,8 +8,10 @@ rule sequences:
         directory("resources/sequences/{frame}"),
     log:
         "logs/sequences/{frame}.log",
+    conda:
+        "../envs/allogrid.yaml"
     params:
-        sequence=section("sequence"),
-        models=section("models"),
+        declared=declared("sequence", "models.*.input_size", "train.nets"),
+        file=PARAMS_FILE,
     shell:
-        "allogrid sequences --params {PARAMS_FILE} --frame {wildcards.frame} --grids-dir resources/grids --out {output} > {log} 2>&1"
+        "allogrid sequences --params {params.file} --frame {wildcards.frame} --grids-dir resources/grids --out {output} > {log} 2>&1"

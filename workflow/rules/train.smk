@@ -8,13 +8,14 @@ rule train:
         "results/models/{net}_{frame}/model.pt",
     log:
         "logs/train/{net}_{frame}.log",
-    params:
-        model=model_params,
-        train=section("train"),
-        sequence=section("sequence"),
+    conda:
+        "../envs/allogrid.yaml"
     threads: 1
     resources:
         mem_mb=8000,
         gpu=0,
+    params:
+        declared=declared("models.{net}", "train", "sequence"),
+        file=PARAMS_FILE,
     shell:
-        "allogrid train --params {PARAMS_FILE} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --out results/models/{wildcards.net}_{wildcards.frame} > {log} 2>&1"
+        "allogrid train --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --out results/models/{wildcards.net}_{wildcards.frame} > {log} 2>&1"

@@ -1,0 +1,65 @@
+"""Snakemake and DVC describe one DAG: same stages, commands, files and parameters."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from workflow_introspect import dvc_steps, snakemake_steps
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def steps():
+    return snakemake_steps(ROOT), dvc_steps(ROOT)
+
+
+def _covers(dvc_inputs, path):
+    return any(path == d or path.startswith(d.rstrip("/") + "/") for d in dvc_inputs)
+
+
+def test_same_stages_commands_outputs(steps):
+    smk, dvc = steps
+    by_output = {s.outputs: s for s in dvc}
+    assert len(smk) == len(dvc), (sorted(s.rule for s in smk), sorted(s.rule for s in dvc))
+    for job in smk:
+        stage = by_output.get(job.outputs)
+        assert stage is not None, f"no DVC stage outputs {sorted(job.outputs)} (rule {job.rule})"
+        assert stage.rule.split("@")[0] == job.rule
+        assert stage.cmd == job.cmd, f"{stage.rule}: commands differ"
+
+
+def test_same_inputs(steps):
+    smk, dvc = steps
+    by_output = {s.outputs: s for s in dvc}
+    for job in smk:
+        stage = by_output[job.outputs]
+        data_deps = {d for d in stage.inputs if not d.startswith("src/")}
+        # DVC may name a folder (resources/grids) where Snakemake lists its files
+        for path in job.inputs:
+            assert _covers(data_deps, path), f"{stage.rule}: input {path} is not a DVC dep"
+        for dep in data_deps:
+            assert any(_covers({dep}, p) for p in job.inputs), f"{stage.rule}: DVC dep {dep} is not a Snakemake input"
+
+
+def test_same_params(steps):
+    smk, dvc = steps
+    by_output = {s.outputs: s for s in dvc}
+    for job in smk:
+        stage = by_output[job.outputs]
+        assert stage.params == job.params, f"{stage.rule}: DVC {sorted(stage.params)} != Snakemake {sorted(job.params)}"
+
+
+def test_scene_list_for_dvc_is_current():
+    subprocess.run(["allogrid", "scenes", "--check", "workflow/scenes.yaml"], cwd=ROOT, check=True)
+
+
+@pytest.mark.skipif(shutil.which("snakefmt") is None, reason="snakefmt not installed")
+def test_snakefmt_and_lint():
+    subprocess.run(["snakefmt", "--check", "Snakefile", "workflow/rules"], cwd=ROOT, check=True, capture_output=True)
+    lint = subprocess.run(["snakemake", "--lint"], cwd=ROOT, capture_output=True, text=True)
+    assert lint.returncode == 0, lint.stdout + lint.stderr
