@@ -20,8 +20,11 @@ synth:
 download:
   mini_url: https://www.nuscenes.org/data/v1.0-mini.tgz
   mini_sha256: null        # nuScenes publishes no checksum; the measured one lands in the manifest
-  archives: []             # trainval/test: list of {url or path, sha256 (optional)}
-  min_free_gb: 10
+  archives: []             # trainval/test: list of {url or path, sha256 (optional), size (optional, bytes)}
+  min_free_gb: 10          # mini: ~4 GB archive + ~4.5 GB unpacked while both exist; raised to 2x the archive sizes when known
+  keep_archives: false     # delete each downloaded archive once unpacked (its sha256 stays in the manifest)
+  retries: 5               # further attempts after a dropped connection, each resuming where it stopped
+  timeout_s: 60            # a socket silent this long counts as a dropped connection
 
 sequence:
   frames_in: 10            # X_{t-9..t}

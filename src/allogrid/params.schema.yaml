@@ -33,7 +33,7 @@ properties:
   download:
     type: object
     additionalProperties: false
-    required: [mini_url, mini_sha256, archives, min_free_gb]
+    required: [mini_url, mini_sha256, archives, min_free_gb, keep_archives, retries, timeout_s]
     properties:
       mini_url: {type: string}
       mini_sha256: {$ref: "#/$defs/sha256"}
@@ -42,12 +42,17 @@ properties:
         items:
           type: object
           additionalProperties: false
+          # exactly one source per archive
+          oneOf: [{required: [url]}, {required: [path]}]
           properties:
-            url: {type: string}
-            path: {type: string}
+            url: {type: string, pattern: "^(https?|file):"}
+            path: {type: string, minLength: 1}
             sha256: {$ref: "#/$defs/sha256"}
             size: {type: [integer, "null"], minimum: 1}
       min_free_gb: {type: number, minimum: 0}
+      keep_archives: {type: boolean}
+      retries: {$ref: "#/$defs/nonnegint"}
+      timeout_s: {$ref: "#/$defs/posnum"}
   sequence:
     type: object
     additionalProperties: false
