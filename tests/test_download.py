@@ -42,6 +42,13 @@ class Server:
             def do_GET(self):
                 name = self.path.split("?")[0].lstrip("/")
                 server.requests.append({"path": name, "range": self.headers.get("Range")})
+                if name.startswith("redirect/"):
+                    # like nuscenes.org handing the request on to its CDN
+                    self.send_response(302)
+                    self.send_header("Location", "/" + name.removeprefix("redirect/"))
+                    self.send_header("Content-Length", "0")
+                    self.end_headers()
+                    return
                 data = server.files.get(name)
                 if data is None:
                     self.send_error(404)
@@ -119,6 +126,16 @@ def test_fetch_resumes_after_dropped_connection(server, tmp_path):
     assert digest == sha(data)
     assert (tmp_path / "a.bin").read_bytes() == data
     assert [r["range"] for r in server.requests] == [None, "bytes=100000-"]
+
+
+def test_fetch_resumes_through_a_redirect(server, tmp_path):
+    data = payload()
+    server.files["a.bin"] = data
+    server.drop_after["a.bin"] = 70_000
+    download.fetch(server.url("redirect/a.bin"), tmp_path / "a.bin", sha256=sha(data), backoff_s=0)
+    assert [(r["path"], r["range"]) for r in server.requests] == [
+        ("redirect/a.bin", None), ("a.bin", None),
+        ("redirect/a.bin", "bytes=70000-"), ("a.bin", "bytes=70000-")]
 
 
 def test_fetch_resumes_a_part_left_by_an_earlier_run(server, tmp_path):
@@ -215,6 +232,7 @@ def nuscenes_tgz(path: Path, version: str = VERSION, wrap: str | None = None) ->
     tables = {t: [] for t in TABLES}
     tables["scene"] = [{"token": "s0", "name": "scene-0001", "nbr_samples": 1}]
     tables["sample"] = [{"token": "k0", "scene_token": "s0", "timestamp": 1000}]
+    tables["map"] = [{"token": "m0", "filename": "maps/map.png", "log_tokens": ["l0"]}]
     tables["sample_data"] = [
         {"token": f"sd{i}", "filename": f, "is_key_frame": i == 0, "timestamp": 1000 + 50 * i}
         for i, f in enumerate(lidar)
@@ -440,6 +458,15 @@ def test_missing_lidar_file_is_named(tmp_path):
     assert not (root / "v1.0-trainval" / ".complete").exists()
 
 
+def test_missing_map_file_is_named(tmp_path):
+    root = tmp_path / "nuscenes"
+    nuscenes_tgz(tmp_path / "a.tgz", "v1.0-test")
+    unpack.unpack(tmp_path / "a.tgz", root)
+    (root / "maps/map.png").unlink()
+    with pytest.raises(AllogridError, match="map.json: map file .*map.png is missing"):
+        prepare(*params_for(root, "v1.0-test"))
+
+
 def test_broken_table_is_named(tmp_path):
     root = tmp_path / "nuscenes"
     nuscenes_tgz(tmp_path / "a.tgz", "v1.0-test")
@@ -460,8 +487,10 @@ def test_cli_download_on_existing_root(tmp_path):
     p = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())
     p["dataset"].update(source="nuscenes", version="v1.0-test", root=str(root))
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(p))
-    assert cli.main(["download", "--params", str(tmp_path / "params.yaml")]) == 0
+    out = tmp_path / "dataset.json"
+    assert cli.main(["download", "--params", str(tmp_path / "params.yaml"), "--out", str(out)]) == 0
     assert (root / "v1.0-test" / ".complete").is_file()
+    assert json.loads(out.read_text())["versions"]["v1.0-test"]["scenes"] == 1
     p["dataset"]["source"] = "synth"
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(p))
     assert cli.main(["download", "--params", str(tmp_path / "params.yaml")]) == 2

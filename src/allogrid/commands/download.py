@@ -14,7 +14,8 @@ log = logging.getLogger(__name__)
 
 
 def add_arguments(parser) -> None:
-    pass
+    parser.add_argument("--out", default=None,
+                        help="also write the summary (root, versions, counts, archives fetched) as JSON here")
 
 
 def run(args) -> int:
@@ -23,6 +24,12 @@ def run(args) -> int:
 
     params = params_mod.load(args.params)
     summary = prepare(params["dataset"], params["download"])
+    if args.out:
+        import json
+
+        from allogrid.atomic import write_text_atomic
+
+        write_text_atomic(args.out, json.dumps(summary, indent=2) + "\n")
     for version, counts in summary["versions"].items():
         log.info("%s/%s complete: %d scenes, %d samples, %d LIDAR_TOP files", summary["root"],
                  version, counts["scenes"], counts["samples"], counts["lidar_files"])

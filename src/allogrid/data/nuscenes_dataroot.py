@@ -128,6 +128,11 @@ def validate_version(root: Path, version: str) -> dict[str, int]:
         counts[table] = len(records)
         if table == "sample_data":
             lidar_files = {r.get("filename", "") for r in records if f"/{LIDAR}/" in r.get("filename", "")}
+        if table == "map":
+            # the devkit opens every map's mask file when it loads the tables
+            for record in records:
+                if not (root / record.get("filename", "")).is_file():
+                    raise AllogridError(f"{path}: map file {root / record.get('filename', '')} is missing")
     present = set()
     for sub in ("samples", "sweeps"):
         d = root / sub / LIDAR
@@ -263,7 +268,13 @@ def prepare(dataset: dict[str, Any], params: dict[str, Any], backoff_s: float = 
         log.info("dataroot %s is complete for %s: nothing to download", root, ", ".join(versions))
     for version, counts in summary.items():
         manifest["versions"][version] = {**counts, "validated_utc": _now()}
-    _save_manifest(root, manifest)
-    for version, counts in summary.items():
-        write_text_atomic(root / version / COMPLETE, json.dumps(counts) + "\n")
+    try:
+        _save_manifest(root, manifest)
+        for version, counts in summary.items():
+            write_text_atomic(root / version / COMPLETE, json.dumps(counts) + "\n")
+    except PermissionError as exc:
+        raise AllogridError(
+            f"dataset.root {root} is not writable ({exc}): this stage records manifest.json and"
+            f" <version>/{COMPLETE} there; use a writable copy or a folder of symlinks"
+        ) from exc
     return {"root": str(root), "versions": summary, "downloaded": downloaded}
