@@ -14,12 +14,14 @@ def mse_terms(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
               over: str = "mask") -> tuple[torch.Tensor, torch.Tensor]:
     """Sum of squared errors and the number of scored values, per frame.
 
-    pred, target: (..., 3, H, W) in [0, 1], already masked; mask: (..., H, W) bool.
+    pred, target: (..., 3, H, W) in [0, 1]; mask: (..., H, W) bool. Errors outside the mask
+    are dropped here whether or not the frames were masked before.
     ``over="mask"`` divides by the cells inside the common region (what "per cell inside
     the region" means); ``over="frame"`` by every cell, as a plain image MSE of the blacked
     out frames would. Returns (numerator, denominator), each shaped like ``mask[..., 0, 0]``.
     """
-    sq = (scored(pred) - scored(target)).square().sum(dim=(-3, -2, -1))
+    err = (scored(pred) - scored(target)).square() * mask.unsqueeze(-3).to(pred.dtype)
+    sq = err.sum(dim=(-3, -2, -1))
     n_channels = len(SCORED_CHANNELS)
     if over == "mask":
         cells = mask.sum(dim=(-2, -1)).to(sq.dtype)

@@ -1,0 +1,174 @@
+"""Score one model (network or baseline) on the test sequences of one frame kind.
+
+Reads ``<data>/<frame>/test_<size>.npy``, ``test_mask_<size>.npy`` and ``test_ego_pose.npy``
+(the sequences stage), predicts every test sequence with ``allogrid.models.predict``, and
+writes MSE, SSIM, LPIPS and the beyond-paper measures per predicted frame, their averages
+over the horizon and 95% bootstrap intervals (``--out``, JSON), the per-frame values
+(``<out stem>_per_frame.csv``) and the predictions of the qualitative sequences
+(``--predictions``, npz) for the report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import re
+import time
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--net", required=True, help="registered network or baseline name")
+    parser.add_argument("--frame", required=True, choices=["allo", "ego"])
+    parser.add_argument("--data", default="resources/sequences", help="sequences stage output folder")
+    parser.add_argument("--models", default="results/models", help="trained models folder")
+    parser.add_argument("--lpips", default="resources/lpips/alex_lpips_v0.1.pt", help="converted LPIPS weights")
+    parser.add_argument("--out", required=True, help="metrics JSON, e.g. results/metrics/NET_FRAME.json")
+    parser.add_argument("--per-frame", default=None,
+                        help="per-frame CSV (default: <out without .json>_per_frame.csv)")
+    parser.add_argument("--predictions", default=None,
+                        help="qualitative predictions npz (default: results/predictions/NET_FRAME.npz)")
+
+
+def resolve_device(name: str):
+    import torch
+
+    from allogrid.errors import AllogridError
+
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise AllogridError("evaluate.device is cuda but torch sees no CUDA device")
+    if name == "mps" and not torch.backends.mps.is_available():
+        raise AllogridError("evaluate.device is mps but torch sees no MPS device")
+    return torch.device(name)
+
+
+def available_sizes(frame_dir: Path) -> list[int]:
+    sizes = []
+    for p in frame_dir.glob("test_*.npy"):
+        m = re.fullmatch(r"test_(\d+)\.npy", p.name)
+        if m:
+            sizes.append(int(m.group(1)))
+    return sorted(sizes)
+
+
+def load_test_set(frame_dir: Path, size: int):
+    import numpy as np
+
+    from allogrid.errors import AllogridError
+
+    frames_path = frame_dir / f"test_{size}.npy"
+    mask_path = frame_dir / f"test_mask_{size}.npy"
+    for p in (frames_path, mask_path):
+        if not p.is_file():
+            raise AllogridError(f"missing {p} (the sequences stage writes it for every models.<net>.input_size); "
+                                f"found sizes {available_sizes(frame_dir)}")
+    frames = np.load(frames_path, mmap_mode="r")
+    masks = np.load(mask_path, mmap_mode="r")
+    if frames.dtype != np.uint8 or frames.ndim != 5 or frames.shape[2] != 3:
+        raise AllogridError(f"{frames_path}: expected uint8 (N, T, 3, {size}, {size}), got {frames.dtype} {frames.shape}")
+    if masks.dtype != bool or masks.shape != (frames.shape[:2] + frames.shape[3:]):
+        raise AllogridError(f"{mask_path}: expected bool {frames.shape[:2] + frames.shape[3:]}, got {masks.dtype} {masks.shape}")
+    pose_path = frame_dir / "test_ego_pose.npy"
+    pose = np.load(pose_path) if pose_path.is_file() else None
+    if pose is not None and pose.shape[:2] != frames.shape[:2]:
+        raise AllogridError(f"{pose_path}: expected (N, T, 3) = {frames.shape[:2] + (3,)}, got {pose.shape}")
+    return frames, masks, pose
+
+
+def json_default(obj):
+    import numpy as np
+
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from allogrid.atomic import atomic_path, write_text_atomic
+    from allogrid.errors import AllogridError
+    from allogrid.metrics.evaluate import evaluate_sequences, per_frame_table, summarise
+    from allogrid.metrics.lpips import load_lpips
+    from allogrid.models import registry
+    from allogrid.models.predict import load_predictor
+    from allogrid.params import load
+    from allogrid.report.selection import heading_change_rad, qualitative_indices
+
+    params = load(args.params)
+    ev, seq = params["evaluate"], params["sequence"]
+    frames_in, frames_out, dt_s = seq["frames_in"], seq["frames_out"], seq["dt_s"]
+    device = resolve_device(ev["device"])
+    frame_dir = Path(args.data) / args.frame
+    if not frame_dir.is_dir():
+        raise AllogridError(f"no sequences for frame {args.frame!r}: {frame_dir} does not exist")
+    if args.net not in registry.names():
+        raise AllogridError(f"--net {args.net!r} is not registered; known: {registry.names()}")
+
+    config = None if registry.is_trainable(args.net) else params["models"].get(args.net)
+    predictor = load_predictor(args.net, args.frame, models_dir=args.models, device=device,
+                               frames_in=frames_in, frames_out=frames_out, config=config)
+    size = predictor.input_size or ev["baseline_input_size"]
+    if size is None:
+        sizes = available_sizes(frame_dir)
+        if not sizes:
+            raise AllogridError(f"no test_<size>.npy in {frame_dir}")
+        size = sizes[-1]
+    frames, masks, pose = load_test_set(frame_dir, int(size))
+    keep = qualitative_indices(len(frames), params["report"]["qualitative_sequences"], pose)
+    lpips_net = load_lpips(args.lpips, device)
+    torch.manual_seed(ev["seed"])
+
+    def predict(x):
+        return predictor.predict(x, batch_size=ev["batch_size"])
+
+    log.info("%s/%s: %d test sequences at %d px on %s", args.net, args.frame, len(frames), size, device)
+    t0 = time.perf_counter()
+    terms = evaluate_sequences(predict, frames, masks, frames_in, frames_out, lpips_net=lpips_net,
+                               batch_size=ev["batch_size"], device=device, mse_over=ev["mse_over"],
+                               static_threshold=ev["static_threshold"], keep=keep)
+    elapsed = time.perf_counter() - t0
+    summary = {
+        "net": args.net, "frame": args.frame, "baseline": not registry.is_trainable(args.net),
+        "input_size": int(size), "n_sequences": int(len(frames)), "frames_in": frames_in,
+        "frames_out": frames_out, "dt_s": dt_s, "device": str(device),
+        "mse_over": ev["mse_over"], "static_threshold": ev["static_threshold"],
+        "bootstrap_samples": ev["bootstrap_samples"], "seed": ev["seed"],
+        "elapsed_s": round(elapsed, 3),
+        "frames_per_s": round(len(frames) * frames_out / elapsed, 2) if elapsed > 0 else None,
+        "qualitative_sequences": keep,
+        "metrics": summarise(terms, dt_s, ev["bootstrap_samples"], ev["seed"]),
+    }
+    out = Path(args.out)
+    per_frame = Path(args.per_frame) if args.per_frame else out.with_name(out.stem + "_per_frame.csv")
+    pred_path = Path(args.predictions) if args.predictions else Path("results/predictions") / f"{args.net}_{args.frame}.npz"
+
+    header, rows = per_frame_table(terms, dt_s)
+    with atomic_path(per_frame) as tmp:
+        np.savetxt(tmp, rows, delimiter=",", header=",".join(header), comments="",
+                   fmt=["%d", "%d", "%.6g"] + ["%.8g"] * (len(header) - 3))
+    idx = np.asarray(keep, dtype=np.int64)
+    kept = (np.stack([terms.kept[i] for i in keep]) if keep
+            else np.zeros((0, frames_out, 3, size, size), np.uint8))
+    with atomic_path(pred_path) as tmp:
+        np.savez_compressed(
+            tmp, indices=idx, predictions=kept,
+            inputs=np.asarray(frames[idx, :frames_in]),
+            targets=np.asarray(frames[idx, frames_in:frames_in + frames_out]),
+            masks=np.asarray(masks[idx, frames_in:frames_in + frames_out]),
+            heading_change_rad=heading_change_rad(pose[idx]) if pose is not None else np.full(len(idx), np.nan),
+            dt_s=np.float64(dt_s),
+        )
+    # JSON last: it is the file the workflow waits for
+    write_text_atomic(out, json.dumps(summary, indent=1, default=json_default) + "\n")
+    m = summary["metrics"]
+    log.info("%s/%s: MSE %.4f x1e-2, SSIM %.4f, LPIPS %s (%.1f frames/s)", args.net, args.frame,
+             100 * (m["mse"]["mean"] or float("nan")), m["ssim"]["mean"] or float("nan"),
+             m["lpips"]["mean"], summary["frames_per_s"] or 0)
+    return 0

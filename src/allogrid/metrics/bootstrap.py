@@ -1,0 +1,53 @@
+"""95% bootstrap confidence intervals over test sequences (percentile method).
+
+Frames of one sequence are strongly correlated, so the resampling unit is the sequence:
+each replicate draws N sequences with replacement and recomputes the statistic from
+them. Every statistic here is a ratio of sums over sequences (a mean is the ratio of the
+sum of values to the count of valid frames), which covers MSE, SSIM and LPIPS as well as
+the occupancy ratios of ``occupancy.py`` with one code path.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+
+def ratio(num: np.ndarray, den: np.ndarray, axis=0) -> np.ndarray:
+    n = num.sum(axis=axis)
+    d = den.sum(axis=axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(d > 0, n / np.where(d > 0, d, 1), np.nan)
+
+
+def bootstrap_ratio(num: np.ndarray, den: np.ndarray, samples: int, seed: int,
+                    level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of sum(num) / sum(den) over sequences (axis 0).
+
+    num, den: (N, ...) per-sequence terms. Returns two arrays shaped like ``num[0]``.
+    The same replicate indices serve every trailing position, so the bounds of all
+    horizons come from one consistent set of resamples.
+    """
+    n = num.shape[0]
+    if n == 0:
+        nan = np.full(num.shape[1:], np.nan)
+        return nan, nan.copy()
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, n, size=(samples, n))  # (samples, N)
+    # sums of resampled sequences through counts: (samples, N) @ (N, k) avoids materialising
+    # (samples, N, k) arrays
+    counts = np.zeros((samples, n))
+    np.add.at(counts, (np.repeat(np.arange(samples), n), idx.ravel()), 1.0)
+    flat_num = num.reshape(n, -1)
+    flat_den = den.reshape(n, -1)
+    rep_num = counts @ flat_num
+    rep_den = counts @ flat_den
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rep = np.where(rep_den > 0, rep_num / np.where(rep_den > 0, rep_den, 1), np.nan)
+    alpha = (1 - level) / 2
+    with warnings.catch_warnings():
+        # a position with no valid replicate (no frame ever scored) is NaN, not an error
+        warnings.simplefilter("ignore", RuntimeWarning)
+        lo, hi = np.nanquantile(rep, [alpha, 1 - alpha], axis=0)
+    return lo.reshape(num.shape[1:]), hi.reshape(num.shape[1:])

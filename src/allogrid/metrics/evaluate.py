@@ -1,0 +1,144 @@
+"""Scoring a predictor on the test sequences: every metric, every predicted frame, batched.
+
+The predictor is any callable from (B, frames_in, 3, H, W) float in [0, 1] to
+(B, frames_out, 3, H, W); the command wraps ``allogrid.models.predict``. Per sequence and
+predicted frame each metric is kept as a numerator and a denominator (see
+``bootstrap.py``), so that the per-horizon values, the 2.5 s averages of Table I and their
+bootstrap intervals all come from one array per metric.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from allogrid.metrics.bootstrap import bootstrap_ratio, ratio
+from allogrid.metrics.lpips import LPIPS, lpips_distance
+from allogrid.metrics.masking import apply_mask, zero_unknown
+from allogrid.metrics.mse import mse
+from allogrid.metrics.occupancy import dynamic_survival_terms, static_counts
+from allogrid.metrics.ssim import ssim
+from allogrid.progress import progress
+
+log = logging.getLogger(__name__)
+
+PAPER_METRICS = ("mse", "ssim", "lpips")
+BEYOND_METRICS = ("dyn_survival", "static_recall", "static_iou")
+METRICS = PAPER_METRICS + BEYOND_METRICS
+
+Predict = Callable[[torch.Tensor], torch.Tensor]
+
+
+@dataclass
+class Terms:
+    """Per-sequence, per-predicted-frame numerators and denominators, (N, frames_out) each."""
+
+    num: dict[str, np.ndarray]
+    den: dict[str, np.ndarray]
+    kept: dict[int, np.ndarray] = field(default_factory=dict)  # sequence -> (frames_out, 3, H, W) uint8
+
+    def per_frame(self, metric: str) -> np.ndarray:
+        d = self.den[metric]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(d > 0, self.num[metric] / np.where(d > 0, d, 1), np.nan)
+
+
+def score_batch(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, lpips_net: LPIPS | None,
+                mse_over: str, static_threshold: float) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+    """(numerator, denominator) per metric for frames (B, T, 3, H, W), mask (B, T, H, W)."""
+    pred = apply_mask(pred, mask)
+    target = apply_mask(target, mask)
+    valid = mask.any(dim=(-2, -1)).to(pred.dtype)
+    out = {
+        "mse": (torch.nan_to_num(mse(pred, target, mask, over=mse_over)) * valid, valid),
+        "ssim": (ssim(pred, target) * valid, valid),
+    }
+    if lpips_net is not None:
+        out["lpips"] = (lpips_distance(lpips_net, zero_unknown(pred), zero_unknown(target)) * valid, valid)
+    out["dyn_survival"] = dynamic_survival_terms(pred, target, mask)
+    tp, fp, fn = static_counts(pred, target, mask, static_threshold)
+    out["static_recall"] = (tp, tp + fn)
+    out["static_iou"] = (tp, tp + fp + fn)
+    return out
+
+
+def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarray, frames_in: int,
+                       frames_out: int, *, lpips_net: LPIPS | None, batch_size: int = 8,
+                       device: str | torch.device = "cpu", mse_over: str = "mask",
+                       static_threshold: float = 0.5, keep: Sequence[int] = ()) -> Terms:
+    """Score ``predict`` on test sequences ``frames_u8`` (N, T, 3, H, W) uint8 and ``masks`` (N, T, H, W).
+
+    ``keep``: sequence indices whose (masked) predictions are returned, for the figures.
+    """
+    n, t = frames_u8.shape[:2]
+    if t < frames_in + frames_out:
+        raise ValueError(f"sequences have {t} frames, need frames_in + frames_out = {frames_in + frames_out}")
+    if masks.shape != (n, t, *frames_u8.shape[-2:]):
+        raise ValueError(f"masks {masks.shape} do not match frames {frames_u8.shape}")
+    device = torch.device(device)
+    if lpips_net is not None:
+        lpips_net = lpips_net.to(device)
+    num = {m: np.zeros((n, frames_out)) for m in METRICS}
+    den = {m: np.zeros((n, frames_out)) for m in METRICS}
+    kept: dict[int, np.ndarray] = {}
+    keep = set(int(k) for k in keep)
+    target_slice = slice(frames_in, frames_in + frames_out)
+    for start in progress(range(0, n, batch_size), desc="evaluate", unit="batch"):
+        stop = min(start + batch_size, n)
+        chunk = torch.from_numpy(np.ascontiguousarray(frames_u8[start:stop]))
+        inputs = chunk[:, :frames_in].to(device).float() / 255.0
+        target = chunk[:, target_slice].to(device).float() / 255.0
+        mask = torch.from_numpy(np.ascontiguousarray(masks[start:stop, target_slice])).to(device)
+        with torch.inference_mode():
+            pred = predict(inputs).to(device).float().clamp(0.0, 1.0)
+            if pred.shape != target.shape:
+                raise ValueError(f"predictor returned {tuple(pred.shape)}, expected {tuple(target.shape)}")
+            terms = score_batch(pred, target, mask, lpips_net, mse_over, static_threshold)
+        for metric, (a, b) in terms.items():
+            num[metric][start:stop] = a.double().cpu().numpy()
+            den[metric][start:stop] = b.double().cpu().numpy()
+        for i in keep.intersection(range(start, stop)):
+            frames = apply_mask(pred[i - start], mask[i - start])
+            kept[i] = (frames * 255).round().to(torch.uint8).cpu().numpy()
+    if lpips_net is None:
+        num["lpips"][:] = np.nan
+        den["lpips"][:] = 0
+    return Terms(num, den, kept)
+
+
+def _finite(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def summarise(terms: Terms, dt_s: float, samples: int, seed: int) -> dict:
+    """Horizon average with its 95% interval, and per-horizon curves with bands, per metric."""
+    out = {}
+    for metric in METRICS:
+        num, den = terms.num[metric], terms.den[metric]
+        frames_out = num.shape[1]
+        # sequence-level sums: the 2.5 s average is over every scored frame of every sequence
+        seq_num, seq_den = num.sum(axis=1), den.sum(axis=1)
+        lo, hi = bootstrap_ratio(seq_num, seq_den, samples, seed)
+        h_lo, h_hi = bootstrap_ratio(num, den, samples, seed)
+        out[metric] = {
+            "mean": _finite(ratio(seq_num, seq_den)),
+            "ci95": [_finite(lo), _finite(hi)],
+            "horizon_s": [round((k + 1) * dt_s, 6) for k in range(frames_out)],
+            "per_horizon": [_finite(v) for v in ratio(num, den)],
+            "per_horizon_ci95": [[_finite(v) for v in h_lo], [_finite(v) for v in h_hi]],
+        }
+    return out
+
+
+def per_frame_table(terms: Terms, dt_s: float) -> tuple[list[str], np.ndarray]:
+    """Header and (N * frames_out, 3 + len(METRICS)) rows of the per-frame CSV."""
+    n, frames_out = terms.num["mse"].shape
+    seq, frame = np.meshgrid(np.arange(n), np.arange(1, frames_out + 1), indexing="ij")
+    columns = [seq, frame, np.round(frame * dt_s, 6), *(terms.per_frame(m) for m in METRICS)]
+    return ["sequence", "frame", "horizon_s", *METRICS], np.stack([c.ravel() for c in columns], axis=1)
