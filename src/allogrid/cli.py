@@ -20,6 +20,9 @@ COMMANDS: dict[str, str] = {
     "download": "download",
     "scenes": "scenes",
     "sequences": "sequences",
+    "lpips-weights": "lpips_weights",
+    "evaluate": "evaluate",
+    "report": "report",
 }
 
 log = logging.getLogger("allogrid")
