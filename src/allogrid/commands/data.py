@@ -1,0 +1,60 @@
+"""Make the dataroot of this run: generate it (dataset.source: synth) or fetch nuScenes.
+
+The one data stage both workflow front ends call, so that dvc.yaml and the Snakefile need no
+condition on the source. It runs `allogrid synth` or `allogrid download`, checks that every
+scene the run plans with (allogrid.scenes) is in the dataroot, and writes, last, a small
+manifest (`resources/dataset.json`) that later stages depend on.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--jobs", type=int, default=1, help="parallel processes for synth")
+    parser.add_argument("--out", type=Path, default=Path("resources/dataset.json"))
+
+
+def run(args) -> int:
+    import json
+
+    from allogrid import params as P
+    from allogrid.atomic import write_text_atomic
+    from allogrid.cli import main as cli_main
+    from allogrid.data.reader import SceneReader
+    from allogrid.errors import AllogridError
+    from allogrid.scenes import scene_names
+
+    params = P.load(args.params)
+    dataset = params["dataset"]
+    if dataset["source"] == "synth":
+        argv = ["synth", "--params", str(args.params), "--jobs", str(args.jobs)]
+    else:
+        argv = ["download", "--params", str(args.params)]
+    if cli_main(argv) != 0:
+        raise AllogridError(f"`allogrid {' '.join(argv)}` failed (see its message above)")
+
+    reader = SceneReader(dataset["root"], dataset["version"], test_version=dataset.get("test_version"))
+    summary = {"source": dataset["source"], "root": dataset["root"], "version": dataset["version"],
+               "test_version": dataset.get("test_version"), "scenes": {}}
+    for split in ("train", "test"):
+        planned = scene_names(params, split)
+        present = set(reader.scene_names(split))
+        missing = [name for name in planned if name not in present]
+        if missing:
+            raise AllogridError(
+                f"{len(missing)} {split} scene(s) the run plans with are not in {dataset['root']}: "
+                f"{missing[:5]}{' ...' if len(missing) > 5 else ''}"
+            )
+        summary["scenes"][split] = planned
+    manifest = Path(dataset["root"]) / "manifest.json"
+    if manifest.is_file():
+        summary["download_manifest"] = json.loads(manifest.read_text())
+    write_text_atomic(args.out, json.dumps(summary, indent=1))
+    log.info("dataroot %s ready: %d train and %d test scenes", dataset["root"],
+             len(summary["scenes"]["train"]), len(summary["scenes"]["test"]))
+    return 0
