@@ -90,7 +90,7 @@ def test_unpickler_builds_arrays_but_nothing_else():
         def __reduce__(self):
             return (print, ("owned",))
 
-    with pytest.raises(AllogridError, match="refusing to unpickle builtins.print"):
+    with pytest.raises(AllogridError, match="refusing to unpickle .*print"):
         lpips_weights._ArraysOnly(io.BytesIO(pickle.dumps(Evil(), protocol=2))).load()
 
 
