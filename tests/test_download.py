@@ -218,6 +218,21 @@ def test_fetch_existing_dest_is_verified_not_refetched(server, tmp_path):
     assert server.requests == []
 
 
+def test_fetch_replaces_a_bad_existing_dest(server, tmp_path):
+    data = payload(1000)
+    server.files["a.bin"] = data
+    (tmp_path / "a.bin").write_bytes(data[:500])
+    assert download.fetch(server.url("a.bin"), tmp_path / "a.bin", sha256=sha(data)) == sha(data)
+    assert (tmp_path / "a.bin").read_bytes() == data
+
+
+def test_fetch_never_deletes_a_bad_source_that_is_dest(tmp_path):
+    (tmp_path / "a.bin").write_bytes(b"x")
+    with pytest.raises(AllogridError, match="sha256 mismatch"):
+        download.fetch(tmp_path / "a.bin", tmp_path / "a.bin", sha256="0" * 64)
+    assert (tmp_path / "a.bin").read_bytes() == b"x"
+
+
 def test_redact_drops_signature():
     assert "secret" not in download.redact("https://x.org/a.tgz?Signature=secret&Expires=1")
 

@@ -226,7 +226,8 @@ def fetch(url_or_path: str | os.PathLike, dest: str | os.PathLike, sha256: str |
     HTTP(S) downloads resume after a dropped connection (``retries`` further attempts,
     exponential back-off from ``backoff_s``); local paths and ``file:`` URLs are copied.
     ``size`` (bytes) and ``sha256`` are checked when given, and the size the server announces
-    always is. If ``dest`` already exists it is verified instead of fetched again.
+    always is. If ``dest`` already exists it is verified instead of fetched again (and
+    fetched again if it fails).
     On a mismatch the ``.part`` file is removed (its bytes are wrong, resuming cannot help)
     and AllogridError names the source, the expected and the measured value.
     """
@@ -235,7 +236,15 @@ def fetch(url_or_path: str | os.PathLike, dest: str | os.PathLike, sha256: str |
     shown = redact(source)
     if dest.is_file():
         log.info("%s exists; verifying instead of fetching", dest)
-        return verify_file(dest, sha256, size, source=shown)
+        same_file = not is_url(source) or source.startswith("file:")
+        same_file = same_file and _local_path(source).absolute() == dest.absolute()
+        try:
+            return verify_file(dest, sha256, size, source=shown)
+        except AllogridError as exc:
+            if same_file:
+                raise  # the source itself is bad: never delete a user's file
+            log.warning("%s; fetching it again", exc)
+            dest.unlink()
     dest.parent.mkdir(parents=True, exist_ok=True)
     part = _Partial.open(dest.with_name(dest.name + ".part"))
     desc = dest.name
