@@ -9,6 +9,7 @@ import json
 import re
 import tarfile
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,8 @@ class Server:
     def __init__(self):
         self.files: dict[str, bytes] = {}
         self.drop_after: dict[str, int] = {}
+        self.stall_after: dict[str, int] = {}
+        self.fail_status: dict[str, int] = {}
         self.requests: list[dict] = []
         self.range_support = True
         server = self
@@ -50,6 +53,10 @@ class Server:
                     self.end_headers()
                     return
                 data = server.files.get(name)
+                status = server.fail_status.pop(name, None)
+                if status is not None:
+                    self.send_error(status)
+                    return
                 if data is None:
                     self.send_error(404)
                     return
@@ -70,6 +77,14 @@ class Server:
                 body = data[start:]
                 self.send_header("Content-Length", str(len(body)))
                 self.end_headers()
+                stall = server.stall_after.pop(name, None)
+                if stall is not None:
+                    # bytes stop coming but the socket stays open, as on a dead route
+                    self.wfile.write(body[:stall])
+                    self.wfile.flush()
+                    time.sleep(0.5)
+                    self.close_connection = True
+                    return
                 cut = server.drop_after.pop(name, None)
                 if cut is not None:
                     # the first response stops midway and the socket goes away
@@ -136,6 +151,22 @@ def test_fetch_resumes_through_a_redirect(server, tmp_path):
     assert [(r["path"], r["range"]) for r in server.requests] == [
         ("redirect/a.bin", None), ("a.bin", None),
         ("redirect/a.bin", "bytes=70000-"), ("a.bin", "bytes=70000-")]
+
+
+def test_fetch_resumes_after_a_stalled_connection(server, tmp_path):
+    data = payload()
+    server.files["a.bin"] = data
+    server.stall_after["a.bin"] = 40_000
+    download.fetch(server.url("a.bin"), tmp_path / "a.bin", sha256=sha(data), timeout_s=0.1, backoff_s=0)
+    assert [r["range"] for r in server.requests] == [None, "bytes=40000-"]
+
+
+def test_fetch_retries_a_server_error(server, tmp_path):
+    data = payload(1000)
+    server.files["a.bin"] = data
+    server.fail_status["a.bin"] = 503
+    assert download.fetch(server.url("a.bin"), tmp_path / "a.bin", backoff_s=0) == sha(data)
+    assert len(server.requests) == 2
 
 
 def test_fetch_resumes_a_part_left_by_an_earlier_run(server, tmp_path):
@@ -284,7 +315,7 @@ def test_mini_by_url_resumes_and_completes(server, tmp_path):
     server.files["v1.0-mini.tgz"] = data
     server.drop_after["v1.0-mini.tgz"] = len(data) // 2
     root = tmp_path / "nuscenes"
-    summary = prepare(*params_for(root, mini_url=server.url("v1.0-mini.tgz")))
+    summary = prepare(*params_for(root, mini_url=server.url("v1.0-mini.tgz?Signature=SECRET")))
     assert [r["range"] for r in server.requests] == [None, f"bytes={len(data) // 2}-"]
     assert summary["versions"][VERSION] == {"scenes": 1, "samples": 1, "lidar_files": 2}
     assert (root / VERSION / ".complete").is_file()
@@ -292,7 +323,7 @@ def test_mini_by_url_resumes_and_completes(server, tmp_path):
     manifest = json.loads((root / "manifest.json").read_text())
     [entry] = manifest["archives"]
     assert entry["sha256"] == sha(data) and entry["size"] == len(data)
-    assert entry["source"] == server.url("v1.0-mini.tgz") and entry["fetched_utc"]
+    assert entry["source"] == server.url("v1.0-mini.tgz") + "?<redacted>" and entry["fetched_utc"]
     assert not (root / ".downloads" / "v1.0-mini.tgz").exists()  # keep_archives: false
     assert not list(root.glob(".unpack-*"))
 

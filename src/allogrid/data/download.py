@@ -162,7 +162,8 @@ def _http_attempt(url: str, part: _Partial, size: int | None, timeout_s: float,
             total=expected, initial=part.nbytes, unit="B", unit_scale=True,
             unit_divisor=1024, desc=desc,
         ) as bar:
-            while chunk := response.read(CHUNK_BYTES):
+            # read1: whatever has arrived, so a stall loses nothing already received
+            while chunk := response.read1(CHUNK_BYTES):
                 fh.write(chunk)
                 part.hasher.update(chunk)
                 part.nbytes += len(chunk)
