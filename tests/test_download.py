@@ -178,6 +178,14 @@ def test_fetch_resumes_a_part_left_by_an_earlier_run(server, tmp_path):
     assert (tmp_path / "a.bin").read_bytes() == data
 
 
+def test_fetch_completes_a_part_that_holds_every_byte(server, tmp_path):
+    data = payload(1000)
+    server.files["a.bin"] = data
+    (tmp_path / "a.bin.part").write_bytes(data)  # killed between the last byte and the rename
+    assert download.fetch(server.url("a.bin"), tmp_path / "a.bin", sha256=sha(data)) == sha(data)
+    assert [r["range"] for r in server.requests] == ["bytes=1000-"]
+
+
 def test_fetch_restarts_when_server_ignores_range(server, tmp_path):
     data = payload()
     server.files["a.bin"] = data

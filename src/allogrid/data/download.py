@@ -140,9 +140,12 @@ def _http_attempt(url: str, part: _Partial, size: int | None, timeout_s: float,
     try:
         response = urllib.request.urlopen(request, timeout=timeout_s)
     except urllib.error.HTTPError as exc:
-        if exc.code == 416 and part.nbytes and size is not None and part.nbytes == size:
-            return True, size  # the .part already held every byte
         if exc.code == 416:
+            exc.close()
+            m = re.match(r"bytes\s+\*/(\d+)", exc.headers.get("Content-Range", ""))
+            total = int(m.group(1)) if m else size
+            if total is not None and part.nbytes == total:
+                return True, total  # a run killed before its rename left every byte
             log.warning("%s: server refused the resume range; starting over", desc)
             part.restart()
             return False, None

@@ -119,6 +119,8 @@ def unpack(archive: str | os.PathLike, root: str | os.PathLike) -> int:
     unsafe paths, or the disk fills up.
     """
     archive, root = Path(archive), Path(root)
+    if not hasattr(tarfile, "data_filter"):
+        raise AllogridError("unpacking archives safely needs Python >= 3.11.4 (tarfile's data filter)")
     if not archive.is_file():
         raise AllogridError(f"archive not found: {archive}")
     root.mkdir(parents=True, exist_ok=True)
