@@ -521,6 +521,30 @@ def test_missing_map_file_is_named(tmp_path):
         prepare(*params_for(root, "v1.0-test"))
 
 
+def test_stale_complete_marker_is_removed_when_the_dataroot_breaks(tmp_path):
+    root = tmp_path / "nuscenes"
+    nuscenes_tgz(tmp_path / "a.tgz", "v1.0-test")
+    unpack.unpack(tmp_path / "a.tgz", root)
+    prepare(*params_for(root, "v1.0-test"))
+    assert (root / "v1.0-test" / ".complete").is_file()
+    (root / "sweeps/LIDAR_TOP/n000__LIDAR_TOP__1050.pcd.bin").unlink()
+    with pytest.raises(AllogridError, match="LIDAR_TOP files"):
+        prepare(*params_for(root, "v1.0-test"))
+    assert not (root / "v1.0-test" / ".complete").exists()
+
+
+def test_files_lost_after_unpack_point_at_the_manifest(tmp_path):
+    a = tmp_path / "v1.0-mini.tgz"
+    nuscenes_tgz(a)
+    root = tmp_path / "nuscenes"
+    dataset, dl = params_for(root, mini_url=str(a))
+    prepare(dataset, dl)
+    for f in (root / "sweeps/LIDAR_TOP").iterdir():
+        f.unlink()
+    with pytest.raises(AllogridError, match="v1.0-mini.tgz counted as unpacked by .*manifest.json"):
+        prepare(dataset, dl)
+
+
 def test_broken_table_is_named(tmp_path):
     root = tmp_path / "nuscenes"
     nuscenes_tgz(tmp_path / "a.tgz", "v1.0-test")

@@ -239,6 +239,9 @@ def prepare(dataset: dict[str, Any], params: dict[str, Any], backoff_s: float = 
         try:
             return {v: validate_version(root, v) for v in versions}
         except AllogridError as exc:
+            # a marker left from an earlier run must not outlive the data it vouched for
+            for v in versions:
+                (root / v / COMPLETE).unlink(missing_ok=True)
             if not archives:
                 raise
             log.info("dataroot %s is not complete yet (%s); downloading", root, exc)
@@ -263,7 +266,16 @@ def prepare(dataset: dict[str, Any], params: dict[str, Any], backoff_s: float = 
             log.info("archive %s", download.redact(archive.source))
             _fetch_and_unpack(root, archive, manifest, params, backoff_s)
             downloaded.append(archive.name)
-        summary = {v: validate_version(root, v) for v in versions}
+        skipped = [a.name for a in archives if a not in todo]
+        try:
+            summary = {v: validate_version(root, v) for v in versions}
+        except AllogridError as exc:
+            if not skipped:
+                raise
+            raise AllogridError(
+                f"{exc}; {', '.join(skipped)} counted as unpacked by {root / MANIFEST}:"
+                " delete their entries there (or the whole file) to unpack them again"
+            ) from exc
     else:
         log.info("dataroot %s is complete for %s: nothing to download", root, ", ".join(versions))
     for version, counts in summary.items():
