@@ -8,6 +8,7 @@ dataset:
   source: synth            # synth | nuscenes
   version: v1.0-synth      # synth: any name; nuscenes: v1.0-mini | v1.0-trainval | v1.0-test
   root: resources/synth    # the dataroot every later stage reads
+  test_version: null       # paper profile: v1.0-test (its 150 scenes are the test split, next to v1.0-trainval)
 
 synth:
   seed: 0
@@ -16,6 +17,25 @@ synth:
   duration_s: 20.0         # like nuScenes' scenes
   world_size_m: 400.0      # side of the square world a scene is generated in
   agent_density: 1.0       # multiplier on the number of agents per km of road
+  vehicles_per_km: 10.0    # cars, buses, cyclists per km of road at density 1 (a busy, not jammed, town)
+  pedestrians_per_km: 12.0 # walkers per km of road (on the sidewalks around the blocks)
+  block_min_m: 80.0        # road spacing range: urban blocks of 80-120 m
+  block_max_m: 120.0
+  roundabout_fraction: 0.3 # share of interior intersections that are roundabouts (the paper's scenes have both)
+  yard_fraction: 0.2       # lots that are low-walled yards instead of buildings (lidar sees over them)
+  parked_fraction: 0.35    # share of parking slots (every 7 m of curb) holding a parked vehicle
+  pole_spacing_m: 25.0     # street lights / poles along each sidewalk
+  ego_speed_mps: 14.0      # ego desired speed: 0 to about 15 m/s, as in urban nuScenes drives
+  ego_stop_s: 2.0          # the ego stops this long at its first four-way intersection (0: never)
+  annotation_range_m: 100.0  # objects that come this close to the ego get sample_annotations (ground truth)
+  truth_resolution_m: 0.1  # raster of synth_truth/<scene>.npz: the paper's finest grid resolution
+  lidar_beams: 32          # nuScenes LIDAR_TOP: Velodyne HDL-32E
+  lidar_elevation_max_deg: 10.0   # HDL-32E: +10.67 .. -30.67 deg
+  lidar_elevation_min_deg: -30.0
+  lidar_azimuths: 1000     # firings per turn at 20 Hz (HDL-32E: ~1080)
+  lidar_max_range_m: 70.0  # useful range of nuScenes' lidar
+  lidar_range_noise_m: 0.02  # HDL-32E range accuracy: +-2 cm
+  lidar_dropout: 0.05      # share of firings with no return (dark or specular surfaces)
 
 download:
   mini_url: https://www.nuscenes.org/data/v1.0-mini.tgz

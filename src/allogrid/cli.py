@@ -17,6 +17,7 @@ from allogrid.errors import AllogridError
 
 # subcommand -> module under allogrid.commands; adding a stage is one line here.
 COMMANDS: dict[str, str] = {
+    "synth": "synth",
     "download": "download",
     "scenes": "scenes",
     "sequences": "sequences",

@@ -19,10 +19,16 @@ properties:
       source: {enum: [synth, nuscenes]}
       version: {type: string, pattern: "^v1\\.0-[a-z]+$"}
       root: {type: string, minLength: 1}
+      test_version: {type: [string, "null"], pattern: "^v1\\.0-[a-z]+$"}
   synth:
     type: object
     additionalProperties: false
-    required: [seed, scenes_train, scenes_test, duration_s, world_size_m, agent_density]
+    required: [seed, scenes_train, scenes_test, duration_s, world_size_m, agent_density,
+               vehicles_per_km, pedestrians_per_km, block_min_m, block_max_m, roundabout_fraction,
+               yard_fraction, parked_fraction, pole_spacing_m, ego_speed_mps, ego_stop_s,
+               annotation_range_m, truth_resolution_m, lidar_beams, lidar_elevation_max_deg,
+               lidar_elevation_min_deg, lidar_azimuths, lidar_max_range_m, lidar_range_noise_m,
+               lidar_dropout]
     properties:
       seed: {$ref: "#/$defs/nonnegint"}
       scenes_train: {$ref: "#/$defs/posint"}
@@ -30,6 +36,25 @@ properties:
       duration_s: {type: number, minimum: 1}
       world_size_m: {type: number, minimum: 100}
       agent_density: {type: number, minimum: 0}
+      vehicles_per_km: {type: number, minimum: 0}
+      pedestrians_per_km: {type: number, minimum: 0}
+      block_min_m: {type: number, minimum: 40}
+      block_max_m: {type: number, minimum: 40}
+      roundabout_fraction: {$ref: "#/$defs/prob"}
+      yard_fraction: {$ref: "#/$defs/prob"}
+      parked_fraction: {$ref: "#/$defs/prob"}
+      pole_spacing_m: {type: number, minimum: 2}
+      ego_speed_mps: {type: number, exclusiveMinimum: 0, maximum: 30}
+      ego_stop_s: {type: number, minimum: 0}
+      annotation_range_m: {$ref: "#/$defs/posnum"}
+      truth_resolution_m: {type: number, minimum: 0.05}
+      lidar_beams: {$ref: "#/$defs/posint"}
+      lidar_elevation_max_deg: {type: number, minimum: -89, maximum: 89}
+      lidar_elevation_min_deg: {type: number, minimum: -89, maximum: 89}
+      lidar_azimuths: {type: integer, minimum: 8}
+      lidar_max_range_m: {$ref: "#/$defs/posnum"}
+      lidar_range_noise_m: {type: number, minimum: 0}
+      lidar_dropout: {type: number, minimum: 0, maximum: 0.99}
   download:
     type: object
     additionalProperties: false

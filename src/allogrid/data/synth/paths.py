@@ -1,0 +1,131 @@
+"""Paths that agents follow: lane routes through the road grid (turns at four-way
+intersections, counter-clockwise through roundabouts, as in right-hand traffic) and
+sidewalk loops around blocks. Every path is resampled at ``STEP_M`` and smoothed, so that
+position and heading at any arc length are an array lookup."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from allogrid.data.synth.world import (
+    LANE_OFFSET_M,
+    RING_RADIUS_M,
+    SIDEWALK_OFFSET_M,
+    World,
+)
+
+STEP_M = 0.5
+SMOOTH_M = 6.0  # moving-average window: rounds intersection corners and ring entries
+
+
+def _right(h: np.ndarray) -> np.ndarray:
+    return np.array([h[1], -h[0]])
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def _resample(points: np.ndarray, step: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    keep = np.concatenate([[True], seg > 1e-6])
+    points = points[keep]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    grid = np.arange(0.0, s[-1], step)
+    return np.stack([np.interp(grid, s, points[:, 0]), np.interp(grid, s, points[:, 1])], axis=1)
+
+
+def smooth_path(points: np.ndarray, closed: bool = False) -> np.ndarray:
+    """Resample at STEP_M, then a moving average of SMOOTH_M (endpoints held)."""
+    pts = _resample(points, STEP_M)
+    k = max(int(SMOOTH_M / STEP_M) | 1, 3)
+    kernel = np.ones(k) / k
+    pad = k // 2
+    if closed:
+        ext = np.concatenate([pts[-pad:], pts, pts[:pad]])
+    else:
+        ext = np.concatenate([np.repeat(pts[:1], pad, 0), pts, np.repeat(pts[-1:], pad, 0)])
+    out = np.stack([np.convolve(ext[:, 0], kernel, "valid"), np.convolve(ext[:, 1], kernel, "valid")], axis=1)
+    return _resample(out, STEP_M)
+
+
+def _through_node(world: World, node: tuple[int, int], h_in: np.ndarray, h_out: np.ndarray) -> list[np.ndarray]:
+    centre = world.node_xy(*node)
+    half = world.node_half(*node)
+    r_in, r_out = _right(h_in), _right(h_out)
+    p_in = centre - h_in * half + LANE_OFFSET_M * r_in
+    p_out = centre + h_out * half + LANE_OFFSET_M * r_out
+    if not world.roundabout[node]:
+        return [p_in, p_out]
+    depth = np.sqrt(RING_RADIUS_M**2 - LANE_OFFSET_M**2)
+    e = -h_in * depth + LANE_OFFSET_M * r_in
+    x = h_out * depth + LANE_OFFSET_M * r_out
+    a0, a1 = np.arctan2(e[1], e[0]), np.arctan2(x[1], x[0])
+    sweep = (a1 - a0) % (2 * np.pi)
+    angles = a0 + np.linspace(0.0, sweep, max(int(sweep * RING_RADIUS_M / 1.0), 2))
+    ring = centre + RING_RADIUS_M * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    return [p_in, *ring, p_out]
+
+
+def random_route(world: World, rng: np.random.Generator, min_nodes: int,
+                 start: tuple[tuple[int, int], tuple[int, int]] | None = None) -> list[tuple[int, int]]:
+    """A walk through the node grid with no U-turns."""
+    if start is None:
+        ni, nj = world.roundabout.shape
+        a = (int(rng.integers(ni)), int(rng.integers(nj)))
+        nbrs = world.neighbours(*a)
+        b = nbrs[int(rng.integers(len(nbrs)))]
+    else:
+        a, b = start
+    route = [a, b]
+    while len(route) < min_nodes:
+        nbrs = [n for n in world.neighbours(*route[-1]) if n != route[-2]]
+        route.append(nbrs[int(rng.integers(len(nbrs)))])
+    return route
+
+
+def lane_path(world: World, route: list[tuple[int, int]]) -> np.ndarray:
+    """The right-hand lane polyline along ``route`` (nodes), smoothed, (P, 2)."""
+    first_h = _unit(world.node_xy(*route[1]) - world.node_xy(*route[0]))
+    points = [world.node_xy(*route[0]) + world.node_half(*route[0]) * first_h + LANE_OFFSET_M * _right(first_h)]
+    for k in range(1, len(route) - 1):
+        h_in = _unit(world.node_xy(*route[k]) - world.node_xy(*route[k - 1]))
+        h_out = _unit(world.node_xy(*route[k + 1]) - world.node_xy(*route[k]))
+        points.extend(_through_node(world, route[k], h_in, h_out))
+    last_h = _unit(world.node_xy(*route[-1]) - world.node_xy(*route[-2]))
+    points.append(world.node_xy(*route[-1]) - world.node_half(*route[-1]) * last_h + LANE_OFFSET_M * _right(last_h))
+    return smooth_path(np.array(points))
+
+
+def sidewalk_loops(world: World) -> list[np.ndarray]:
+    """Closed sidewalk loops (counter-clockwise corners) around each block bounded by roads."""
+    loops = []
+    for a in range(len(world.road_x_m) - 1):
+        for b in range(len(world.road_y_m) - 1):
+            x0, x1 = world.road_x_m[a] + SIDEWALK_OFFSET_M, world.road_x_m[a + 1] - SIDEWALK_OFFSET_M
+            y0, y1 = world.road_y_m[b] + SIDEWALK_OFFSET_M, world.road_y_m[b + 1] - SIDEWALK_OFFSET_M
+            loops.append(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]))
+    return loops
+
+
+def walk_path(loop: np.ndarray, rng: np.random.Generator, length_m: float) -> np.ndarray:
+    """A walk round a sidewalk loop, from a random point, either way, ``length_m`` long."""
+    if rng.random() < 0.5:
+        loop = loop[::-1]
+    closed = np.concatenate([loop, loop[:1]])
+    perimeter = np.linalg.norm(np.diff(closed, axis=0), axis=1).sum()
+    turns = int(np.ceil(length_m / perimeter)) + 1
+    pts = smooth_path(np.concatenate([np.tile(loop, (turns, 1)), loop[:1]]), closed=False)
+    offset = int(rng.integers(int(perimeter / STEP_M)))
+    return pts[offset:]
+
+
+def route_features(world: World, route: list[tuple[int, int]]) -> tuple[int, bool]:
+    """Number of turns and whether the route passes a roundabout (interior nodes only)."""
+    turns, roundabout = 0, False
+    for k in range(1, len(route) - 1):
+        d_in = np.subtract(route[k], route[k - 1])
+        d_out = np.subtract(route[k + 1], route[k])
+        turns += int(not np.array_equal(d_in, d_out))
+        roundabout |= bool(world.roundabout[route[k]])
+    return turns, roundabout

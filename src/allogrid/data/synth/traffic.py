@@ -1,0 +1,131 @@
+"""Who is on the road: the ego vehicle, cars, buses, cyclists and pedestrians of one scene,
+with their sizes, their driving style (IDM parameters) and their paths."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from allogrid.data.synth import paths as P
+from allogrid.data.synth.agents import Agents, pack_paths
+from allogrid.data.synth.world import World
+
+# kind: category, length, width, height, desired speed (ranges), a_max, b_comf, headway, s0,
+# lookahead, group. Sizes and speeds are those of typical urban vehicles and walkers.
+KINDS = {
+    "car": ("vehicle.car", (4.2, 4.9), (1.75, 2.0), (1.45, 1.75), (8.0, 13.0), 1.5, 2.5, 1.2, 2.0, 40.0, 0),
+    "bus": ("vehicle.bus.rigid", (10.5, 12.0), (2.5, 2.6), (3.0, 3.4), (7.0, 10.0), 1.0, 2.0, 1.5, 3.0, 45.0, 0),
+    "cyclist": ("vehicle.bicycle", (1.7, 1.9), (0.6, 0.7), (1.6, 1.8), (4.0, 6.0), 1.0, 2.0, 1.0, 1.5, 20.0, 0),
+    "pedestrian": ("human.pedestrian.adult", (0.5, 0.7), (0.5, 0.7), (1.6, 1.9), (1.0, 1.6), 0.8, 1.5, 0.8, 0.5, 6.0, 1),
+}
+EGO_SIZE = (4.1, 1.75, 1.6)  # a compact car like nuScenes' Renault Zoe
+STANDING_FRACTION = 0.15  # pedestrians who stay put (waiting, talking)
+
+
+@dataclass
+class Population:
+    agents: Agents
+    category: list[str]  # per agent; index 0 is the ego (category "ego")
+    kind: list[str]
+    route_turns: int  # of the ego route
+    route_roundabout: bool
+
+
+def _road_km(world: World) -> float:
+    span_x = world.road_x_m[-1] - world.road_x_m[0]
+    span_y = world.road_y_m[-1] - world.road_y_m[0]
+    return (len(world.road_x_m) * span_y + len(world.road_y_m) * span_x) / 1000.0
+
+
+def _ego_route(world: World, rng: np.random.Generator, min_nodes: int) -> tuple[list, int, bool]:
+    """A route with a turn and, where the world has one, a roundabout within its reach."""
+    best, best_score = None, -1
+    for _ in range(60):
+        route = P.random_route(world, rng, min_nodes)
+        turns, rb = P.route_features(world, route[: min(len(route), 4)])
+        score = int(turns > 0) + 2 * int(rb)
+        if score > best_score:
+            best, best_score = route, score
+        if score == 3:
+            break
+    turns, rb = P.route_features(world, best[: min(len(best), 4)])
+    return best, turns, rb
+
+
+def make_population(world: World, rng: np.random.Generator, cfg: dict, duration_s: float) -> Population:
+    ego_v0 = cfg["ego_speed_mps"]
+    min_nodes = int(np.ceil(ego_v0 * duration_s * 1.5 / cfg["block_min_m"])) + 3
+    road_km = _road_km(world)
+    n_veh = int(round(cfg["vehicles_per_km"] * cfg["agent_density"] * road_km))
+    n_ped = int(round(cfg["pedestrians_per_km"] * cfg["agent_density"] * road_km))
+    vehicle_kinds = rng.choice(["car", "bus", "cyclist"], size=n_veh, p=[0.81, 0.07, 0.12])
+    loops = P.sidewalk_loops(world)
+
+    ego_route, turns, rb = _ego_route(world, rng, min_nodes)
+    rows = [dict(kind="ego", category="ego", path=P.lane_path(world, ego_route), s=rng.uniform(0.0, 10.0),
+                 length=EGO_SIZE[0], width=EGO_SIZE[1], height=EGO_SIZE[2], v0=ego_v0,
+                 params=KINDS["car"][5:10], group=0, v=0.0)]
+    placed = {0: [_start_xy(rows[0])], 1: []}
+    wanted = [(str(k), 0) for k in vehicle_kinds] + [("pedestrian", 1)] * (n_ped if loops else 0)
+    for kind, group in wanted:
+        spec = KINDS[kind]
+        clearance = 14.0 if group == 0 else 1.5
+        for _ in range(30):
+            if group == 0:
+                path = P.lane_path(world, P.random_route(world, rng, min_nodes))
+            else:
+                path = P.walk_path(loops[int(rng.integers(len(loops)))], rng, 2.0 * duration_s + 20.0)
+            row = dict(kind=kind, category=spec[0], path=path, s=rng.uniform(0.0, 40.0 if group == 0 else 1.0),
+                       length=rng.uniform(*spec[1]), width=rng.uniform(*spec[2]), height=rng.uniform(*spec[3]),
+                       v0=rng.uniform(*spec[4]), params=spec[5:10], group=group)
+            xy = _start_xy(row)
+            if all(np.linalg.norm(xy - q) > clearance for q in placed[group]):
+                if kind == "pedestrian" and rng.random() < STANDING_FRACTION:
+                    row["v0"] = 0.0
+                row["v"] = row["v0"] * rng.uniform(0.5, 1.0)
+                rows.append(row)
+                placed[group].append(xy)
+                break
+
+    paths, n_points, curve = pack_paths([r["path"] for r in rows])
+    col = lambda key: np.array([r[key] for r in rows], dtype=np.float64)  # noqa: E731
+    par = np.array([r["params"] for r in rows], dtype=np.float64)
+    standing = col("v0") <= 0.0
+    # a standing walker: no urge to move (a tiny a_max keeps the IDM's square root finite)
+    a_max = np.where(standing, 1e-3, par[:, 0])
+    stop_s, stop_wait = _ego_stop(world, ego_route, rows[0], cfg)
+    n = len(rows)
+    agents = Agents(
+        paths=paths, n_points=n_points, curve_speed=curve,
+        length=col("length"), width=col("width"), height=col("height"),
+        v0=np.maximum(col("v0"), 0.01), a_max=a_max, b_comf=par[:, 1], headway_s=par[:, 2], s0_m=par[:, 3],
+        lookahead_m=par[:, 4], group=np.array([r["group"] for r in rows]),
+        s=col("s"), v=col("v"),
+        stop_s=np.concatenate([[stop_s], np.full(n - 1, np.inf)]),
+        stop_wait_s=np.concatenate([[stop_wait], np.zeros(n - 1)]),
+    )
+    return Population(agents, [r["category"] for r in rows], [r["kind"] for r in rows], turns, rb)
+
+
+def _start_xy(row: dict) -> np.ndarray:
+    k = int(np.clip(row["s"] / P.STEP_M, 0, len(row["path"]) - 1))
+    return row["path"][k]
+
+
+def _ego_stop(world: World, route: list, ego: dict, cfg: dict) -> tuple[float, float]:
+    """A stop line before the first four-way intersection of the ego route, so the ego stops
+    and starts again (the paper's scenes include both)."""
+    if cfg["ego_stop_s"] <= 0:
+        return np.inf, 0.0
+    path = ego["path"]
+    for node in route[1:-1]:
+        if world.roundabout[node]:
+            continue
+        near = np.nonzero(np.linalg.norm(path - world.node_xy(*node), axis=1) < 12.0)[0]
+        if len(near) == 0:
+            continue
+        k = int(near[0])
+        stop = max(k * P.STEP_M + 1.0, ego["s"] + 15.0)
+        return stop, float(cfg["ego_stop_s"])
+    return np.inf, 0.0
