@@ -90,10 +90,10 @@ def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarra
     target_slice = slice(frames_in, frames_in + frames_out)
     for start in progress(range(0, n, batch_size), desc="evaluate", unit="batch"):
         stop = min(start + batch_size, n)
-        chunk = torch.from_numpy(np.ascontiguousarray(frames_u8[start:stop]))
+        chunk = torch.from_numpy(np.array(frames_u8[start:stop]))  # memmaps are read-only
         inputs = chunk[:, :frames_in].to(device).float() / 255.0
         target = chunk[:, target_slice].to(device).float() / 255.0
-        mask = torch.from_numpy(np.ascontiguousarray(masks[start:stop, target_slice])).to(device)
+        mask = torch.from_numpy(np.array(masks[start:stop, target_slice])).to(device)
         with torch.inference_mode():
             pred = predict(inputs).to(device).float().clamp(0.0, 1.0)
             if pred.shape != target.shape:

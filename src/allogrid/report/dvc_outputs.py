@@ -1,0 +1,56 @@
+"""Files made for DVC: a flat metrics summary (``dvc metrics diff``) and per-horizon CSVs
+(``dvc plots diff``), one long file for all models and one small file per model."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+
+from allogrid.metrics.evaluate import METRICS
+from allogrid.report.results import Entry
+
+
+def metrics_summary(entries: list[Entry]) -> dict:
+    """{"<net>_<frame>": {metric: horizon average}} for the evaluated models; MSE as x10^-2."""
+    out = {}
+    for e in entries:
+        if e.result is None:
+            continue
+        row = {}
+        for m in METRICS:
+            v = e.mean(m)
+            row["mse_x100" if m == "mse" else m] = None if v is None else round(v * (100 if m == "mse" else 1), 6)
+        row["n_sequences"] = e.result["n_sequences"]
+        out[e.key] = row
+    return out
+
+
+def metrics_json(entries: list[Entry]) -> str:
+    return json.dumps(metrics_summary(entries), indent=1) + "\n"
+
+
+def horizon_rows(entry: Entry) -> list[list]:
+    if entry.result is None:
+        return []
+    curves = {m: entry.metric(m) for m in METRICS}
+    h = curves["mse"]["horizon_s"]
+    return [[t, *(curves[m]["per_horizon"][k] for m in METRICS)] for k, t in enumerate(h)]
+
+
+def _csv(header: list[str], rows: list[list]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    w.writerows([["" if v is None else v for v in r] for r in rows])
+    return buf.getvalue()
+
+
+def horizon_csv_all(entries: list[Entry]) -> str:
+    """Long format: horizon_s, model, frame, then one column per metric (MSE unscaled)."""
+    rows = [[r[0], e.net, e.frame, *r[1:]] for e in entries for r in horizon_rows(e)]
+    return _csv(["horizon_s", "model", "frame", *METRICS], rows)
+
+
+def horizon_csv_model(entry: Entry) -> str:
+    return _csv(["horizon_s", *METRICS], horizon_rows(entry))

@@ -1,0 +1,27 @@
+"""The published numbers (Table I of Asghar et al.) and the display names of the models."""
+
+from __future__ import annotations
+
+# (net, frame) -> (MSE x 10^-2, SSIM, LPIPS), averages over the 2.5 s horizon on nuScenes.
+TABLE_I: dict[tuple[str, str], tuple[float, float, float]] = {
+    ("lmc", "allo"): (0.894, 0.895, 0.167),
+    ("predrnn", "allo"): (0.882, 0.904, 0.167),
+    ("prednet", "allo"): (0.905, 0.888, 0.172),
+    ("lmc", "ego"): (1.302, 0.856, 0.217),
+    ("predrnn", "ego"): (1.138, 0.845, 0.234),
+    ("prednet", "ego"): (1.335, 0.847, 0.225),
+}
+
+DISPLAY = {
+    "lmc": "LMC-Memory",
+    "predrnn": "PredRNN",
+    "prednet": "PredNet",
+    "persistence": "Persistence",
+    "cv": "Constant velocity",
+}
+
+FRAME_NAMES = {"allo": "Allo-centric grid", "ego": "Ego-centric grid"}
+
+
+def display_name(net: str) -> str:
+    return DISPLAY.get(net, net)

@@ -1,0 +1,82 @@
+"""Fig. 3 (each metric per network at every 0.5 s horizon, allo blue, ego orange, with 95%
+bands) and the same layout for the beyond-paper measures, over all predicted frames."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from allogrid.report.paper import display_name
+from allogrid.report.results import Entry
+
+COLORS = {"allo": "tab:blue", "ego": "tab:orange"}
+PAPER_PANELS = (("mse", "MSE x10^-2", 100.0), ("ssim", "SSIM", 1.0), ("lpips", "LPIPS", 1.0))
+BEYOND_PANELS = (("dyn_survival", "surviving dynamic occupancy", 1.0),
+                 ("static_recall", "static recall", 1.0), ("static_iou", "static IoU", 1.0))
+
+
+def curve(entry: Entry, metric: str, scale: float):
+    """(horizon_s, value, lo, hi) arrays of one model's per-horizon curve, or None."""
+    m = entry.metric(metric)
+    if m is None:
+        return None
+    as_float = np.vectorize(lambda v: np.nan if v is None else float(v), otypes=[float])
+    h = np.asarray(m["horizon_s"], float)
+    v = as_float(np.asarray(m["per_horizon"], object)) * scale
+    lo, hi = (as_float(np.asarray(b, object)) * scale for b in m["per_horizon_ci95"])
+    return h, v, lo, hi
+
+
+def at_steps(h: np.ndarray, step_s: float) -> np.ndarray:
+    """Indices of horizons that are whole multiples of ``step_s`` (0.5, 1.0, ... s)."""
+    k = h / step_s
+    return np.flatnonzero(np.isclose(k, np.round(k), atol=1e-6) & (np.round(k) > 0))
+
+
+def horizon_grid(entries: list[Entry], panels, path: Path, step_s: float | None, dpi: int, title: str) -> None:
+    """Rows = metrics, columns = models; one line per frame kind with its band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    models = list(dict.fromkeys(e.net for e in entries))
+    fig, axes = plt.subplots(len(panels), len(models), figsize=(2.6 * len(models) + 0.6, 2.2 * len(panels) + 0.6),
+                             squeeze=False, sharex=True)
+    for r, (metric, label, scale) in enumerate(panels):
+        for c, net in enumerate(models):
+            ax = axes[r, c]
+            drawn = 0
+            for e in (e for e in entries if e.net == net):
+                cv = curve(e, metric, scale)
+                if cv is None:
+                    continue
+                drawn += 1
+                h, v, lo, hi = cv
+                idx = at_steps(h, step_s) if step_s else np.arange(len(h))
+                ax.plot(h[idx], v[idx], marker="o" if step_s else None, ms=3, color=COLORS.get(e.frame), label=e.frame)
+                ax.fill_between(h[idx], lo[idx], hi[idx], color=COLORS.get(e.frame), alpha=0.25, lw=0)
+            if not drawn:
+                ax.text(0.5, 0.5, "n/a", ha="center", va="center", transform=ax.transAxes, color="0.4")
+            if r == 0:
+                ax.set_title(display_name(net), fontsize=9)
+            if c == 0:
+                ax.set_ylabel(label, fontsize=8)
+            if r == len(panels) - 1:
+                ax.set_xlabel("horizon [s]", fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+    handles, labels = [], []
+    for ax in axes.ravel():
+        for hd, lb in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lb not in labels:
+                handles.append(hd)
+                labels.append(lb)
+    if handles:
+        fig.legend(handles, labels, loc="upper right", fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0, 0.97, 0.95))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)

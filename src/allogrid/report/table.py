@@ -1,0 +1,120 @@
+"""Table I: networks x {allo, ego} plus baselines, ours beside the paper's, in md, csv and tex.
+
+Values are averages over the whole predicted horizon (2.5 s by default) with 95% bootstrap
+intervals over test sequences; MSE is shown x 10^-2 as in the paper. Two beyond-paper
+columns follow: surviving dynamic occupancy and static-structure IoU over the horizon.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+
+from allogrid.report.paper import FRAME_NAMES, TABLE_I, display_name
+from allogrid.report.results import Entry
+
+NA = "n/a"
+# (metric key in the evaluate JSON, column title, scale, paper column index or None)
+COLUMNS = (
+    ("mse", "MSE x10^-2 (↓)", 100.0, 0),
+    ("ssim", "SSIM (↑)", 1.0, 1),
+    ("lpips", "LPIPS (↓)", 1.0, 2),
+    ("dyn_survival", "dyn. survival (→1)", 1.0, None),
+    ("static_iou", "static IoU (↑)", 1.0, None),
+)
+
+
+def _fmt(v: float | None, digits: int = 3) -> str:
+    return NA if v is None else f"{v:.{digits}f}"
+
+
+def cell(entry: Entry, metric: str, scale: float) -> tuple[float | None, float | None, float | None]:
+    m = entry.metric(metric)
+    if m is None or m["mean"] is None:
+        return None, None, None
+    lo, hi = m["ci95"]
+    return (m["mean"] * scale, None if lo is None else lo * scale, None if hi is None else hi * scale)
+
+
+def paper_value(entry: Entry, index: int | None) -> float | None:
+    row = TABLE_I.get((entry.net, entry.frame))
+    return None if row is None or index is None else row[index]
+
+
+def header_lines(info: dict[str, str], horizon_s: float | None) -> list[str]:
+    h = NA if horizon_s is None else f"{horizon_s:g} s"
+    return [f"Dataset: {info['dataset']}; profile: {info['profile']}; commit: {info['commit']}; "
+            f"test sequences: {info['test_sequences']}; averages over the {h} horizon, "
+            "[95% bootstrap CI over test sequences]; paper: Asghar et al., Table I (nuScenes)."]
+
+
+def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None) -> str:
+    titles = ["Network"]
+    for _metric, title, _, paper in COLUMNS:
+        titles.append(title)
+        if paper is not None:
+            titles.append("paper")
+    lines = [*header_lines(info, horizon_s), ""]
+    for frame in dict.fromkeys(e.frame for e in entries):
+        lines += [f"**{FRAME_NAMES.get(frame, frame)}**", "", "| " + " | ".join(titles) + " |",
+                  "|" + "|".join(["---"] + ["---:"] * (len(titles) - 1)) + "|"]
+        for e in (e for e in entries if e.frame == frame):
+            row = [display_name(e.net) + (" (baseline)" if e.baseline else "")]
+            for metric, _, scale, paper in COLUMNS:
+                mean, lo, hi = cell(e, metric, scale)
+                ci = "" if lo is None or hi is None else f" [{lo:.3f}, {hi:.3f}]"
+                row.append(_fmt(mean) + ci)
+                if paper is not None:
+                    row.append(_fmt(paper_value(e, paper)))
+            lines.append("| " + " | ".join(row) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def csv_text(entries: list[Entry]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    head = ["frame", "net", "name", "baseline", "n_sequences"]
+    for metric, _, _scale, paper in COLUMNS:
+        name = "mse_x100" if metric == "mse" else metric
+        head += [name, f"{name}_lo", f"{name}_hi"] + ([f"{name}_paper"] if paper is not None else [])
+    w.writerow(head)
+    for e in entries:
+        row = [e.frame, e.net, display_name(e.net), int(e.baseline),
+               NA if e.result is None else e.result["n_sequences"]]
+        for metric, _, scale, paper in COLUMNS:
+            row += [NA if v is None else f"{v:.6g}" for v in cell(e, metric, scale)]
+            if paper is not None:
+                p = paper_value(e, paper)
+                row.append(NA if p is None else p)
+        w.writerow(row)
+    return buf.getvalue()
+
+
+def _tex_escape(s: str) -> str:
+    return s.replace("\\", r"\textbackslash{}").replace("_", r"\_").replace("%", r"\%").replace("&", r"\&").replace("#", r"\#")
+
+
+def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None) -> str:
+    n_cols = 1 + sum(2 if p is not None else 1 for *_, p in COLUMNS)
+    titles = [r"\textbf{Network}"]
+    tex_titles = {"mse": r"MSE $\times10^{-2}\downarrow$", "ssim": r"SSIM $\uparrow$", "lpips": r"LPIPS $\downarrow$",
+                  "dyn_survival": r"dyn.\ surv.", "static_iou": r"static IoU $\uparrow$"}
+    for metric, _, _, paper in COLUMNS:
+        titles.append(tex_titles[metric])
+        if paper is not None:
+            titles.append("paper")
+    out = ["% " + _tex_escape(line) for line in header_lines(info, horizon_s)]
+    out += [r"\begin{tabular}{l" + "r" * (n_cols - 1) + "}", r"\hline", " & ".join(titles) + r" \\", r"\hline"]
+    for frame in dict.fromkeys(e.frame for e in entries):
+        out.append(rf"\multicolumn{{{n_cols}}}{{c}}{{\textbf{{{FRAME_NAMES.get(frame, frame)}}}}} \\ \hline")
+        for e in (e for e in entries if e.frame == frame):
+            row = [_tex_escape(display_name(e.net))]
+            for metric, _, scale, paper in COLUMNS:
+                row.append(_fmt(cell(e, metric, scale)[0]))
+                if paper is not None:
+                    row.append(_fmt(paper_value(e, paper)))
+            out.append(" & ".join(row) + r" \\")
+        out.append(r"\hline")
+    out.append(r"\end{tabular}")
+    return "\n".join(out) + "\n"

@@ -1,0 +1,138 @@
+"""End to end on tiny real-shaped arrays: `allogrid evaluate` for the baselines, then `allogrid report`."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from allogrid import cli
+from allogrid.metrics.lpips import LPIPS
+
+ROOT = Path(__file__).resolve().parents[1]
+N, T, SIZE = 4, 35, 32
+
+
+def write_sequences(root: Path, frame: str, seed: int) -> None:
+    """What the sequences stage writes for one frame kind, with a moving agent and static walls."""
+    rng = np.random.default_rng(seed)
+    d = root / frame
+    d.mkdir(parents=True)
+    frames = np.zeros((N, T, 3, SIZE, SIZE), np.uint8)
+    frames[:, :, 0] = 120
+    frames[:, :, 2, :, :3] = 240
+    frames[:, :, 2, :, -3:] = 240
+    for t in range(T):
+        frames[:, t, 1, 10:14, 8 + t // 3: 12 + t // 3] = 230
+    frames[:, :, 2] += (rng.random((N, 1, SIZE, SIZE)) > 0.97).astype(np.uint8) * 10
+    mask = np.ones((N, T, SIZE, SIZE), bool)
+    mask[:, :, :, -2:] = False
+    frames *= mask[:, :, None]
+    pose = np.zeros((N, T, 3))
+    pose[2, :, 2] = np.linspace(0, 1.0, T)   # sequence 2 turns
+    np.save(d / f"test_{SIZE}.npy", frames)
+    np.save(d / f"test_mask_{SIZE}.npy", mask)
+    np.save(d / "test_ego_pose.npy", pose)
+    windows = [{"scene": f"scene-{i // 2:04d}", "start_frame": 35 * (i % 2)} for i in range(N)]
+    (d / "meta.json").write_text(json.dumps({"frame": frame, "test": {"count": N, "windows": windows}}))
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("run")
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    params["evaluate"].update(bootstrap_samples=50, batch_size=3, device="cpu")
+    params["report"].update(qualitative_sequences=2, dpi=40)
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    for i, frame in enumerate(("allo", "ego")):
+        write_sequences(root / "sequences", frame, i)
+    torch.manual_seed(0)
+    torch.save({"state_dict": LPIPS().state_dict()}, root / "lpips.pt")
+    for net in params["evaluate"]["baselines"]:
+        for frame in ("allo", "ego"):
+            rc = cli.main(["evaluate", "--params", str(root / "params.yaml"), "--net", net, "--frame", frame,
+                           "--data", str(root / "sequences"), "--models", str(root / "models"),
+                           "--lpips", str(root / "lpips.pt"), "--out", str(root / "metrics" / f"{net}_{frame}.json"),
+                           "--predictions", str(root / "predictions" / f"{net}_{frame}.npz")])
+            assert rc == 0
+    rc = cli.main(["report", "--params", str(root / "params.yaml"), "--metrics", str(root / "metrics"),
+                   "--predictions", str(root / "predictions"), "--data", str(root / "sequences"),
+                   "--out", str(root / "results")])
+    assert rc == 0
+    return root
+
+
+def test_evaluate_outputs(run_dir):
+    result = json.loads((run_dir / "metrics" / "persistence_allo.json").read_text())
+    assert result["n_sequences"] == N and result["input_size"] == SIZE
+    mse = result["metrics"]["mse"]
+    assert len(mse["per_horizon"]) == 25 and mse["ci95"][0] <= mse["mean"] <= mse["ci95"][1]
+    # persistence of a moving agent: error grows, dynamic mass stays (the agent is just misplaced)
+    assert mse["per_horizon"][0] < mse["per_horizon"][-1]
+    assert result["metrics"]["dyn_survival"]["mean"] == pytest.approx(1.0, abs=0.05)
+    assert result["qualitative_sequences"][0] == 2
+    with open(run_dir / "metrics" / "persistence_allo_per_frame.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == N * 25 and float(rows[0]["horizon_s"]) == pytest.approx(0.1)
+    z = np.load(run_dir / "predictions" / "persistence_allo.npz")
+    assert z["predictions"].shape == (2, 25, 3, SIZE, SIZE) and z["indices"].tolist()[0] == 2
+    assert not z["predictions"][..., -2:].any()          # masked like the targets
+
+
+def test_table_has_every_row_and_na_for_missing_models(run_dir):
+    md = (run_dir / "results" / "table.md").read_text()
+    assert "profile: default" in md and "commit:" in md and "synth" in md
+    assert md.count("| PredRNN |") == 2 and "n/a" in md and "Persistence (baseline)" in md
+    assert "| 0.882 |" in md  # the paper's allo PredRNN MSE stands beside ours
+    with open(run_dir / "results" / "table.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 * 5
+    lmc = next(r for r in rows if r["net"] == "lmc" and r["frame"] == "ego")
+    assert lmc["mse_x100"] == "n/a" and float(lmc["mse_x100_paper"]) == 1.302
+    pers = next(r for r in rows if r["net"] == "persistence" and r["frame"] == "allo")
+    assert float(pers["mse_x100"]) > 0 and pers["mse_x100_paper"] == "n/a"
+    tex = (run_dir / "results" / "table.tex").read_text()
+    assert r"\begin{tabular}" in tex and "LMC-Memory" in tex
+
+
+def test_dvc_files(run_dir):
+    summary = json.loads((run_dir / "results" / "metrics.json").read_text())
+    assert set(summary) == {"persistence_allo", "persistence_ego", "cv_allo", "cv_ego"}
+    assert {"mse_x100", "ssim", "lpips", "dyn_survival", "static_iou"} <= set(summary["cv_ego"])
+    with open(run_dir / "results" / "plots" / "horizon.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert rows[0].keys() >= {"horizon_s", "model", "frame", "mse", "ssim", "lpips"}
+    assert len(rows) == 4 * 25
+    assert (run_dir / "results" / "plots" / "horizon" / "cv_allo.csv").is_file()
+
+
+def test_plots_and_figures(run_dir):
+    for name in ("fig3.png", "beyond.png"):
+        assert (run_dir / "results" / "plots" / name).stat().st_size > 1000
+    figs = sorted(p.name for p in (run_dir / "results" / "figures").iterdir())
+    assert figs == ["anim_allo_0.gif", "anim_allo_1.gif", "anim_ego_0.gif", "anim_ego_1.gif",
+                    "fig4_allo_0.png", "fig4_allo_1.png", "fig4_ego_0.png", "fig4_ego_1.png"]
+    from PIL import Image
+
+    with Image.open(run_dir / "results" / "figures" / "anim_ego_0.gif") as gif:
+        assert gif.n_frames == T
+
+
+def test_report_without_any_result(tmp_path, run_dir):
+    rc = cli.main(["report", "--params", str(run_dir / "params.yaml"), "--metrics", str(tmp_path / "none"),
+                   "--predictions", str(tmp_path / "none"), "--out", str(tmp_path / "out")])
+    assert rc == 0
+    assert json.loads((tmp_path / "out" / "metrics.json").read_text()) == {}
+    assert "n/a" in (tmp_path / "out" / "table.md").read_text()
+
+
+def test_evaluate_names_a_missing_input_size(run_dir, capsys):
+    rc = cli.main(["evaluate", "--params", str(run_dir / "params.yaml"), "--net", "persistence", "--frame", "allo",
+                   "--data", str(run_dir / "nowhere"), "--lpips", str(run_dir / "lpips.pt"),
+                   "--out", str(run_dir / "x.json")])
+    assert rc == 2 and "nowhere" in capsys.readouterr().err
