@@ -60,31 +60,63 @@ grids:
   allo_ahead_m: 50.0
 
 models:
+  # One block per network: what the network is (its constructor's keys) and how it is
+  # trained (lr, batch, loss weights of Eq. 1, the method's curriculum). The default shrinks
+  # size, width and length of training relative to the paper so that all six models train on
+  # two CPU cores in minutes; docs/models.md lists the paper's values of every key.
   prednet:
     input_size: 64         # paper: 160
-    lr: 1.0e-3
-    batch_size: 4
-    alpha: 0.05
-    beta: 0.8
+    channels: [16, 32, 64] # widths of layers 1..3 (layer 0 = the 3 grid channels); paper: [48, 96, 192]
+    kernel: 3              # as the original
+    lr: 1.0e-3             # paper
+    batch_size: 4          # the original's
+    alpha: 0.05            # paper (Eq. 1)
+    beta: 0.8              # paper (Eq. 1)
+    extrapolate: true      # feed own predictions past the inputs while training (25-step task)
   predrnn:
     input_size: 64         # paper: 192
-    lr: 1.0e-4
-    batch_size: 4
-    alpha: 0.2
-    beta: 0.8
+    layers: 2              # paper: 4
+    hidden: 16             # paper: 64
+    patch: 4               # official default; 64 px -> 16 x 16 x 48 per frame
+    kernel: 5              # official default
+    layer_norm: false      # official default
+    lr: 1.0e-3             # paper: 1e-4 (for 30 epochs of 4,250 sequences); a short run needs a larger step
+    batch_size: 4          # paper
+    alpha: 0.2             # paper
+    beta: 0.8              # paper
+    decouple_beta: 0.1     # official default weight of the decoupling loss
+    rss: true              # reverse scheduled sampling (PredRNN-V2)
+    rss_start: 0.3125      # official 25k of 80k iterations, as fractions of the run
+    rss_end: 0.625         # official 50k of 80k
+    rss_exp: 0.0625        # official time constant 5k of 80k
   lmc:
-    input_size: 64         # paper: 192
-    lr: 2.0e-4
-    batch_size: 4
-    alpha: 0.2
-    beta: 0.8
+    input_size: 64         # paper: 192; a multiple of 16 (the motion encoders pool 4 times)
+    layers: 2              # ConvLSTM predictor depth; paper: 4
+    hidden: 16             # ConvLSTM width; official: 128
+    encoder_width: 16      # frame encoder/decoder width; official: 64
+    motion_width: 8        # motion encoders 8..64 channels, memory vectors 64-d; official: 64 (512-d)
+    slots: 100             # paper
+    lr: 1.0e-3             # paper: 2e-4 (long runs); a short run needs a larger step
+    batch_size: 4          # as the others (official MovingMNIST: 128)
+    alpha: 0.2             # paper
+    beta: 0.8              # paper
+    long_len: 35           # phase-1 clip: the whole window (official: 30 of 40 frames)
+    warmup: 0.0            # fraction of steps predicting only warmup_out_len frames (official 5k of 300k)
+    warmup_out_len: 10     # official
 
 train:
   nets: [prednet, predrnn, lmc]
   frames: [allo, ego]
-  epochs: 2                # paper: 30
+  epochs: 2                # paper: 30 (models.<net>.epochs overrides it for one network)
   seed: 0
-  device: auto             # auto | cpu | cuda | mps
+  device: auto             # auto | cpu | cuda | mps (auto: CUDA, then MPS, then CPU)
+  amp: auto                # auto: bf16 autocast on CUDA only | bf16: also on CPU | off
+  threads: 0               # torch threads per process; 0 = torch's default (all cores)
+  max_train_sequences: 0   # cap on training windows (0 = all); the first windows are kept
+  val_fraction: 0.1        # last windows held out for the validation curve (0 = none)
+  checkpoint_steps: 0      # extra checkpoints every N steps inside an epoch (0 = per epoch only)
+  lr_schedule: cosine      # cosine | constant (the paper trains at a constant rate for 30 epochs)
+  warmup_frac: 0.05        # linear LR warm-up over this fraction of the steps
 
 evaluate:
   baselines: [persistence, cv]   # registered baselines (allogrid.models): last frame held; constant shift

@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "download": "download",
     "scenes": "scenes",
     "sequences": "sequences",
+    "train": "train",
     "lpips-weights": "lpips_weights",
     "evaluate": "evaluate",
     "report": "report",

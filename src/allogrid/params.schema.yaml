@@ -99,7 +99,63 @@ properties:
       allo_ahead_m: {$ref: "#/$defs/posnum"}
   models:
     type: object
-    # one block per registered network; the network's own constructor checks its keys
+    # known networks are checked key by key; a new network's block only needs the common
+    # keys below (its constructor rejects the rest) until it gets its own entry
+    properties:
+      prednet:
+        type: object
+        additionalProperties: false
+        required: [input_size, channels, lr, batch_size, alpha, beta]
+        properties:
+          input_size: {type: integer, minimum: 8}
+          channels: {type: array, items: {$ref: "#/$defs/posint"}, minItems: 1}
+          kernel: {type: integer, minimum: 1, maximum: 9}
+          lr: {$ref: "#/$defs/posnum"}
+          batch_size: {$ref: "#/$defs/posint"}
+          epochs: {$ref: "#/$defs/posint"}
+          alpha: {type: number, minimum: 0}
+          beta: {type: number, minimum: 0}
+          extrapolate: {type: boolean}
+      predrnn:
+        type: object
+        additionalProperties: false
+        required: [input_size, layers, hidden, patch, lr, batch_size, alpha, beta]
+        properties:
+          input_size: {type: integer, minimum: 8}
+          layers: {$ref: "#/$defs/posint"}
+          hidden: {$ref: "#/$defs/posint"}
+          patch: {$ref: "#/$defs/posint"}
+          kernel: {type: integer, minimum: 1, maximum: 9}
+          layer_norm: {type: boolean}
+          lr: {$ref: "#/$defs/posnum"}
+          batch_size: {$ref: "#/$defs/posint"}
+          epochs: {$ref: "#/$defs/posint"}
+          alpha: {type: number, minimum: 0}
+          beta: {type: number, minimum: 0}
+          decouple_beta: {type: number, minimum: 0}
+          rss: {type: boolean}
+          rss_start: {$ref: "#/$defs/prob"}
+          rss_end: {$ref: "#/$defs/prob"}
+          rss_exp: {$ref: "#/$defs/posnum"}
+      lmc:
+        type: object
+        additionalProperties: false
+        required: [input_size, layers, hidden, slots, lr, batch_size, alpha, beta]
+        properties:
+          input_size: {type: integer, minimum: 16, multipleOf: 16}
+          layers: {$ref: "#/$defs/posint"}
+          hidden: {$ref: "#/$defs/posint"}
+          encoder_width: {$ref: "#/$defs/posint"}
+          motion_width: {$ref: "#/$defs/posint"}
+          slots: {$ref: "#/$defs/posint"}
+          lr: {$ref: "#/$defs/posnum"}
+          batch_size: {$ref: "#/$defs/posint"}
+          epochs: {$ref: "#/$defs/posint"}
+          alpha: {type: number, minimum: 0}
+          beta: {type: number, minimum: 0}
+          long_len: {type: integer, minimum: 3}
+          warmup: {$ref: "#/$defs/prob"}
+          warmup_out_len: {$ref: "#/$defs/posint"}
     additionalProperties:
       type: object
       required: [input_size, lr, batch_size, alpha, beta]
@@ -107,6 +163,7 @@ properties:
         input_size: {type: integer, minimum: 8}
         lr: {$ref: "#/$defs/posnum"}
         batch_size: {$ref: "#/$defs/posint"}
+        epochs: {$ref: "#/$defs/posint"}
         alpha: {type: number, minimum: 0}
         beta: {type: number, minimum: 0}
   train:
@@ -123,6 +180,13 @@ properties:
       epochs: {$ref: "#/$defs/posint"}
       seed: {$ref: "#/$defs/nonnegint"}
       device: {enum: [auto, cpu, cuda, mps]}
+      amp: {enum: [auto, bf16, "off"]}
+      threads: {$ref: "#/$defs/nonnegint"}
+      max_train_sequences: {$ref: "#/$defs/nonnegint"}
+      val_fraction: {type: number, minimum: 0, maximum: 0.5}
+      checkpoint_steps: {$ref: "#/$defs/nonnegint"}
+      lr_schedule: {enum: [cosine, constant]}
+      warmup_frac: {type: number, minimum: 0, maximum: 0.5}
   evaluate:
     type: object
     additionalProperties: false

@@ -34,7 +34,7 @@ def register(name: str, *, trainable: bool = True) -> Callable[[type], type]:
 
 
 # modules whose import runs their @register decorators; a new network adds its module here
-_MODULES = ("baselines",)
+_MODULES = ("baselines", "lmc", "prednet", "predrnn")
 
 
 def _ensure_loaded() -> None:

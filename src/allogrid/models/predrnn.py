@@ -1,0 +1,115 @@
+"""PredRNN-V2 (Wang et al., TPAMI 2022): ST-LSTM cells, zigzag memory, memory decoupling.
+
+Frames are cut into ``patch x patch`` blocks stacked as channels (space-to-depth), which is
+what makes 192 px affordable. The spatiotemporal memory ``m`` zigzags: up through the
+layers within a time step, then from the top layer at ``t`` to the bottom layer at ``t+1``.
+:meth:`PredRNN.rollout` is the network of the official code (one step ahead for every frame,
+each input chosen by a teacher-forcing mask, Sec. 4.2 reverse scheduled sampling); the mask
+schedule and the losses live in :mod:`allogrid.training.methods`.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from allogrid.models.base import Network
+from allogrid.models.registry import register
+
+
+class STLSTMCell(nn.Module):
+    """Spatiotemporal LSTM with decoupled increments (TPAMI 2022, Eqs. 6 and 9)."""
+
+    def __init__(self, in_channels: int, hidden: int, kernel: int, layer_norm: bool, forget_bias: float = 1.0):
+        super().__init__()
+        self.hidden = hidden
+        self.forget_bias = forget_bias
+        pad = kernel // 2
+
+        def conv(cin: int, cout: int, k: int = kernel, p: int = pad) -> nn.Module:
+            layers: list[nn.Module] = [nn.Conv2d(cin, cout, k, padding=p, bias=not layer_norm)]
+            if layer_norm:
+                # the official code normalises over (C, H, W) with nn.LayerNorm, which fixes
+                # the image size; GroupNorm(1, C) normalises over the same axes at any size
+                layers.append(nn.GroupNorm(1, cout))
+            return nn.Sequential(*layers)
+
+        self.conv_x = conv(in_channels, 7 * hidden)
+        self.conv_h = conv(hidden, 4 * hidden)
+        self.conv_m = conv(hidden, 3 * hidden)
+        self.conv_o = conv(2 * hidden, hidden)
+        self.conv_last = nn.Conv2d(2 * hidden, hidden, 1, bias=False)
+
+    def forward(self, x, h, c, m):
+        i_x, f_x, g_x, i_xm, f_xm, g_xm, o_x = self.conv_x(x).chunk(7, dim=1)
+        i_h, f_h, g_h, o_h = self.conv_h(h).chunk(4, dim=1)
+        i_m, f_m, g_m = self.conv_m(m).chunk(3, dim=1)
+
+        delta_c = torch.sigmoid(i_x + i_h) * torch.tanh(g_x + g_h)
+        c_new = torch.sigmoid(f_x + f_h + self.forget_bias) * c + delta_c
+        delta_m = torch.sigmoid(i_xm + i_m) * torch.tanh(g_xm + g_m)
+        m_new = torch.sigmoid(f_xm + f_m + self.forget_bias) * m + delta_m
+
+        mem = torch.cat([c_new, m_new], dim=1)
+        o = torch.sigmoid(o_x + o_h + self.conv_o(mem))
+        h_new = o * torch.tanh(self.conv_last(mem))
+        return h_new, c_new, m_new, delta_c, delta_m
+
+
+@register("predrnn")
+class PredRNN(Network):
+    def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 64,
+                 patch: int = 4, kernel: int = 5, layer_norm: bool = False, channels: int = 3):
+        super().__init__()
+        self.frames_in, self.frames_out = frames_in, frames_out
+        self.patch = patch
+        patch_channels = channels * patch * patch
+        self.cells = nn.ModuleList(
+            STLSTMCell(patch_channels if i == 0 else hidden, hidden, kernel, layer_norm) for i in range(layers)
+        )
+        self.conv_last = nn.Conv2d(hidden, patch_channels, 1, bias=False)
+        # shared 1x1 projection before the decoupling cosine (TPAMI 2022, Eq. 8)
+        self.adapter = nn.Conv2d(hidden, hidden, 1, bias=False)
+
+    def rollout(self, frames: torch.Tensor, mask: torch.Tensor | None, total: int | None = None):
+        """One-step-ahead predictions of frames 1..total-1 and the decoupling loss.
+
+        frames: (B, T, C, H, W), T >= number of frames the mask asks for as ground truth.
+        mask: (B, total - 2) float, 1 = feed the true frame t, 0 = feed the prediction
+        (entry t-1 decides frame t); ``None`` = true frames while there are any.
+        Returns (B, total - 1, C, H, W) and a scalar.
+        """
+        b = frames.shape[0]
+        total = total or frames.shape[1]
+        x = F.pixel_unshuffle(frames.flatten(0, 1), self.patch).unflatten(0, (b, -1))  # (B, T, C p^2, h, w)
+        hidden = self.cells[0].hidden
+        zeros = x.new_zeros(b, hidden, x.shape[-2], x.shape[-1])
+        h = [zeros] * len(self.cells)
+        c = [zeros] * len(self.cells)
+        m = zeros
+        preds, decouple = [], []
+        x_gen = None
+        for t in range(total - 1):
+            if t == 0:
+                net = x[:, 0]
+            elif mask is None:
+                net = x[:, t] if t < x.shape[1] else x_gen
+            else:
+                w = mask[:, t - 1, None, None, None]
+                truth = x[:, t] if t < x.shape[1] else x_gen
+                net = w * truth + (1 - w) * x_gen
+            for i, cell in enumerate(self.cells):
+                h[i], c[i], m, dc, dm = cell(net if i == 0 else h[i - 1], h[i], c[i], m)
+                dc = F.normalize(self.adapter(dc).flatten(2), dim=2)
+                dm = F.normalize(self.adapter(dm).flatten(2), dim=2)
+                decouple.append(torch.cosine_similarity(dc, dm, dim=2).abs().mean())
+            x_gen = self.conv_last(h[-1])
+            preds.append(x_gen)
+        out = torch.stack(preds, dim=1)  # (B, total-1, C p^2, h, w)
+        out = F.pixel_shuffle(out.flatten(0, 1), self.patch).unflatten(0, (b, -1))
+        return out, torch.stack(decouple).mean()
+
+    def infer(self, inputs: torch.Tensor) -> torch.Tensor:
+        out, _ = self.rollout(inputs[:, -self.frames_in:], None, total=self.frames_in + self.frames_out)
+        return out[:, self.frames_in - 1:]

@@ -1,0 +1,52 @@
+"""Device choice, threads and mixed precision for training and benchmarks."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+
+import torch
+
+from allogrid.errors import AllogridError
+
+log = logging.getLogger(__name__)
+
+
+def resolve_device(name: str, local_rank: int = 0) -> torch.device:
+    """auto: CUDA, then Apple MPS, then CPU (issue 4)."""
+    if name == "auto":
+        if torch.cuda.is_available():
+            return torch.device("cuda", local_rank)
+        if getattr(torch.backends, "mps", None) is not None and torch.backends.mps.is_available():
+            return torch.device("mps")
+        return torch.device("cpu")
+    if name == "cuda":
+        if not torch.cuda.is_available():
+            raise AllogridError("train.device (or --device) is cuda but no CUDA device is visible")
+        return torch.device("cuda", local_rank)
+    if name == "mps" and not (getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()):
+        raise AllogridError("train.device (or --device) is mps but Apple MPS is not available")
+    if name not in ("cpu", "mps"):
+        raise AllogridError(f"unknown device {name!r}: expected auto, cpu, cuda or mps")
+    return torch.device(name)
+
+
+def amp_enabled(amp: str, device: torch.device) -> bool:
+    """amp: "auto" (bf16 on CUDA only), "bf16" (everywhere), "off"."""
+    if amp == "off":
+        return False
+    if amp == "bf16":
+        return device.type in ("cuda", "cpu")
+    return device.type == "cuda"
+
+
+def autocast(device: torch.device, enabled: bool):
+    if not enabled:
+        return contextlib.nullcontext()
+    return torch.autocast(device.type, dtype=torch.bfloat16)
+
+
+def set_threads(threads: int) -> None:
+    """0 keeps torch's default (all cores); a fixed count keeps CPU runs reproducible."""
+    if threads > 0:
+        torch.set_num_threads(threads)
