@@ -52,12 +52,54 @@ sequence:
   dt_s: 0.1                # grid period (every other 20 Hz sweep)
   per_scene: 5             # sequences per 20 s scene
   warmup_s: 2.0            # filter warm-up before the first sequence starts
+  window_stride: 35        # frames between window starts: 35 = disjoint (the paper's 5 per 20 s scene); smaller overlaps
 
 grids:
-  size_m: 60.0
-  resolution_m: 0.5        # paper: 0.1
-  allo_behind_m: 10.0
+  size_m: 60.0             # both views are 60 x 60 m (paper, Section IV-A)
+  resolution_m: 0.5        # paper: 0.1. 0.5 m = 120 px views: above the 64 px network input, a car
+                           # still spans 9 x 4 cells, and the filter runs at ~30 frames/s on one core
+  allo_behind_m: 10.0      # allo view: 10 m behind the anchor pose, 50 m ahead (paper)
   allo_ahead_m: 50.0
+  filter_size_m: 120.0     # world-aligned filter grid around the ego: holds the ego view's corners
+                           # (42 m) and the allo view while the ego drives away from its anchor
+  device: auto             # auto | cpu | cuda (the same torch code runs on either)
+  seed: 0                  # particle noise
+  ground:
+    sector_deg: 2.0        # polar sectors of the ground envelope: ~1 m wide at 30 m
+    bin_m: 2.0             # range bins: a few returns of the lowest ring in each
+    max_slope: 0.15        # steepest ground climb followed (15 %: steep urban ramps are ~12 %)
+    obstacle_min_m: 0.3    # above the ground envelope: obstacle (kerbs of 0.15 m stay ground)
+    obstacle_max_m: 3.0    # higher returns overhang the road (foliage, signs, bridges): ignored
+    ego_ground_z_m: 0.0    # ground height at the ego (nuScenes' ego frame sits on the ground)
+    ego_box_m: [-1.2, 3.4, -1.2, 1.2]   # x0, x1, y0, y1 in the ego frame: returns off the ego's own body
+  sensor:
+    max_range_m: 50.0      # beyond this, returns are too sparse to map (and the allo view ends 50 m ahead)
+    azimuth_bins: 720      # polar measurement grid: 0.5 deg, finer than a 0.5 m cell beyond 57 m
+    occ_mass: 0.9          # a return is strong evidence of an obstacle...
+    free_mass: 0.7         # ...a beam passing through a cell less so (it may pass over low objects)
+    hit_guard_cells: 1     # cells next to a return are not cleared by grazing beams
+  filter:
+    particles: 100000      # dynamic hypotheses: ~100 per fully dynamic 0.5 m cell in busy scenes
+    birth_particles: 0.1   # newborns per step, as a share of the particles (Nuss et al. 2018)
+    survival: 0.99         # per-step persistence of a dynamic hypothesis (~10 s half-life unobserved)
+    birth_prior: 0.3       # Nuss's p_B: weight of "new object" against "the predicted particles"
+    birth_from_unknown: 0.1  # share of occupancy first seen in unknown space that is dynamic
+    birth_from_free: 0.9   # share of occupancy appearing in known-free space that is dynamic
+    static_keep: 0.98      # static evidence kept per unobserved step (half-life ~3.5 s = one window)
+    free_keep: 0.95        # free evidence fades faster: something may drive in
+    max_dynamic: 0.99      # cap of a cell's dynamic mass (keeps every cell revisable)
+    position_noise_m: 0.1  # per-step position noise of a particle
+    velocity_noise_mps: 0.3  # per-step velocity noise (~3 m/s^2 of manoeuvring)
+    birth_speed_mps: 6.0   # spread (per axis) of newborn velocities: urban traffic speeds
+    max_speed_mps: 20.0    # 72 km/h: faster than anything in town
+    motion_transfer: 0.3   # share of static mass handed per step to particles that agree on a speed
+    motion_min_speed_mps: 0.8
+    motion_min_mass: 0.2
+    motion_mahalanobis: 2.0
+  accuracy:
+    moving_speed_mps: 1.0  # the issue's "moving agent"
+    seen_for_s: 1.0        # scored once an agent has been seen this long
+    persistence_min_seen_s: 1.0  # occlusions counted for agents tracked at least this long
 
 models:
   # One block per network: what the network is (its constructor's keys) and how it is

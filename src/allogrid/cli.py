@@ -18,6 +18,7 @@ from allogrid.errors import AllogridError
 # subcommand -> module under allogrid.commands; adding a stage is one line here.
 COMMANDS: dict[str, str] = {
     "synth": "synth",
+    "grids": "grids",
     "download": "download",
     "scenes": "scenes",
     "sequences": "sequences",

@@ -88,6 +88,7 @@ properties:
       dt_s: {$ref: "#/$defs/posnum"}
       per_scene: {$ref: "#/$defs/posint"}
       warmup_s: {type: number, minimum: 0}
+      window_stride: {$ref: "#/$defs/posint"}
   grids:
     type: object
     additionalProperties: false
@@ -97,6 +98,57 @@ properties:
       resolution_m: {$ref: "#/$defs/posnum"}
       allo_behind_m: {type: number, minimum: 0}
       allo_ahead_m: {$ref: "#/$defs/posnum"}
+      filter_size_m: {$ref: "#/$defs/posnum"}
+      device: {enum: [auto, cpu, cuda]}
+      seed: {$ref: "#/$defs/nonnegint"}
+      ground:
+        type: object
+        additionalProperties: false
+        properties:
+          sector_deg: {type: number, exclusiveMinimum: 0, maximum: 90}
+          bin_m: {$ref: "#/$defs/posnum"}
+          max_slope: {type: number, minimum: 0, maximum: 1}
+          obstacle_min_m: {type: number, minimum: 0}
+          obstacle_max_m: {$ref: "#/$defs/posnum"}
+          ego_ground_z_m: {type: number}
+          ego_box_m: {type: array, items: {type: number}, minItems: 4, maxItems: 4}
+      sensor:
+        type: object
+        additionalProperties: false
+        properties:
+          max_range_m: {$ref: "#/$defs/posnum"}
+          azimuth_bins: {type: integer, minimum: 8}
+          occ_mass: {$ref: "#/$defs/prob"}
+          free_mass: {$ref: "#/$defs/prob"}
+          hit_guard_cells: {$ref: "#/$defs/nonnegint"}
+      filter:
+        type: object
+        additionalProperties: false
+        properties:
+          particles: {$ref: "#/$defs/posint"}
+          birth_particles: {type: number, minimum: 0, maximum: 1}
+          survival: {$ref: "#/$defs/prob"}
+          birth_prior: {$ref: "#/$defs/posnum"}
+          birth_from_unknown: {$ref: "#/$defs/prob"}
+          birth_from_free: {$ref: "#/$defs/prob"}
+          static_keep: {$ref: "#/$defs/prob"}
+          free_keep: {$ref: "#/$defs/prob"}
+          max_dynamic: {type: number, exclusiveMinimum: 0, maximum: 1}
+          position_noise_m: {type: number, minimum: 0}
+          velocity_noise_mps: {type: number, minimum: 0}
+          birth_speed_mps: {type: number, minimum: 0}
+          max_speed_mps: {$ref: "#/$defs/posnum"}
+          motion_transfer: {$ref: "#/$defs/prob"}
+          motion_min_speed_mps: {type: number, minimum: 0}
+          motion_min_mass: {$ref: "#/$defs/prob"}
+          motion_mahalanobis: {type: number, minimum: 0}
+      accuracy:
+        type: object
+        additionalProperties: false
+        properties:
+          moving_speed_mps: {type: number, minimum: 0}
+          seen_for_s: {type: number, minimum: 0}
+          persistence_min_seen_s: {type: number, minimum: 0}
   models:
     type: object
     # known networks are checked key by key; a new network's block only needs the common

@@ -1,0 +1,49 @@
+"""Aggregate the grid filter's scores against ground truth over scenes (a DVC metrics file).
+
+Reads the ``<stem>.accuracy.json`` that ``allogrid grids`` wrote next to each ``--grids``
+file, and writes ``--out``: the issue's figures over all scored scenes (share of visible
+moving-agent cells classified dynamic, share of static-structure cells classified dynamic,
+median velocity error, persistence behind occluders) and the same per scene.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--grids", nargs="+", required=True,
+                        help="grid files (resources/grids/NAME.npz); their .accuracy.json is read")
+    parser.add_argument("--out", required=True, help="metrics file, e.g. results/grid_accuracy.json")
+
+
+def run(args: argparse.Namespace) -> int:
+    from allogrid.atomic import write_text_atomic
+    from allogrid.commands.grids import accuracy_path
+    from allogrid.errors import AllogridError
+    from allogrid.grids.accuracy import summary
+
+    parts, per_scene = [], {}
+    for grid in args.grids:
+        path = accuracy_path(grid)
+        if not path.is_file():
+            raise AllogridError(f"{path} is missing: run `allogrid grids --out {grid}` first")
+        try:
+            report = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise AllogridError(f"{path} is not valid JSON: {exc}") from exc
+        if not report.get("scored"):
+            continue
+        parts.append(report["accuracy"])
+        scene_summary = summary([report["accuracy"]])
+        scene_summary.pop("goals")
+        scene_summary["filter_fps"] = report.get("timing", {}).get("filter_fps")
+        per_scene[report["scene"]] = scene_summary
+    if not parts:
+        raise AllogridError("none of the --grids files was scored (scoring needs synthetic scenes)")
+    out = summary(parts)
+    out["scenes"] = len(parts)
+    out["per_scene"] = per_scene
+    write_text_atomic(args.out, json.dumps(out, indent=1) + "\n")
+    return 0

@@ -1,0 +1,105 @@
+"""Run the dynamic occupancy grid filter over one scene; write its ego and allo windows.
+
+Reads the dataroot at ``dataset.root`` (versions ``dataset.version`` and, when set,
+``dataset.test_version``), runs the four-state filter over the scene's 10 Hz lidar frames
+and writes ``--out`` (a compressed .npz: ego/allo views, common-region masks, poses; see
+docs/grids.md) and, next to it, ``<out stem>.accuracy.json``: the filter scored against
+the ground truth on synthetic scenes (``{"scored": false}`` on real ones), plus timings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def accuracy_path(grid_path: str | Path) -> Path:
+    """Where ``allogrid grids`` puts the per-scene scores of a grid file."""
+    grid_path = Path(grid_path)
+    return grid_path.with_name(grid_path.name.removesuffix(".npz") + ".accuracy.json")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scene", required=True, help="scene name (nuScenes scene.name)")
+    parser.add_argument("--out", required=True, help="grid file to write, e.g. resources/grids/NAME.npz")
+    parser.add_argument("--device", default=None, choices=["auto", "cpu", "cuda"],
+                        help="overrides grids.device")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch CPU threads (default 1: scenes run as parallel jobs)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    import torch
+
+    from allogrid.atomic import write_text_atomic
+    from allogrid.data import synth_truth
+    from allogrid.data.reader import SceneReader
+    from allogrid.errors import AllogridError
+    from allogrid.grids import storage
+    from allogrid.grids.config import grids_config, resolve_device, window_config
+    from allogrid.grids.scene import run_scene
+    from allogrid.params import load
+
+    params = load(args.params)
+    cfg = grids_config(params)
+    wcfg = window_config(params)
+    if abs(cfg.allo_behind_m + cfg.allo_ahead_m - cfg.size_m) > 1e-6:
+        raise AllogridError(
+            f"{args.params}: grids.allo_behind_m + grids.allo_ahead_m must equal grids.size_m "
+            f"({cfg.allo_behind_m} + {cfg.allo_ahead_m} != {cfg.size_m})")
+    if not str(args.out).endswith(".npz"):
+        raise AllogridError(f"--out must name a .npz file, got {args.out}")
+    torch.set_num_threads(max(1, args.threads))
+    device = resolve_device(args.device or cfg.device)
+    ds = params["dataset"]
+    reader = SceneReader(ds["root"], ds["version"], ds.get("test_version"))
+    boxes_at = static_lookup = None
+    if reader.synthetic:
+        static_map = synth_truth.load_static_map(ds["root"], args.scene)
+        static_lookup = static_map.lookup
+
+        def boxes_at(ts):
+            return reader.boxes(args.scene, ts)
+
+    n_hint = len(reader.sweeps(args.scene)) // max(1, round(20 * wcfg.dt_s))
+    log.info("scene %s: filter %d x %d cells at %.2f m on %s", args.scene, cfg.filter_cells,
+             cfg.filter_cells, cfg.resolution_m, device)
+    result = run_scene(reader.frames(args.scene, rate_hz=1.0 / wcfg.dt_s), cfg, wcfg, device,
+                       boxes_at, static_lookup, n_frames_hint=n_hint)
+    meta = {
+        "scene": args.scene,
+        "dataset_version": ds["version"],
+        "resolution_m": cfg.resolution_m,
+        "size_m": cfg.size_m,
+        "allo_behind_m": cfg.allo_behind_m,
+        "allo_ahead_m": cfg.allo_ahead_m,
+        "dt_s": wcfg.dt_s,
+        "frames_in": wcfg.frames_in,
+        "frames_out": wcfg.frames_out,
+        "window_stride": wcfg.window_stride,
+        "scene_frames": result.frames,
+        "channels": ["unknown", "dynamic", "static"],
+        "quantisation": "uint8 = round(255 * p)",
+        "rows": "row 0 = far edge ahead; column 0 = left edge",
+        "grids_params": dataclasses.asdict(cfg),
+    }
+    storage.write(args.out, result.arrays, meta)
+    fps = result.frames / result.filter_s if result.filter_s > 0 else None
+    report = {
+        "scene": args.scene,
+        "scored": result.accuracy is not None,
+        "accuracy": result.accuracy,
+        "timing": {"frames": result.frames, "filter_s": round(result.filter_s, 3),
+                   "total_s": round(result.total_s, 3), "filter_fps": round(fps, 2) if fps else None,
+                   "device": str(device), "threads": torch.get_num_threads()},
+    }
+    write_text_atomic(accuracy_path(args.out), json.dumps(report, indent=1) + "\n")
+    log.info("scene %s: %d frames, %d windows, filter %.1f frames/s, total %.1f s", args.scene,
+             result.frames, len(result.arrays["window_start"]), fps or 0.0, result.total_s)
+    return 0

@@ -1,0 +1,246 @@
+"""The four-state dynamic occupancy grid filter (the CMCDOT family; Nuss et al. 2018).
+
+Every cell holds P(static), P(dynamic), P(free), P(unknown), summing to one, and a
+velocity. Dynamic mass lives on particles (``allogrid.grids.particles``); static and free
+mass live on the cells. One step at time k, with measurement masses ``o`` (occupied) and
+``f`` (free) from the inverse sensor model (``u = 1 - o - f``):
+
+Prediction
+    D- = min(sum of particle weights in the cell, max_dynamic)          (particles moved)
+    S-, F-: the cell's non-dynamic mass, conditioned on "not dynamic", aged
+            (S times ``static_keep``, F times ``free_keep``; the rest becomes unknown,
+            which is how unobserved evidence fades), then rescaled to ``1 - D-``.
+    U- = 1 - S- - D- - F-
+
+Update (each prior mass times each measurement mass goes to one posterior state, so the
+result sums to one by construction; a Dempster-Shafer combination in which the conflict
+is resolved by what it means rather than renormalised away):
+    S+ = S- (1 - f) + (1 - b_u) U- o + (1 - b_f) F- o
+    D+ = D- (1 - f) +      b_u  U- o +      b_f  F- o
+    F+ = F- (1 - o) + (S- + D- + U-) f
+    U+ = U- u
+Occupancy appearing where the cell was known free (``F- o``) means something moved in, so
+most of it (``birth_from_free``) becomes dynamic; occupancy appearing in unknown space is
+mostly static (``birth_from_unknown``): walls come into view far more often than cars
+do. Free evidence overrides occupancy: the object left, or never was.
+
+Motion confirmation
+    A cell whose particles agree on a speed above ``motion_min_speed_mps`` (mean velocity
+    more than ``motion_mahalanobis`` standard deviations from zero), with at least
+    ``motion_min_mass`` dynamic mass, hands ``motion_transfer`` of its static mass per step
+    to those particles. This is CMCDOT's use of the velocity distribution to tell static
+    from dynamic: without it, a car first seen from unknown space stays mostly "static"
+    until it has driven its own length.
+
+The new dynamic mass ``D+ - D-(1-f)`` is given to newborn particles; survivors and
+newborns are resampled systematically to a fixed count.
+
+Ego motion: the grid is world-aligned and moves with the ego by whole cells (a shift of
+the arrays, new cells unknown); particles live in continuous local coordinates and are not
+touched, so nothing is smeared and no sub-cell remainder is lost.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from allogrid.grids import ground, particles, sensor_model
+from allogrid.grids.config import GridsConfig
+from allogrid.grids.geometry import GridGeometry
+
+log = logging.getLogger(__name__)
+
+EPS = 1e-6
+
+
+@dataclass
+class StepInfo:
+    """What one step measured, for scoring: (n, n) tensors in the filter grid."""
+
+    hits: torch.Tensor  # obstacle returns per cell
+    m_occ: torch.Tensor
+    m_free: torch.Tensor
+
+
+def _shift(a: torch.Tensor, dcol: int, drow: int, fill: float) -> torch.Tensor:
+    """``out[r, c] = a[r + drow, c + dcol]`` on the last two axes; ``fill`` where undefined."""
+    out = torch.full_like(a, fill)
+    n_r, n_c = a.shape[-2:]
+    if abs(drow) >= n_r or abs(dcol) >= n_c:
+        return out
+    src_r = slice(max(drow, 0), n_r + min(drow, 0))
+    dst_r = slice(max(-drow, 0), n_r + min(-drow, 0))
+    src_c = slice(max(dcol, 0), n_c + min(dcol, 0))
+    dst_c = slice(max(-dcol, 0), n_c + min(-dcol, 0))
+    out[..., dst_r, dst_c] = a[..., src_r, src_c]
+    return out
+
+
+class DynamicGridFilter:
+    """One filter run over one scene; call :meth:`step` with each frame in time order."""
+
+    def __init__(self, cfg: GridsConfig, reference_xy_m, device="cpu", seed: int | None = None):
+        self.cfg = cfg
+        self.device = torch.device(device)
+        res = cfg.resolution_m
+        # snap the reference to the lattice so local and global cell boundaries coincide
+        ref = np.floor(np.asarray(reference_xy_m, dtype=np.float64) / res) * res
+        self.reference_xy_m = ref
+        self.geom = GridGeometry(cfg.filter_cells, res)
+        n = self.geom.n
+        kw = dict(device=self.device, dtype=torch.float32)
+        self.static = torch.zeros((n, n), **kw)
+        self.dynamic = torch.zeros((n, n), **kw)
+        self.free = torch.zeros((n, n), **kw)
+        self.velocity = torch.zeros((2, n, n), **kw)
+        self.gen = torch.Generator(device=self.device)
+        self.gen.manual_seed(cfg.seed if seed is None else seed)
+        self.particles = particles.Particles.empty(cfg.filter.particles, self.device)
+        self._offsets = None  # cell centres relative to the grid's own origin (constant)
+        self.steps = 0
+
+    # -- state ---------------------------------------------------------------------
+    @property
+    def unknown(self) -> torch.Tensor:
+        return (1.0 - self.static - self.dynamic - self.free).clamp_(min=0.0)
+
+    def state(self) -> torch.Tensor:
+        """(4, n, n): P(static), P(dynamic), P(free), P(unknown)."""
+        return torch.stack([self.static, self.dynamic, self.free, self.unknown])
+
+    def to_local(self, xy_global_m) -> np.ndarray:
+        return np.asarray(xy_global_m, dtype=np.float64) - self.reference_xy_m
+
+    def _cell_centres(self):
+        if self._offsets is None:
+            zero = GridGeometry(self.geom.n, self.geom.resolution_m)
+            self._offsets = zero.centres(self.device)
+        ox, oy = self.geom.origin_m
+        return self._offsets[0] + ox, self._offsets[1] + oy
+
+    def follow(self, ego_local_xy_m) -> None:
+        """Re-centre the grid on the ego by whole cells."""
+        new = self.geom.origin_for(ego_local_xy_m)
+        old = self.geom.origin_cells
+        dcol, drow = new[0] - old[0], new[1] - old[1]
+        if self.steps == 0:
+            self.geom.origin_cells = new
+            return
+        if dcol == 0 and drow == 0:
+            return
+        self.static = _shift(self.static, dcol, drow, 0.0)
+        self.dynamic = _shift(self.dynamic, dcol, drow, 0.0)
+        self.free = _shift(self.free, dcol, drow, 0.0)
+        self.velocity = _shift(self.velocity, dcol, drow, 0.0)
+        self.geom.origin_cells = new
+
+    # -- one step ------------------------------------------------------------------
+    def step(self, points_ego, sensor_xyz_ego_m, ego_xy_m, ego_yaw_rad: float, dt_s: float) -> StepInfo:
+        cfg, fc = self.cfg, self.cfg.filter
+        dev = self.device
+        ego_local = self.to_local(ego_xy_m)
+        self.follow(ego_local)
+        geom, n = self.geom, self.geom.n
+
+        pts = torch.as_tensor(np.asarray(points_ego), dtype=torch.float32, device=dev)
+        sensor_ego = torch.as_tensor(np.asarray(sensor_xyz_ego_m), dtype=torch.float32, device=dev)
+        is_obs, is_gnd, _ = ground.classify_points(pts, sensor_ego, cfg.ground, cfg.sensor.max_range_m)
+        c, s = math.cos(ego_yaw_rad), math.sin(ego_yaw_rad)
+        rot = torch.tensor([[c, -s], [s, c]], dtype=torch.float32, device=dev)
+        t = torch.tensor(ego_local, dtype=torch.float32, device=dev)
+        xy_local = pts[:, :2] @ rot.T + t
+        sensor_local = sensor_ego[:2] @ rot.T + t
+        m_occ, m_free, hits = sensor_model.measurement_masses(
+            xy_local[is_obs], xy_local[is_gnd], sensor_local, geom, cfg.sensor, self._cell_centres())
+
+        # prediction
+        p = self.particles
+        if self.steps > 0:
+            particles.predict(p, dt_s, fc, self.gen)
+        flat, inside = geom.cell_of(p.xy_m)
+        s_aged = self.static * fc.static_keep
+        # nothing moves into static structure: a particle predicted into a cell is
+        # discounted by the static mass there (so walls do not collect dynamic mass)
+        blocked = (1.0 - s_aged).reshape(-1)[flat]
+        p.weight = torch.where(inside, p.weight * blocked, torch.zeros_like(p.weight))
+        d_sum = particles.cell_sum(flat, p.weight, n * n).view(n, n)
+        d_cap = torch.minimum((1.0 - s_aged), torch.full_like(s_aged, fc.max_dynamic))
+        cap = torch.clamp(d_cap / d_sum.clamp_min(EPS), max=1.0)
+        p.weight = p.weight * cap.reshape(-1)[flat]
+        d_pred = torch.minimum(d_sum, d_cap)
+
+        # prediction of the cell's own mass, split by where it came from (see module doc)
+        f_aged = self.free * fc.free_keep
+        u_s = self.static - s_aged
+        u_f = self.free - f_aged
+        u_0 = (1.0 - self.static - self.dynamic - self.free).clamp_min(0.0)
+        u_d = (self.dynamic - d_pred).clamp_min(0.0)
+        # particles that moved in push the cell's free and unknown mass out in proportion
+        squeeze = ((1.0 - s_aged - d_pred) / (1.0 - s_aged - self.dynamic).clamp_min(EPS)).clamp(0.0, 1.0)
+        f_aged, u_s, u_f, u_0 = (a * squeeze for a in (f_aged, u_s, u_f, u_0))
+
+        # update
+        o, f = m_occ, m_free
+        keep = 1.0 - f
+        # newly seen occupancy first goes to the particles that predicted it (Nuss et al.'s
+        # split between persistent and newborn mass, p_B = birth_prior)
+        share_0 = d_pred / (d_pred + fc.birth_prior * u_0).clamp_min(EPS)
+        share_d = d_pred / (d_pred + fc.birth_prior * u_d).clamp_min(EPS)
+        persistent = (share_0 * u_0 + share_d * u_d) * o
+        from_free = (f_aged + u_f) * o
+        from_unknown = (1.0 - share_0) * u_0 * o
+        born = (fc.birth_from_free * from_free + fc.birth_from_unknown * from_unknown
+                + (1.0 - share_d) * u_d * o)
+        static = (s_aged * keep + u_s * o + (1.0 - fc.birth_from_free) * from_free
+                  + (1.0 - fc.birth_from_unknown) * from_unknown)
+        free = f_aged * (1.0 - o) + (s_aged + d_pred + u_s + u_f + u_0 + u_d) * f
+        dyn_kept = d_pred * keep + persistent
+        p.weight = p.weight * (dyn_kept / d_pred.clamp_min(EPS)).reshape(-1)[flat]
+
+        # motion confirmation: static mass joins particles that agree on a speed
+        # newborns have random velocities: only particles that survived an update vote
+        w = p.weight * (p.age >= 1)
+        w_sum = particles.cell_sum(flat, w, n * n).clamp_min(EPS)
+        mean_v = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k], n * n) for k in range(2)]) / w_sum
+        mean_v2 = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k] ** 2, n * n) for k in range(2)]) / w_sum
+        var = (mean_v2 - mean_v ** 2).clamp_min(0.0).sum(0) * 0.5 + 0.05
+        speed2 = (mean_v ** 2).sum(0)
+        moving = ((speed2 > fc.motion_min_speed_mps ** 2)
+                  & (speed2 > fc.motion_mahalanobis ** 2 * var)
+                  & (dyn_kept.reshape(-1) > fc.motion_min_mass)).view(n, n)
+        handed = torch.where(moving, static * fc.motion_transfer, torch.zeros_like(static))
+        static = static - handed
+        gain = (dyn_kept + handed) / dyn_kept.clamp_min(EPS)
+        p.weight = p.weight * gain.reshape(-1)[flat]
+        dynamic = dyn_kept + handed + born
+
+        # birth and resampling
+        n_birth = int(round(fc.birth_particles * fc.particles))
+        newborn = particles.birth(born, n_birth, geom, fc, self.gen)
+        pool = particles.Particles.cat(p, newborn)
+        total = float(pool.weight.sum())
+        if total > 0:
+            idx = particles.systematic_indices(pool.weight, fc.particles, self.gen)
+            self.particles = pool.take(idx)
+            self.particles.weight = torch.full((fc.particles,), total / fc.particles, device=dev)
+        else:
+            self.particles = particles.Particles.empty(fc.particles, dev)
+
+        self.static, self.dynamic, self.free = static, dynamic, free
+        self._update_velocity()
+        self.steps += 1
+        return StepInfo(hits=hits, m_occ=m_occ, m_free=m_free)
+
+    def _update_velocity(self) -> None:
+        p, n = self.particles, self.geom.n
+        flat, inside = self.geom.cell_of(p.xy_m)
+        w = torch.where(inside & (p.age >= 1), p.weight, torch.zeros_like(p.weight))
+        w_sum = particles.cell_sum(flat, w, n * n).clamp_min(EPS)
+        self.velocity = torch.stack(
+            [particles.cell_sum(flat, w * p.v_mps[:, k], n * n) / w_sum for k in range(2)]
+        ).view(2, n, n)

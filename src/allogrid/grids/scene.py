@@ -1,0 +1,131 @@
+"""One filter run over one scene, rendered into its windows (sequences) and scored.
+
+Windows: T = ``frames_in + frames_out`` frames; the first starts after ``warmup_s`` (the
+filter needs a few frames before its evidence means anything), the next ones every
+``window_stride`` frames, as long as they fit in the scene. Each frame's ego view is
+rendered once; its allo view once per window it belongs to (windows overlap when the
+stride is shorter than T, and each window has its own anchor).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from allogrid.grids import common_region, views
+from allogrid.grids.accuracy import AccuracyScorer
+from allogrid.grids.config import GridsConfig, WindowConfig
+from allogrid.grids.dogm import DynamicGridFilter
+from allogrid.progress import progress
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class _Window:
+    start: int
+    ego: np.ndarray
+    allo: np.ndarray
+    pose: np.ndarray
+    stamp: np.ndarray
+    filled: int = 0
+
+
+@dataclass
+class SceneResult:
+    arrays: dict[str, np.ndarray]
+    accuracy: dict | None
+    frames: int
+    filter_s: float  # time spent in filter steps
+    total_s: float
+    extra: dict = field(default_factory=dict)
+
+
+def window_starts(n_frames: int, w: WindowConfig) -> list[int]:
+    first = int(round(w.warmup_s / w.dt_s))
+    return list(range(first, n_frames - w.frames + 1, w.window_stride))
+
+
+def run_scene(
+    frames: Iterable,
+    cfg: GridsConfig,
+    wcfg: WindowConfig,
+    device="cpu",
+    boxes_at: Callable[[int], object] | None = None,
+    static_lookup: Callable[[np.ndarray], np.ndarray] | None = None,
+    n_frames_hint: int | None = None,
+) -> SceneResult:
+    """Run the filter over ``frames`` (objects with the fields of ``reader.Frame``).
+
+    ``boxes_at(timestamp_us)`` (truth boxes) and ``static_lookup`` turn on scoring.
+    """
+    t_start = time.perf_counter()
+    ego_spec = views.ego_spec(cfg.size_m, cfg.resolution_m)
+    allo_spec = views.allo_spec(cfg.size_m, cfg.resolution_m, cfg.allo_ahead_m)
+    h = ego_spec.cells
+    T = wcfg.frames
+    first = int(round(wcfg.warmup_s / wcfg.dt_s))
+    filt = None
+    scorer = None
+    if boxes_at is not None and static_lookup is not None:
+        scorer = AccuracyScorer(cfg.accuracy, static_lookup, cfg.sensor.max_range_m)
+    open_windows: list[_Window] = []
+    done: list[_Window] = []
+    filter_s = 0.0
+    k = -1
+    for k, frame in enumerate(progress(frames, total=n_frames_hint, desc="grids", unit="frame")):
+        pose = np.array([frame.ego_xy_m[0], frame.ego_xy_m[1], frame.ego_yaw_rad], dtype=np.float64)
+        if filt is None:
+            filt = DynamicGridFilter(cfg, frame.ego_xy_m, device=device)
+        t0 = time.perf_counter()
+        info = filt.step(frame.points_ego, frame.sensor_xyz_ego_m, frame.ego_xy_m, frame.ego_yaw_rad, wcfg.dt_s)
+        if filt.device.type == "cuda":
+            torch.cuda.synchronize()
+        filter_s += time.perf_counter() - t0
+        if scorer is not None:
+            scorer.update(frame.timestamp_us * 1e-6, filt, info.hits, boxes_at(frame.timestamp_us), frame.ego_xy_m)
+        if k >= first and (k - first) % wcfg.window_stride == 0:
+            open_windows.append(_Window(
+                k, np.zeros((T, 3, h, h), np.uint8), np.zeros((T, 3, h, h), np.uint8),
+                np.zeros((T, 3)), np.zeros(T, np.int64)))
+        if not open_windows:
+            continue
+        ego_img = views.quantise(views.render(filt, ego_spec, pose))
+        for win in open_windows:
+            i = win.filled
+            win.ego[i] = ego_img
+            anchor = win.pose[0] if i > 0 else pose
+            win.allo[i] = views.quantise(views.render(filt, allo_spec, anchor))
+            win.pose[i] = pose
+            win.stamp[i] = frame.timestamp_us
+            win.filled += 1
+        done.extend(w for w in open_windows if w.filled == T)
+        open_windows = [w for w in open_windows if w.filled < T]
+    n_frames = k + 1
+    if open_windows:
+        log.info("dropping %d window(s) that do not fit in the scene's %d frames", len(open_windows), n_frames)
+    arrays = _stack(done, allo_spec, ego_spec, T, h)
+    accuracy = scorer.result() if scorer is not None else None
+    return SceneResult(arrays, accuracy, n_frames, filter_s, time.perf_counter() - t_start)
+
+
+def _stack(done: list[_Window], allo_spec, ego_spec, T: int, h: int) -> dict[str, np.ndarray]:
+    s = len(done)
+    arrays = {
+        "ego": np.stack([w.ego for w in done]) if s else np.zeros((0, T, 3, h, h), np.uint8),
+        "allo": np.stack([w.allo for w in done]) if s else np.zeros((0, T, 3, h, h), np.uint8),
+        "window_start": np.array([w.start for w in done], dtype=np.int32),
+        "ego_pose": np.stack([w.pose for w in done]) if s else np.zeros((0, T, 3)),
+        "timestamp_us": np.stack([w.stamp for w in done]) if s else np.zeros((0, T), np.int64),
+    }
+    arrays["anchor_pose"] = arrays["ego_pose"][:, 0].copy()
+    arrays["common_allo"] = (np.stack([common_region.common_allo(allo_spec, ego_spec, w.pose[0], w.pose) for w in done])
+                             if s else np.zeros((0, T, h, h), bool))
+    arrays["common_ego"] = (np.stack([common_region.common_ego(allo_spec, ego_spec, w.pose[0], w.pose) for w in done])
+                            if s else np.zeros((0, T, h, h), bool))
+    return arrays

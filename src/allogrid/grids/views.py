@@ -1,0 +1,93 @@
+"""Ego-centric and allo-centric images rendered from one filter state.
+
+Both views are square, ``size_m`` wide, ``resolution_m`` per pixel, heading up: row 0 is
+the far edge ahead, column 0 the left edge (DESIGN.md, Conventions). They differ only in
+the pose they hang from:
+
+- **ego**: the ego pose of the frame itself, the ego at the image centre;
+- **allo**: the ego pose of the sequence's first frame (the anchor), with
+  ``allo_behind_m`` behind it and ``allo_ahead_m`` ahead (paper, Section IV-A).
+
+Each pixel centre is placed in the world and the filter's probability grids are sampled
+there (bilinear by default: both views are resamplings of the same world-aligned state,
+so a rotated view must interpolate; ``nearest`` keeps hard cell edges). Pixels beyond the
+filter grid are unknown. Channels: R = P(unknown), G = P(dynamic), B = P(static), as
+float in [0, 1]; ``quantise`` turns them into the stored uint8.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+UNKNOWN, DYNAMIC, STATIC = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class ViewSpec:
+    """Pixel centres of a view in its own frame: x forward, y left [m]."""
+
+    size_m: float
+    resolution_m: float
+    ahead_m: float  # distance from the pose to the top edge
+
+    @property
+    def cells(self) -> int:
+        return int(round(self.size_m / self.resolution_m))
+
+    def forward_m(self) -> np.ndarray:  # (H,) per row
+        return self.ahead_m - (np.arange(self.cells) + 0.5) * self.resolution_m
+
+    def left_m(self) -> np.ndarray:  # (W,) per column
+        return self.size_m / 2 - (np.arange(self.cells) + 0.5) * self.resolution_m
+
+    def contains(self, fwd_m: np.ndarray, left_m: np.ndarray) -> np.ndarray:
+        return ((fwd_m <= self.ahead_m) & (fwd_m > self.ahead_m - self.size_m)
+                & (np.abs(left_m) <= self.size_m / 2))
+
+
+def ego_spec(size_m: float, resolution_m: float) -> ViewSpec:
+    return ViewSpec(size_m, resolution_m, size_m / 2)
+
+
+def allo_spec(size_m: float, resolution_m: float, ahead_m: float) -> ViewSpec:
+    return ViewSpec(size_m, resolution_m, ahead_m)
+
+
+def pixel_world_xy(spec: ViewSpec, pose_xyyaw) -> np.ndarray:
+    """Global x, y of every pixel centre, (H, W, 2) float64."""
+    x0, y0, yaw = (float(v) for v in pose_xyyaw)
+    fwd = spec.forward_m()[:, None]
+    left = spec.left_m()[None, :]
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.stack(np.broadcast_arrays(x0 + c * fwd - s * left, y0 + s * fwd + c * left), axis=-1)
+
+
+def world_to_view(spec: ViewSpec, pose_xyyaw, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(forward, left) coordinates of global points ``xy_m`` (..., 2) in a view's frame."""
+    x0, y0, yaw = (float(v) for v in pose_xyyaw)
+    dx, dy = xy_m[..., 0] - x0, xy_m[..., 1] - y0
+    c, s = math.cos(yaw), math.sin(yaw)
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def render(filt, spec: ViewSpec, pose_xyyaw, mode: str = "bilinear") -> torch.Tensor:
+    """(3, H, W) float image (R unknown, G dynamic, B static) of the filter's state."""
+    xy_local = pixel_world_xy(spec, pose_xyyaw) - filt.reference_xy_m
+    grid = filt.geom.normalised(torch.as_tensor(xy_local, dtype=torch.float32, device=filt.device))
+    ones = torch.ones_like(filt.static)
+    stack = torch.stack([filt.unknown, filt.dynamic, filt.static, ones])[None]
+    out = F.grid_sample(stack, grid[None], mode=mode, padding_mode="zeros", align_corners=False)[0]
+    covered = out[3]
+    image = out[:3].clone()
+    image[UNKNOWN] += 1.0 - covered
+    return image.clamp_(0.0, 1.0)
+
+
+def quantise(image: torch.Tensor) -> np.ndarray:
+    """Probabilities in [0, 1] to uint8 x255, rounded."""
+    return (image * 255.0 + 0.5).clamp_(0, 255).to(torch.uint8).cpu().numpy()
