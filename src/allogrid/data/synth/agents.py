@@ -1,10 +1,12 @@
 """Moving agents and their interaction: every agent follows its own path (a lane route or a
 sidewalk walk) and picks its acceleration with the Intelligent Driver Model (Treiber,
-Hennecke, Helbing 2000) against the nearest obstacle on its path ahead. An obstacle is any
-agent of its group (vehicles, or pedestrians) whose body lies on that path now, or, for
-crossing traffic, where it will be in 1 and 2 s: this gives car-following in a lane and
-yielding at intersections and roundabouts from one rule. When two agents block each other,
-the one nearer to the other's path goes first (first come, first served).
+Hennecke, Helbing 2000) against the nearest obstacle ahead, of two sorts:
+
+- another agent of its group (vehicles, or pedestrians) whose body lies on its path now:
+  car-following in a lane, queueing, stopping for whatever is in the way;
+- a conflict point where its path crosses or merges into another agent's path, when that
+  agent is expected there first: yielding at intersections and roundabouts (first come,
+  first served; an agent already in the conflict is committed and goes on).
 """
 
 from __future__ import annotations
@@ -16,9 +18,8 @@ import numpy as np
 from allogrid.data.synth.paths import STEP_M
 
 LOOKAHEAD = np.linspace(0.0, 1.0, 21)  # fractions of each agent's lookahead distance
-PREDICT_S = (1.0, 2.0)
 CROSSING_RAD = np.deg2rad(30.0)  # heading difference above which another agent is crossing
-MARGIN_M = 0.4  # lateral clearance added to the two half-widths
+MARGIN_M = (0.4, 0.1)  # clearance added to the two half-widths: vehicles, pedestrians
 LAT_ACC_MPS2 = 2.5  # comfortable lateral acceleration: speed limit in curves
 
 
@@ -90,27 +91,48 @@ def _circles(agents: Agents, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     return xy[..., None, :] + offs[..., None] * u
 
 
-def _gaps(members: np.ndarray, width: np.ndarray, yaw: np.ndarray, body: np.ndarray,
-          future: np.ndarray, ahead_xy: np.ndarray, ahead_d: np.ndarray) -> np.ndarray:
-    """gap[i, j]: distance along i's path to where it would touch j (inf: never), i, j in members."""
+def _follow_gaps(members: np.ndarray, width: np.ndarray, body: np.ndarray,
+                 ahead_xy: np.ndarray, ahead_d: np.ndarray, margin: float) -> np.ndarray:
+    """gap[i, j]: distance along i's path to where it would touch j's body as it is now
+    (inf: never); i, j index ``members``. Car-following, and stopping for anything in the way."""
     n = len(members)
     q = ahead_xy[members]  # (n, M, 2)
-    reach = (width[members][:, None] + width[members][None, :]) / 2 + MARGIN_M
-    reach2 = (reach * reach)[:, None, :]
-
-    def nearest2(discs):  # (n, C, 2) -> squared distance (n, M, n)
-        dx = q[:, :, None, None, 0] - discs[None, None, :, :, 0]
-        dy = q[:, :, None, None, 1] - discs[None, None, :, :, 1]
-        return (dx * dx + dy * dy).min(-1)
-
-    yaw = yaw[members]
-    dyaw = np.abs(np.angle(np.exp(1j * (yaw[:, None] - yaw[None, :]))))
-    crossing = dyaw > CROSSING_RAD
-    d2 = nearest2(body[members])
-    d2 = np.where(crossing[:, None, :], np.minimum(d2, nearest2(future[members])), d2)
-    hit = d2 < reach2
+    discs = body[members]  # (n, 3, 2)
+    reach = (width[members][:, None] + width[members][None, :]) / 2 + margin
+    dx = q[:, :, None, None, 0] - discs[None, None, :, :, 0]
+    dy = q[:, :, None, None, 1] - discs[None, None, :, :, 1]
+    hit = (dx * dx + dy * dy).min(-1) < (reach * reach)[:, None, :]  # (n, M, n)
     hit[np.arange(n), :, np.arange(n)] = False
     return np.where(hit, ahead_d[members][:, :, None], np.inf).min(axis=1)
+
+
+def _yield_gaps(members: np.ndarray, width: np.ndarray, v: np.ndarray, ahead_xy: np.ndarray,
+                ahead_yaw: np.ndarray, ahead_d: np.ndarray, margin: float) -> np.ndarray:
+    """gap[i, j]: where i must stop to let j through a crossing or merge first (inf: i need
+    not). Two paths conflict where they come within the two half-widths; at that point their
+    headings differ (same-lane traffic is left to ``_follow_gaps``). The agent expected
+    there later yields; one already at the conflict is committed and never yields."""
+    n = len(members)
+    q = ahead_xy[members]  # (n, M, 2)
+    reach = (width[members][:, None] + width[members][None, :]) / 2 + margin
+    dx = q[:, :, None, None, 0] - q[None, None, :, :, 0]
+    dy = q[:, :, None, None, 1] - q[None, None, :, :, 1]
+    close = (dx * dx + dy * dy) < (reach * reach)[:, None, :, None]  # (n, M, n, M)
+    along_i = close.any(axis=3)  # (n, M, n): i's lookahead point m meets j's path
+    along_i[np.arange(n), :, np.arange(n)] = False
+    exists = along_i.any(axis=1)  # (n, n)
+    m_first = along_i.argmax(axis=1)  # (n, n)
+    rows = np.arange(n)[:, None]
+    d_i = ahead_d[members][rows, m_first]  # (n, n) distance along i to the conflict
+    yaw_i = ahead_yaw[members][rows, m_first]
+    d_j, yaw_j = d_i.T, yaw_i.T
+    crossing = np.abs(np.angle(np.exp(1j * (yaw_i - yaw_j)))) > CROSSING_RAD
+    speed = np.maximum(v[members], 0.1)
+    t_i, t_j = d_i / speed[:, None], d_j / speed[None, :]
+    order = np.arange(n)
+    later = (t_j < t_i) | ((t_j == t_i) & (order[None, :] < order[:, None]))
+    must = exists & exists.T & crossing & later & (d_i > 0)
+    return np.where(must, d_i, np.inf)
 
 
 def step(agents: Agents, dt: float) -> None:
@@ -118,24 +140,24 @@ def step(agents: Agents, dt: float) -> None:
     xy, yaw = pose_at(agents, agents.s)
     front = np.maximum(agents.length - agents.width, 0.0) / 2
     ahead_d = agents.lookahead_m[:, None] * LOOKAHEAD[None, :]  # (N, M)
-    ahead_xy, _ = pose_at(agents, agents.s[:, None] + front[:, None] + ahead_d)
+    ahead_xy, ahead_yaw = pose_at(agents, agents.s[:, None] + front[:, None] + ahead_d)
     body = _circles(agents, xy, yaw)  # (N, 3, 2)
-    fxy, fyaw = pose_at(agents, agents.s[:, None] + agents.v[:, None] * np.array(PREDICT_S))
-    future = _circles(agents, fxy, fyaw).reshape(len(agents), -1, 2)  # (N, 6, 2)
     gap = np.full(len(agents), np.inf)
     lead_v = np.zeros(len(agents))
     for g in np.unique(agents.group):
         members = np.nonzero(agents.group == g)[0]
-        gaps = _gaps(members, agents.width, yaw, body, future, ahead_xy, ahead_d)
-        mutual = np.isfinite(gaps) & np.isfinite(gaps.T)
+        margin = MARGIN_M[min(int(g), 1)]
+        follow = _follow_gaps(members, agents.width, body, ahead_xy, ahead_d, margin)
+        give_way = _yield_gaps(members, agents.width, agents.v, ahead_xy, ahead_yaw, ahead_d, margin)
         n = len(members)
-        order = np.arange(n)
-        priority = (gaps > gaps.T) | ((gaps == gaps.T) & (order[:, None] < order[None, :]))
-        gaps = np.where(mutual & priority, np.inf, gaps)
-        j = gaps.argmin(axis=1)
-        gap[members] = gaps[order, j]
+        j = follow.argmin(axis=1)
+        g_follow = follow[np.arange(n), j]
+        g_yield = give_way.min(axis=1)
         dyaw = yaw[members][j] - yaw[members]
-        lead_v[members] = np.maximum(agents.v[members][j] * np.cos(dyaw), 0.0)
+        v_lead = np.maximum(agents.v[members][j] * np.cos(dyaw), 0.0)
+        # a conflict point stands still: yielding means stopping before it
+        gap[members] = np.minimum(g_follow, g_yield)
+        lead_v[members] = np.where(g_yield < g_follow, 0.0, v_lead)
     # the end of the path and an active stop line are obstacles standing still
     end_gap = (agents.n_points - 1) * STEP_M - agents.s - agents.length / 2
     stop_gap = np.where(agents.stop_wait_s > 0, agents.stop_s - agents.s - agents.length / 2, np.inf)

@@ -16,6 +16,10 @@ from allogrid.data.synth.world import (
 
 STEP_M = 0.5
 SMOOTH_M = 6.0  # moving-average window: rounds intersection corners and ring entries
+# lateral place on the sidewalk (positive: towards the houses) relative to its centre line
+PED_CCW_INSET_M = -0.8
+PED_CW_INSET_M = 0.4
+PED_STAND_INSET_M = 1.2
 
 
 def _right(h: np.ndarray) -> np.ndarray:
@@ -108,9 +112,16 @@ def sidewalk_loops(world: World) -> list[np.ndarray]:
     return loops
 
 
-def walk_path(loop: np.ndarray, rng: np.random.Generator, length_m: float) -> np.ndarray:
-    """A walk round a sidewalk loop, from a random point, either way, ``length_m`` long."""
-    if rng.random() < 0.5:
+def walk_path(loop: np.ndarray, rng: np.random.Generator, length_m: float, standing: bool = False) -> np.ndarray:
+    """A walk round a sidewalk loop from a random point, ``length_m`` long, keeping right:
+    walkers going counter-clockwise use the kerb side of the sidewalk, clockwise the house
+    side, so that people walking towards each other pass; people standing still stand
+    nearer the houses, out of both streams."""
+    clockwise = rng.random() < 0.5
+    inset = PED_STAND_INSET_M if standing else (PED_CW_INSET_M if clockwise else PED_CCW_INSET_M)
+    centre = loop.mean(axis=0)
+    loop = loop - np.sign(loop - centre) * inset
+    if clockwise:
         loop = loop[::-1]
     closed = np.concatenate([loop, loop[:1]])
     perimeter = np.linalg.norm(np.diff(closed, axis=0), axis=1).sum()

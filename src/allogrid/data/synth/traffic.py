@@ -20,6 +20,7 @@ KINDS = {
     "pedestrian": ("human.pedestrian.adult", (0.5, 0.7), (0.5, 0.7), (1.6, 1.9), (1.0, 1.6), 0.8, 1.5, 0.8, 0.5, 6.0, 1),
 }
 EGO_SIZE = (4.1, 1.75, 1.6)  # a compact car like nuScenes' Renault Zoe
+EGO_A_MAX = 2.0  # the ego drives briskly: it reaches its desired speed within a block
 STANDING_FRACTION = 0.15  # pedestrians who stay put (waiting, talking)
 
 
@@ -65,7 +66,8 @@ def make_population(world: World, rng: np.random.Generator, cfg: dict, duration_
     ego_route, turns, rb = _ego_route(world, rng, min_nodes)
     rows = [dict(kind="ego", category="ego", path=P.lane_path(world, ego_route), s=rng.uniform(0.0, 10.0),
                  length=EGO_SIZE[0], width=EGO_SIZE[1], height=EGO_SIZE[2], v0=ego_v0,
-                 params=KINDS["car"][5:10], group=0, v=0.0)]
+                 params=(EGO_A_MAX,) + KINDS["car"][6:10], group=0,
+                 v=ego_v0 * rng.uniform(0.5, 0.9))]
     placed = {0: [_start_xy(rows[0])], 1: []}
     wanted = [(str(k), 0) for k in vehicle_kinds] + [("pedestrian", 1)] * (n_ped if loops else 0)
     for kind, group in wanted:
@@ -75,13 +77,14 @@ def make_population(world: World, rng: np.random.Generator, cfg: dict, duration_
             if group == 0:
                 path = P.lane_path(world, P.random_route(world, rng, min_nodes))
             else:
-                path = P.walk_path(loops[int(rng.integers(len(loops)))], rng, 2.0 * duration_s + 20.0)
+                standing = rng.random() < STANDING_FRACTION
+                path = P.walk_path(loops[int(rng.integers(len(loops)))], rng, 2.0 * duration_s + 20.0, standing)
             row = dict(kind=kind, category=spec[0], path=path, s=rng.uniform(0.0, 40.0 if group == 0 else 1.0),
                        length=rng.uniform(*spec[1]), width=rng.uniform(*spec[2]), height=rng.uniform(*spec[3]),
                        v0=rng.uniform(*spec[4]), params=spec[5:10], group=group)
             xy = _start_xy(row)
             if all(np.linalg.norm(xy - q) > clearance for q in placed[group]):
-                if kind == "pedestrian" and rng.random() < STANDING_FRACTION:
+                if group == 1 and standing:
                     row["v0"] = 0.0
                 row["v"] = row["v0"] * rng.uniform(0.5, 1.0)
                 rows.append(row)
@@ -114,18 +117,17 @@ def _start_xy(row: dict) -> np.ndarray:
 
 
 def _ego_stop(world: World, route: list, ego: dict, cfg: dict) -> tuple[float, float]:
-    """A stop line before the first four-way intersection of the ego route, so the ego stops
-    and starts again (the paper's scenes include both)."""
+    """A stop line before the first intersection or roundabout of the ego route, so the ego
+    stops and starts again (urban nuScenes drives do both)."""
     if cfg["ego_stop_s"] <= 0:
         return np.inf, 0.0
     path = ego["path"]
     for node in route[1:-1]:
-        if world.roundabout[node]:
-            continue
-        near = np.nonzero(np.linalg.norm(path - world.node_xy(*node), axis=1) < 12.0)[0]
+        near = np.nonzero(np.linalg.norm(path - world.node_xy(*node), axis=1) < world.node_half(*node) + 3.0)[0]
         if len(near) == 0:
             continue
-        k = int(near[0])
-        stop = max(k * P.STEP_M + 1.0, ego["s"] + 15.0)
+        stop = int(near[0]) * P.STEP_M + 1.0
+        if stop < ego["s"] + 40.0:  # too close to stop comfortably from the start speed
+            continue
         return stop, float(cfg["ego_stop_s"])
     return np.inf, 0.0

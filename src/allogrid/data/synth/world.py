@@ -135,11 +135,11 @@ def _along_road_slots(world: World, rng: np.random.Generator, spacing_m: float, 
                       keep_out_m: float) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Positions along every road edge between nodes: (points (K, 2), heading (2,), right (2,))."""
     slots = []
-    for j, y in enumerate(world.road_y_m):
+    for y in world.road_y_m:
         for i in range(len(world.road_x_m) - 1):
             a, b = world.road_x_m[i] + keep_out_m, world.road_x_m[i + 1] - keep_out_m
             slots.append((a, b, np.array([0.0, y]), np.array([1.0, 0.0])))
-    for i, x in enumerate(world.road_x_m):
+    for x in world.road_x_m:
         for j in range(len(world.road_y_m) - 1):
             a, b = world.road_y_m[j] + keep_out_m, world.road_y_m[j + 1] - keep_out_m
             slots.append((a, b, np.array([x, 0.0]), np.array([0.0, 1.0])))
@@ -198,16 +198,26 @@ def make_world(rng: np.random.Generator, size_m: float, cfg: dict) -> World:
 
 
 def rasterise(world: World, resolution_m: float) -> np.ndarray:
-    """Occupied cells (H, W) of the static structure; row = y index, column = x index."""
-    from skimage.draw import polygon as fill_polygon
+    """Occupied cells (H, W) of the static structure; row = y index, column = x index.
 
+    A cell is occupied when its centre lies inside an obstacle (all polygons are convex and
+    counter-clockwise: inside = left of every edge), and thin objects (poles, walls) narrower
+    than a cell still mark the cell their centre stands in.
+    """
     n = int(np.ceil(world.size_m / resolution_m))
     occupied = np.zeros((n, n), dtype=bool)
     for poly in world.polygons:
-        # cell centres inside the polygon; the polygon is in metres, the grid in cells
-        rows, cols = fill_polygon(poly[:, 1] / resolution_m - 0.5, poly[:, 0] / resolution_m - 0.5, shape=occupied.shape)
-        occupied[rows, cols] = True
-        # thin objects (poles, walls) narrower than a cell still occupy the cell they stand in
+        lo = np.clip(np.floor(poly.min(axis=0) / resolution_m).astype(int), 0, n)
+        hi = np.clip(np.ceil(poly.max(axis=0) / resolution_m).astype(int) + 1, 0, n)
+        if (hi <= lo).any():
+            continue
+        cx = (np.arange(lo[0], hi[0]) + 0.5) * resolution_m
+        cy = (np.arange(lo[1], hi[1]) + 0.5) * resolution_m
+        edge = np.roll(poly, -1, axis=0) - poly  # (V, 2)
+        rel_x = cx[None, None, :] - poly[:, 0, None, None]
+        rel_y = cy[None, :, None] - poly[:, 1, None, None]
+        inside = ((edge[:, 0, None, None] * rel_y - edge[:, 1, None, None] * rel_x) >= 0).all(axis=0)
+        occupied[lo[1]:hi[1], lo[0]:hi[0]] |= inside
         centre = np.floor(poly.mean(axis=0) / resolution_m).astype(int)
         if 0 <= centre[1] < n and 0 <= centre[0] < n:
             occupied[centre[1], centre[0]] = True
