@@ -47,7 +47,8 @@ def run_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("run")
     params = yaml.safe_load((ROOT / "params.yaml").read_text())
     params["evaluate"].update(bootstrap_samples=50, batch_size=3, device="cpu")
-    params["report"].update(qualitative_sequences=2, dpi=40)
+    params["evaluate"]["qualitative_sequences"] = 2
+    params["report"]["dpi"] = 40
     (root / "params.yaml").write_text(yaml.safe_dump(params))
     for i, frame in enumerate(("allo", "ego")):
         write_sequences(root / "sequences", frame, i)

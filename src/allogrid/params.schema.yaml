@@ -243,7 +243,7 @@ properties:
     type: object
     additionalProperties: false
     required: [baselines, bootstrap_samples, seed, batch_size, device, mse_over, static_threshold,
-               baseline_input_size, lpips_url, lpips_sha256]
+               baseline_input_size, qualitative_sequences, lpips_url, lpips_sha256]
     properties:
       baselines: {type: array, items: {type: string}, uniqueItems: true}
       bootstrap_samples: {$ref: "#/$defs/posint"}
@@ -253,14 +253,14 @@ properties:
       mse_over: {enum: [mask, frame]}
       static_threshold: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
       baseline_input_size: {type: [integer, "null"], minimum: 32}
+      qualitative_sequences: {$ref: "#/$defs/nonnegint"}
       lpips_url: {type: string, minLength: 1}
       lpips_sha256: {type: string, pattern: "^[0-9a-f]{64}$"}
   report:
     type: object
     additionalProperties: false
-    required: [qualitative_sequences, profile, figure_horizons_s, plot_step_s, gif_fps, dpi]
+    required: [profile, figure_horizons_s, plot_step_s, gif_fps, dpi]
     properties:
-      qualitative_sequences: {$ref: "#/$defs/nonnegint"}
       profile: {type: string, minLength: 1}
       figure_horizons_s: {type: array, items: {$ref: "#/$defs/posnum"}, minItems: 1}
       plot_step_s: {$ref: "#/$defs/posnum"}

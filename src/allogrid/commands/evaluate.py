@@ -121,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
             raise AllogridError(f"no test_<size>.npy in {frame_dir}")
         size = sizes[-1]
     frames, masks, pose = load_test_set(frame_dir, int(size))
-    keep = qualitative_indices(len(frames), params["report"]["qualitative_sequences"], pose)
+    keep = qualitative_indices(len(frames), ev["qualitative_sequences"], pose)
     lpips_net = load_lpips(args.lpips, device)
     torch.manual_seed(ev["seed"])
 
