@@ -137,3 +137,27 @@ def test_evaluate_names_a_missing_input_size(run_dir, capsys):
                    "--data", str(run_dir / "nowhere"), "--lpips", str(run_dir / "lpips.pt"),
                    "--out", str(run_dir / "x.json")])
     assert rc == 2 and "nowhere" in capsys.readouterr().err
+
+
+def test_evaluate_a_network_checkpoint(run_dir, tmp_path):
+    """A (untrained) PredRNN saved as the trainer saves it goes through the models API."""
+    from allogrid.models import registry
+    from allogrid.models.predict import MODEL_FORMAT
+
+    params = yaml.safe_load((run_dir / "params.yaml").read_text())
+    net_cfg = registry.split_config("predrnn", params["models"]["predrnn"])[0]
+    torch.manual_seed(0)
+    module = registry.create("predrnn", frames_in=10, frames_out=25, **net_cfg)
+    out_dir = tmp_path / "models" / "predrnn_ego"
+    out_dir.mkdir(parents=True)
+    torch.save({"format": MODEL_FORMAT, "net": "predrnn", "frame": "ego", "frames_in": 10, "frames_out": 25,
+                "input_size": SIZE, "net_config": net_cfg, "state_dict": module.state_dict()}, out_dir / "model.pt")
+    out = tmp_path / "metrics" / "predrnn_ego.json"
+    rc = cli.main(["evaluate", "--params", str(run_dir / "params.yaml"), "--net", "predrnn", "--frame", "ego",
+                   "--data", str(run_dir / "sequences"), "--models", str(tmp_path / "models"),
+                   "--lpips", str(run_dir / "lpips.pt"), "--out", str(out),
+                   "--predictions", str(tmp_path / "predictions" / "predrnn_ego.npz")])
+    assert rc == 0
+    result = json.loads(out.read_text())
+    assert result["baseline"] is False and result["input_size"] == SIZE
+    assert 0 < result["metrics"]["mse"]["mean"] < 1 and (tmp_path / "metrics" / "predrnn_ego_per_frame.csv").is_file()
