@@ -22,8 +22,11 @@ from allogrid.models.registry import register
 @register("prednet")
 class PredNet(Network):
     def __init__(self, frames_in: int, frames_out: int, channels: tuple[int, ...] | list[int] = (48, 96, 192),
-                 kernel: int = 3, image_channels: int = 3):
+                 kernel: int = 3, output: str = "sigmoid", image_channels: int = 3):
         super().__init__()
+        if output not in ("sigmoid", "satlu"):
+            raise ValueError(f"PredNet output must be sigmoid or satlu, got {output!r}")
+        self.output = output
         self.frames_in, self.frames_out = frames_in, frames_out
         stack = [image_channels, *channels]  # A_l and R_l widths, equal as in the original
         self.stack = stack
@@ -34,6 +37,13 @@ class PredNet(Network):
         )
         self.ahat = nn.ModuleList(nn.Conv2d(stack[i], stack[i], kernel, padding=pad) for i in range(n))
         self.a_conv = nn.ModuleList(nn.Conv2d(2 * stack[i - 1], stack[i], kernel, padding=pad) for i in range(1, n))
+
+    def _pixels(self, x: torch.Tensor) -> torch.Tensor:
+        if self.output == "satlu":
+            return F.relu(x).clamp(max=1.0)  # the original: ReLU saturated at the pixel maximum
+        # on sparse grids the L1 loss first drives every pixel to 0, where the SatLU's
+        # gradient vanishes for good; a sigmoid has the same range and never dies
+        return torch.sigmoid(x)
 
     def rollout(self, frames: torch.Tensor, extrap_start: int, total: int | None = None) -> torch.Tensor:
         """Ahat_0(t) for t = 0..total-1, shape (B, total, C, H, W).
@@ -57,11 +67,13 @@ class PredNet(Network):
                     parts.append(F.interpolate(r[i + 1], size=sizes[i], mode="nearest"))
                 r[i], c[i] = self.r_cells[i](torch.cat(parts, dim=1), r[i], c[i])
             for i in range(n):
-                ahat = F.relu(self.ahat[i](r[i]))
+                ahat = self.ahat[i](r[i])
                 if i == 0:
-                    ahat = ahat.clamp(max=1.0)  # the original's SatLU: pixels live in [0, 1]
+                    ahat = self._pixels(ahat)
                     preds.append(ahat)
                     a = frames[:, t] if t < min(extrap_start, frames.shape[1]) else ahat
+                else:
+                    ahat = F.relu(ahat)
                 e[i] = torch.cat([F.relu(a - ahat), F.relu(ahat - a)], dim=1)
                 if i < n - 1:
                     a = F.max_pool2d(F.relu(self.a_conv[i](e[i])), 2)

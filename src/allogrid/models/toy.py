@@ -42,3 +42,24 @@ def moving_boxes(n: int, frames: int, size: int, *, boxes: int = 3, blocks: int 
         out[i, :, 1] = dynamic * (1 - unknown)
         out[i, :, 2] *= 1 - dynamic
     return np.round(out * 255).astype(np.uint8)
+
+
+# the smallest configurations that still exercise every part of each network (tests, probes)
+TINY_CONFIGS: dict[str, dict] = {
+    "predrnn": {"layers": 2, "hidden": 8, "patch": 2, "kernel": 3},
+    "prednet": {"channels": [8]},
+    "lmc": {"layers": 1, "hidden": 8, "encoder_width": 8, "motion_width": 2, "slots": 10},
+}
+
+
+def tiny_params(params: dict, size: int = 16, frames_in: int = 3, frames_out: int = 4) -> dict:
+    """A copy of a params mapping shrunk to TINY_CONFIGS, for seconds-long training runs."""
+    import copy
+
+    p = copy.deepcopy(params)
+    p["sequence"].update(frames_in=frames_in, frames_out=frames_out)
+    for net, cfg in TINY_CONFIGS.items():
+        p["models"][net].update(cfg, input_size=size, batch_size=2)
+    p["models"]["lmc"]["long_len"] = frames_in + frames_out
+    p["train"].update(epochs=2, threads=1, val_fraction=0.2, checkpoint_steps=0)
+    return p

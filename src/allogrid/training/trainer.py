@@ -115,10 +115,10 @@ def run(job: Job) -> dict[str, Any]:
     params, train = job.params, job.train
     seq = params["sequence"]
     fin, fout = seq["frames_in"], seq["frames_out"]
-    if job.net not in params["models"]:
-        raise AllogridError(f"params: models.{job.net} missing (the block of the network to train)")
     if not registry.is_trainable(job.net):
         raise AllogridError(f"{job.net} is a baseline: it needs no training (evaluate it directly)")
+    if job.net not in params["models"]:
+        raise AllogridError(f"params: models.{job.net} missing (the block of the network to train)")
     block = dict(params["models"][job.net])
     size, lr, batch_size = block["input_size"], block["lr"], block["batch_size"]
     epochs = block.get("epochs", train["epochs"])

@@ -1,0 +1,117 @@
+"""Every registered model: shapes, learning, and the pieces of each network's method."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from allogrid.models import registry
+from allogrid.models.toy import TINY_CONFIGS, moving_boxes
+from allogrid.training.methods import create_method
+
+torch.set_num_threads(1)
+
+
+def _frames(n=2, t=7, size=16, seed=0) -> torch.Tensor:
+    return torch.from_numpy(moving_boxes(n, t, size, box_px=3, seed=seed)).float() / 255
+
+
+@pytest.mark.parametrize("name", registry.names())
+def test_output_shape(name):
+    net = registry.create(name, frames_in=3, frames_out=4, **TINY_CONFIGS.get(name, {}))
+    x = _frames(n=2, t=3, size=16)
+    y = net(x)
+    assert y.shape == (2, 4, 3, 16, 16)
+    assert torch.isfinite(y).all()
+
+
+@pytest.mark.parametrize("name", registry.names(trainable=True))
+def test_output_shape_non_square_frames_in(name):
+    # more input frames than frames_in: the network uses the last frames_in
+    net = registry.create(name, frames_in=4, frames_out=2, **TINY_CONFIGS[name])
+    assert net(_frames(n=1, t=6, size=32)).shape == (1, 2, 3, 32, 32)
+
+
+@pytest.mark.parametrize("name", registry.names(trainable=True))
+def test_every_trainable_network_has_a_method_and_tiny_config(name):
+    assert name in TINY_CONFIGS
+    net = registry.create(name, frames_in=3, frames_out=3, **TINY_CONFIGS[name])
+    create_method(name, net, 3, 3, 10, alpha=0.2, beta=0.8)
+
+
+# (network, input size, steps, learning rate): sizes where the network has room to localise
+OVERFIT = [("predrnn", 16, 150, 1e-2), ("prednet", 32, 150, 3e-3), ("lmc", 32, 150, 1e-3)]
+
+
+@pytest.mark.parametrize(("name", "size", "steps", "lr"), OVERFIT)
+def test_overfits_a_tiny_set(name, size, steps, lr):
+    torch.manual_seed(0)
+    x = _frames(n=2, t=6, size=size, seed=3)
+    net = registry.create(name, frames_in=3, frames_out=3, **TINY_CONFIGS[name])
+    method = create_method(name, net, 3, 3, steps, alpha=0.2, beta=0.8)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    gen = torch.Generator().manual_seed(0)
+    losses = [method.train_step(x, s, opt, gen)["loss"] for s in range(steps)]
+    assert min(losses[-5:]) < losses[0] / 4, losses[::10]
+
+
+def test_decoupling_loss_is_in_the_graph():
+    torch.manual_seed(0)
+    net = registry.create("predrnn", frames_in=3, frames_out=3, **TINY_CONFIGS["predrnn"])
+    x = _frames(n=2, t=6)
+    _, decouple = net(x, entry="rollout", mask=torch.ones(2, 4))
+    assert decouple.requires_grad and decouple.item() > 0
+    decouple.backward()
+    # the decoupling loss reaches the shared adapter and the cells' memory convolutions
+    assert net.adapter.weight.grad.abs().sum() > 0
+    assert net.cells[0].conv_m[0].weight.grad.abs().sum() > 0
+
+
+def test_predrnn_mask_selects_truth_or_prediction():
+    torch.manual_seed(0)
+    net = registry.create("predrnn", frames_in=3, frames_out=3, **TINY_CONFIGS["predrnn"]).eval()
+    x = _frames(n=1, t=6)
+    noisy = x.clone()
+    noisy[:, 3:] = torch.rand_like(noisy[:, 3:])
+    with torch.no_grad():
+        own = torch.tensor([[1.0, 1.0, 0.0, 0.0]])
+        a, _ = net(x, entry="rollout", mask=own)
+        b, _ = net(noisy, entry="rollout", mask=own)
+        c, _ = net(noisy, entry="rollout", mask=torch.ones(1, 4))
+    # mask 0 after the inputs: the true future frames are never looked at
+    assert torch.equal(a, b)
+    assert not torch.equal(a, c)
+    # and the inference path is exactly the masked rollout's last frames
+    assert torch.allclose(net(x[:, :3]), a[:, 2:])
+
+
+def test_prednet_extrapolation_ignores_future_frames():
+    torch.manual_seed(0)
+    net = registry.create("prednet", frames_in=3, frames_out=3, **TINY_CONFIGS["prednet"]).eval()
+    x = _frames(n=1, t=6)
+    with torch.no_grad():
+        a = net(x, entry="rollout", extrap_start=3)
+        b = net(torch.cat([x[:, :3], torch.rand_like(x[:, 3:])], 1), entry="rollout", extrap_start=3)
+    assert torch.equal(a, b)
+    assert torch.allclose(net(x[:, :3]), a[:, 3:])
+
+
+def test_lmc_phase_two_does_not_train_the_memory():
+    torch.manual_seed(0)
+    net = registry.create("lmc", frames_in=3, frames_out=3, **TINY_CONFIGS["lmc"])
+    x = _frames(n=2, t=6)
+    net(x[:, :3], entry="predict", context_clip=x[:, :3], out_len=3, phase=2).mean().backward()
+    assert net.memory.memory.grad is None
+    assert net.memory.context_encoder[0].weight.grad is None
+    assert net.memory.matching_encoder[0].weight.grad.abs().sum() > 0
+    net.zero_grad(set_to_none=True)
+    net(x[:, :3], entry="predict", context_clip=x, out_len=3, phase=1).mean().backward()
+    assert net.memory.memory.grad.abs().sum() > 0
+    assert net.memory.matching_encoder[0].weight.grad is None
+
+
+def test_unknown_network_key_is_rejected():
+    from allogrid.errors import AllogridError
+
+    with pytest.raises(AllogridError, match="models.predrnn: unexpected network keys"):
+        registry.create("predrnn", hiden=3)

@@ -1,0 +1,65 @@
+"""DDP with two CPU processes (gloo) gives the weights of one process on the same global batch."""
+
+from __future__ import annotations
+
+import os
+import socket
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torch.multiprocessing as mp
+import yaml
+
+from allogrid.models.toy import moving_boxes, tiny_params
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _worker(rank: int, world: int, port: int, params: dict, data: str, out: str, net: str) -> None:
+    os.environ.update(RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank),
+                      MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), ALLOGRID_NO_PROGRESS="1")
+    torch.set_num_threads(1)
+    from allogrid.training.trainer import Job, run
+
+    run(Job(net=net, frame="allo", params=params, data_dir=Path(data), out_dir=Path(out), device="cpu"))
+
+
+@pytest.mark.parametrize("net", ["predrnn", "lmc"])
+def test_two_gloo_processes_match_one(tmp_path, net):
+    params = tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()))
+    params["models"][net]["batch_size"] = 4
+    params["train"]["epochs"] = 1
+    (tmp_path / "seq" / "allo").mkdir(parents=True)
+    np.save(tmp_path / "seq" / "allo" / "train_16.npy", moving_boxes(10, 7, 16, box_px=3))
+
+    os.environ.pop("WORLD_SIZE", None)
+    _worker_single = tmp_path / "one"
+    from allogrid.training.trainer import Job, run
+
+    torch.set_num_threads(1)
+    run(Job(net=net, frame="allo", params=params, data_dir=tmp_path / "seq", out_dir=_worker_single, device="cpu"))
+    mp.start_processes(_worker, args=(2, _free_port(), params, str(tmp_path / "seq"), str(tmp_path / "two"), net),
+                       nprocs=2, join=True, start_method="spawn")
+
+    one = torch.load(tmp_path / "one" / "model.pt", weights_only=True)["state_dict"]
+    two = torch.load(tmp_path / "two" / "model.pt", weights_only=True)["state_dict"]
+    moved = 0.0
+    for k in one:
+        assert torch.allclose(one[k], two[k], atol=1e-5, rtol=1e-4), k
+    # and training did move the weights (so the comparison means something)
+    from allogrid.models import registry
+
+    torch.manual_seed(params["train"]["seed"])
+    fresh = registry.create(net, frames_in=3, frames_out=4, **registry.split_config(
+        net, {k: v for k, v in params["models"][net].items()
+              if k not in ("input_size", "lr", "batch_size", "epochs")})[0]).state_dict()
+    moved = max(float((fresh[k] - one[k]).abs().max()) for k in one)
+    assert moved > 1e-3

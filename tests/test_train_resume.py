@@ -1,0 +1,110 @@
+"""`allogrid train` end to end: outputs, determinism, and exact resume after SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from allogrid.models.predict import load_predictor
+from allogrid.models.toy import moving_boxes, tiny_params
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory):
+    root = tmp_path_factory.mktemp("train")
+    params = tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()))
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    (root / "seq" / "allo").mkdir(parents=True)
+    np.save(root / "seq" / "allo" / "train_16.npy", moving_boxes(12, 7, 16, box_px=3))
+    return root
+
+
+def _cmd(root: Path, net: str, out: str, params: str = "params.yaml") -> list[str]:
+    return [sys.executable, "-m", "allogrid.cli", "train", "--params", str(root / params), "--net", net,
+            "--frame", "allo", "--data", str(root / "seq"), "--out", str(root / out), "--device", "cpu"]
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "ALLOGRID_NO_PROGRESS": "1", "OMP_NUM_THREADS": "1"}
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    return torch.load(path / "model.pt", map_location="cpu", weights_only=True)["state_dict"]
+
+
+def test_train_writes_outputs_and_is_deterministic(workspace):
+    for out in ("a", "b"):
+        subprocess.run(_cmd(workspace, "predrnn", out), check=True, env=_env(), capture_output=True)
+    a, b = _weights(workspace / "a"), _weights(workspace / "b")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+    summary = json.loads((workspace / "a" / "train.json").read_text())
+    assert summary["config"]["net"] == "predrnn" and summary["steps"] > 0
+    assert len(summary["history"]) == 2 and "val/mse" in summary["history"][0]
+    assert (workspace / "a" / "checkpoint.pt").is_file()
+    metrics = json.loads((workspace / "a" / "dvclive" / "metrics.json").read_text())
+    assert "train" in metrics and "val" in metrics
+    tsv = (workspace / "a" / "dvclive" / "plots" / "metrics" / "train" / "loss.tsv").read_text().splitlines()
+    assert len(tsv) == 3  # header + one row per epoch
+
+
+def test_predictor_loads_a_trained_model(workspace, tmp_path):
+    models = tmp_path / "models"
+    subprocess.run(_cmd(workspace, "prednet", str(models / "prednet_allo")), check=True, env=_env(),
+                   capture_output=True)
+    p = load_predictor("prednet", "allo", models_dir=models)
+    assert p.input_size == 16 and p.frames_out == 4
+    x = np.load(workspace / "seq" / "allo" / "train_16.npy")[:3, :3]
+    y = p.predict(x)
+    assert y.shape == (3, 4, 3, 16, 16) and 0 <= y.min() and y.max() <= 1
+
+
+def test_resume_after_sigkill_gives_the_same_weights(workspace):
+    params = yaml.safe_load((workspace / "params.yaml").read_text())
+    params["train"].update(epochs=6, checkpoint_steps=2)
+    (workspace / "resume.yaml").write_text(yaml.safe_dump(params))
+
+    subprocess.run(_cmd(workspace, "lmc", "full", "resume.yaml"), check=True, env=_env(), capture_output=True)
+
+    out = workspace / "killed"
+    proc = subprocess.Popen(_cmd(workspace, "lmc", "killed", "resume.yaml"), env=_env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while not (out / "checkpoint.pt").exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
+    assert not (out / "model.pt").exists()
+    step = torch.load(out / "checkpoint.pt", weights_only=False)["state"]["step"]
+    assert step < 6 * 4
+
+    rerun = subprocess.run(_cmd(workspace, "lmc", "killed", "resume.yaml"), check=True, env=_env(),
+                           capture_output=True, text=True)
+    assert "resuming" in rerun.stderr
+    a, b = _weights(workspace / "full"), _weights(out)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    ha = json.loads((workspace / "full" / "train.json").read_text())["history"]
+    hb = json.loads((out / "train.json").read_text())["history"]
+    assert [r["train/loss"] for r in ha] == [r["train/loss"] for r in hb]
+
+
+def test_bad_inputs_name_the_file(workspace):
+    cmd = _cmd(workspace, "predrnn", "x")
+    cmd[cmd.index("--data") + 1] = str(workspace / "nowhere")
+    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True)
+    assert r.returncode == 2 and "train_16.npy" in r.stderr
+    r = subprocess.run(_cmd(workspace, "persistence", "x"), env=_env(), capture_output=True, text=True)
+    assert r.returncode == 2 and "baseline" in r.stderr
