@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import json
-import shutil
-
 import numpy as np
 import pytest
-from synth_fixtures import make_tiny_dataroot
 
-from allogrid.data.reader import SceneReader, read_points
+from allogrid.data.reader import SceneReader
 from allogrid.errors import AllogridError
+from synth_fixtures import make_tiny_dataroot
 
 
 @pytest.fixture(scope="module")

@@ -58,9 +58,11 @@ def _write_map_png(path: Path) -> None:
 
 def generate_dataroot(params: dict, jobs: int = 1) -> Path:
     """Generate ``dataset.root`` from the ``synth`` section; returns the dataroot."""
+    from allogrid.data.synth.scene import check_params
     from allogrid.data.synth.writer import MAP_FILE, shared_tables
 
     cfg = params["synth"]
+    check_params(cfg)
     root = Path(params["dataset"]["root"])
     version = params["dataset"]["version"]
     scenes = scene_list(cfg)

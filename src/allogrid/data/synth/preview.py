@@ -48,6 +48,9 @@ def draw_preview(cfg: dict, out: Path, scene: str | None = None, at_s: float | N
     )
     from allogrid.data.synth.world import CURB_M, LOT_OFFSET_M, box_corners
 
+    from allogrid.data.synth.scene import check_params
+
+    check_params(cfg)
     split, index = _parse_scene(scene, cfg)
     sim = simulate_scene(cfg, split, index)
     k = sim.n_sweeps // 2 if at_s is None else int(np.clip(round(at_s * 20.0), 0, sim.n_sweeps - 1))

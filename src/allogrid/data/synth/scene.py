@@ -44,6 +44,21 @@ class SceneSim:
         return len(self.times_s)
 
 
+def check_params(cfg: dict) -> None:
+    """Relations between ``synth`` keys that the schema cannot express."""
+    from allogrid.errors import AllogridError
+
+    if cfg["block_min_m"] > cfg["block_max_m"]:
+        raise AllogridError(f"synth.block_min_m ({cfg['block_min_m']}) must not exceed synth.block_max_m ({cfg['block_max_m']})")
+    if cfg["lidar_elevation_min_deg"] >= cfg["lidar_elevation_max_deg"]:
+        raise AllogridError("synth.lidar_elevation_min_deg must be below synth.lidar_elevation_max_deg")
+    if cfg["world_size_m"] < cfg["block_max_m"] + 50.0:
+        raise AllogridError(
+            f"synth.world_size_m ({cfg['world_size_m']}) must hold at least two roads: "
+            f"expected >= synth.block_max_m + 50 = {cfg['block_max_m'] + 50.0}"
+        )
+
+
 def simulate_scene(cfg: dict, split: str, index: int) -> SceneSim:
     """World and traffic of scene ``index`` of ``split``; ``cfg`` is the ``synth`` section."""
     from allogrid.data.synth.agents import pose_at
