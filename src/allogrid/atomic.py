@@ -15,14 +15,25 @@ from collections.abc import Iterator
 from pathlib import Path
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _tmp_sibling(path: Path, directory: bool) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     prefix = f".{path.name}.partial-"
     if directory:
-        return Path(tempfile.mkdtemp(prefix=prefix, dir=path.parent))
-    fd, name = tempfile.mkstemp(prefix=prefix, dir=path.parent, suffix=path.suffix)
-    os.close(fd)
-    return Path(name)
+        tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=path.parent))
+        mode = 0o777
+    else:
+        fd, name = tempfile.mkstemp(prefix=prefix, dir=path.parent, suffix=path.suffix)
+        os.close(fd)
+        tmp, mode = Path(name), 0o666
+    # mkstemp/mkdtemp create private (0600/0700) entries; outputs get the usual permissions
+    os.chmod(tmp, mode & ~_umask())
+    return tmp
 
 
 def _remove(path: Path) -> None:
