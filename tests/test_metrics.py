@@ -115,6 +115,8 @@ def test_persistence_on_a_moving_agent_degrades_with_horizon():
     curve = np.asarray(summarise(terms, 0.1, samples=20, seed=0)["mse"]["per_horizon"])
     assert curve[0] < curve[-1] and (np.diff(curve) >= -1e-12).all()
     assert np.isnan(terms.per_frame("lpips")).all()
+    lpips = summarise(terms, 0.1, samples=20, seed=0)["lpips"]
+    assert lpips["mean"] is None and lpips["ci95"] == [None, None]   # JSON null, never NaN
 
 
 def test_evaluation_rejects_a_wrongly_shaped_prediction():

@@ -20,7 +20,7 @@ def git_commit(cwd: str | Path = ".") -> str:
 
 def describe(params: dict, n_sequences, n_scenes: int | None = None, cwd: str | Path = ".") -> dict[str, str]:
     ds = params["dataset"]
-    scenes = "" if n_scenes is None else f", {n_scenes} test scenes"
+    scenes = "" if n_scenes is None else f", {n_scenes} test scene{'' if n_scenes == 1 else 's'}"
     return {
         "dataset": f"{ds['source']} {ds['version']}{scenes}",
         "profile": params["report"]["profile"],
