@@ -114,25 +114,31 @@ def _yield_gaps(members: np.ndarray, width: np.ndarray, v: np.ndarray, ahead_xy:
     there later yields; one already at the conflict is committed and never yields."""
     n = len(members)
     q = ahead_xy[members]  # (n, M, 2)
+    d_ahead, yaw_ahead = ahead_d[members], ahead_yaw[members]
     reach = (width[members][:, None] + width[members][None, :]) / 2 + margin
-    dx = q[:, :, None, None, 0] - q[None, None, :, :, 0]
-    dy = q[:, :, None, None, 1] - q[None, None, :, :, 1]
-    close = (dx * dx + dy * dy) < (reach * reach)[:, None, :, None]  # (n, M, n, M)
-    along_i = close.any(axis=3)  # (n, M, n): i's lookahead point m meets j's path
-    along_i[np.arange(n), :, np.arange(n)] = False
-    exists = along_i.any(axis=1)  # (n, n)
-    m_first = along_i.argmax(axis=1)  # (n, n)
-    rows = np.arange(n)[:, None]
-    d_i = ahead_d[members][rows, m_first]  # (n, n) distance along i to the conflict
-    yaw_i = ahead_yaw[members][rows, m_first]
-    d_j, yaw_j = d_i.T, yaw_i.T
-    crossing = np.abs(np.angle(np.exp(1j * (yaw_i - yaw_j)))) > CROSSING_RAD
+    # only pairs whose lookahead stretches can meet, each once (i < j)
+    start = np.linalg.norm(q[:, None, 0] - q[None, :, 0], axis=-1)
+    span = d_ahead[:, -1]
+    ii, jj = np.nonzero(np.triu(start < span[:, None] + span[None, :] + reach, k=1))
+    out = np.full((n, n), np.inf)
+    if len(ii) == 0:
+        return out
+    diff = q[ii][:, :, None, :] - q[jj][:, None, :, :]  # (P, M, M, 2)
+    close = (diff * diff).sum(-1) < (reach[ii, jj] ** 2)[:, None, None]
+    along_i, along_j = close.any(axis=2), close.any(axis=1)  # (P, M)
+    meet = along_i.any(axis=1)
+    mi, mj = along_i.argmax(axis=1), along_j.argmax(axis=1)
+    d_i, d_j = d_ahead[ii, mi], d_ahead[jj, mj]
+    crossing = np.abs(np.angle(np.exp(1j * (yaw_ahead[ii, mi] - yaw_ahead[jj, mj])))) > CROSSING_RAD
     speed = np.maximum(v[members], 0.1)
-    t_i, t_j = d_i / speed[:, None], d_j / speed[None, :]
-    order = np.arange(n)
-    later = (t_j < t_i) | ((t_j == t_i) & (order[None, :] < order[:, None]))
-    must = exists & exists.T & crossing & later & (d_i > 0)
-    return np.where(must, d_i, np.inf)
+    t_i, t_j = d_i / speed[ii], d_j / speed[jj]
+    i_later = t_j < t_i  # on a tie the higher index (j) yields
+    conflict = meet & crossing
+    yield_i = conflict & i_later & (d_i > 0)
+    yield_j = conflict & ~i_later & (d_j > 0)
+    out[ii[yield_i], jj[yield_i]] = d_i[yield_i]
+    out[jj[yield_j], ii[yield_j]] = d_j[yield_j]
+    return out
 
 
 def step(agents: Agents, dt: float) -> None:

@@ -13,6 +13,7 @@ the ground and lower parts behind them but not the upper part of a building beyo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -33,6 +34,13 @@ class LidarModel:
     range_noise_m: float
     dropout: float
 
+    @cached_property
+    def unit_rays(self) -> np.ndarray:
+        """(B, A, 3) float32 unit vectors of every firing in the sensor frame."""
+        el = self.elevation_rad[:, None]
+        al = np.arange(self.n_azimuth)[None, :] * (2 * np.pi / self.n_azimuth)
+        return np.stack(np.broadcast_arrays(np.cos(el) * np.cos(al), np.cos(el) * np.sin(al), np.sin(el)), axis=-1).astype(np.float32)
+
     @classmethod
     def from_params(cls, cfg: dict) -> LidarModel:
         elev = np.deg2rad(np.linspace(cfg["lidar_elevation_max_deg"], cfg["lidar_elevation_min_deg"], cfg["lidar_beams"]))
@@ -51,6 +59,50 @@ def _cull(origin: np.ndarray, a: np.ndarray, b: np.ndarray, reach: float) -> np.
     return np.nonzero(facing & near)[0]
 
 
+def _nearest_crossings(n_az: int, origin: np.ndarray, azimuth0: float, a: np.ndarray, b: np.ndarray,
+                       height: np.ndarray, kind: np.ndarray, obj: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per azimuth, the K_NEAREST edge crossings in increasing distance: distance (A, K)
+    (inf: none), and the edge's height, kind and object label.
+
+    Each edge is only tested against the rays inside the angle it spans as seen from the
+    sensor, so the work grows with the rays that can hit it, not with rays x edges.
+    """
+    step = 2 * np.pi / n_az
+    wa, wb = a - origin, b - origin
+    phi_a = np.arctan2(wa[:, 1], wa[:, 0])
+    span = np.angle(np.exp(1j * (np.arctan2(wb[:, 1], wb[:, 0]) - phi_a)))  # signed, |span| < pi
+    start = (np.where(span < 0, phi_a + span, phi_a) - azimuth0) / step  # in ray units
+    first = np.ceil(start).astype(np.int64)
+    count = np.maximum(np.floor(start + np.abs(span) / step).astype(np.int64) - first + 1, 0)
+    seg = np.repeat(np.arange(len(a)), count)  # (P,) one entry per (edge, ray) pair
+    ray = (np.repeat(first, count) + np.arange(len(seg)) - np.repeat(np.cumsum(count) - count, count)) % n_az
+
+    theta = azimuth0 + ray * step
+    dx, dy = np.cos(theta), np.sin(theta)
+    e = b[seg] - a[seg]
+    w = wa[seg]
+    denom = dx * e[:, 1] - dy * e[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / denom
+        u = (w[:, 0] * dy - w[:, 1] * dx) / denom
+    # u is tested with a little slack: the span's ends are the edge's own ends
+    ok = (denom != 0) & (t > 0) & (u >= -1e-9) & (u <= 1 + 1e-9)
+    seg, ray, t = seg[ok], ray[ok], t[ok]
+
+    order = np.lexsort((t, ray))
+    seg, ray, t = seg[order], ray[order], t[order]
+    group_start = np.searchsorted(ray, ray, side="left")
+    rank = np.arange(len(ray)) - group_start
+    keep = rank < K_NEAREST
+    near_d = np.full((n_az, K_NEAREST), np.inf)
+    near_h = np.zeros((n_az, K_NEAREST))
+    near_kind = np.zeros((n_az, K_NEAREST), dtype=np.int64)
+    near_obj = np.full((n_az, K_NEAREST), -1, dtype=np.int64)
+    r, k, sg = ray[keep], rank[keep], seg[keep]
+    near_d[r, k], near_h[r, k], near_kind[r, k], near_obj[r, k] = t[keep], height[sg], kind[sg], obj[sg]
+    return near_d, near_h, near_kind, near_obj
+
+
 def cast(model: LidarModel, origin_xy: np.ndarray, sensor_z_m: float, azimuth0_rad: float,
          seg_a: np.ndarray, seg_b: np.ndarray, seg_height: np.ndarray, seg_kind: np.ndarray,
          rng: np.random.Generator, seg_obj: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -61,39 +113,22 @@ def cast(model: LidarModel, origin_xy: np.ndarray, sensor_z_m: float, azimuth0_r
         seg_obj = np.full(len(seg_a), -1)
     keep = _cull(origin_xy, seg_a, seg_b, model.max_range_m)
     a, b, height, kind, obj = seg_a[keep], seg_b[keep], seg_height[keep], seg_kind[keep], seg_obj[keep]
-    alpha = np.arange(model.n_azimuth) * (2 * np.pi / model.n_azimuth)  # sensor-frame azimuth
-    theta = azimuth0_rad + alpha
-    d = np.stack([np.cos(theta), np.sin(theta)], axis=1)  # (A, 2)
-    e = b - a  # (S, 2)
-    w = a - origin_xy
-    denom = d[:, :1] * e[None, :, 1] - d[:, 1:] * e[None, :, 0]  # (A, S) cross(d, e)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0])[None, :] / denom
-        u = (w[None, :, 0] * d[:, 1:] - w[None, :, 1] * d[:, :1]) / denom
-    dist = np.where((denom != 0) & (t > 0) & (u >= 0) & (u <= 1), t, np.inf)  # (A, S)
+    near_d, near_h, near_kind, near_obj = _nearest_crossings(
+        model.n_azimuth, origin_xy, azimuth0_rad, a, b, height, kind, obj)
 
-    k = min(K_NEAREST, dist.shape[1])
-    if k == 0:
-        near_d = np.full((model.n_azimuth, 1), np.inf)
-        near_h = np.zeros((model.n_azimuth, 1))
-        near_kind = np.zeros((model.n_azimuth, 1), dtype=np.int64)
-        near_obj = np.full((model.n_azimuth, 1), -1)
-    else:
-        idx = np.argpartition(dist, k - 1, axis=1)[:, :k] if dist.shape[1] > k else np.broadcast_to(np.arange(k), dist.shape).copy()
-        near_d = np.take_along_axis(dist, idx, axis=1)
-        order = np.argsort(near_d, axis=1)
-        idx = np.take_along_axis(idx, order, axis=1)
-        near_d = np.take_along_axis(near_d, order, axis=1)  # (A, K) ascending
-        near_h, near_kind, near_obj = height[idx], kind[idx], obj[idx]
-
-    tan_e = np.tan(model.elevation_rad)[:, None, None]  # (B, 1, 1)
-    z_at = sensor_z_m + near_d[None] * tan_e  # (B, A, K) beam height at each crossing
-    blocked = np.isfinite(near_d)[None] & (z_at <= near_h[None]) & (z_at >= 0.0)
-    first = blocked.argmax(axis=2)  # (B, A)
-    any_hit = blocked.any(axis=2)
-    hit_d = np.where(any_hit, np.take_along_axis(np.broadcast_to(near_d, blocked.shape), first[..., None], 2)[..., 0], np.inf)
-    hit_kind = np.take_along_axis(np.broadcast_to(near_kind, blocked.shape), first[..., None], 2)[..., 0]
-    hit_obj = np.take_along_axis(np.broadcast_to(near_obj, blocked.shape), first[..., None], 2)[..., 0]
+    # nearest first, so going from the K-th crossing back to the first leaves the first
+    # crossing each beam passes below (a loop over the K ranks, not over rays)
+    tan_e = np.tan(model.elevation_rad)[:, None]  # (B, 1)
+    shape = (len(tan_e), model.n_azimuth)
+    hit_d = np.full(shape, np.inf)
+    hit_kind = np.zeros(shape, dtype=np.int64)
+    hit_obj = np.full(shape, -1, dtype=np.int64)
+    for k in reversed(range(near_d.shape[1])):
+        z_at = sensor_z_m + near_d[None, :, k] * tan_e  # (B, A) beam height at the crossing
+        blocked = (z_at <= near_h[None, :, k]) & (z_at >= 0.0)  # False where near_d is inf
+        hit_d = np.where(blocked, near_d[None, :, k], hit_d)
+        hit_kind = np.where(blocked, near_kind[None, :, k], hit_kind)
+        hit_obj = np.where(blocked, near_obj[None, :, k], hit_obj)
     elev = model.elevation_rad[:, None]
     with np.errstate(divide="ignore"):
         ground_d = np.where(elev < 0, sensor_z_m / np.tan(-elev), np.inf)  # (B, 1)
@@ -101,17 +136,13 @@ def cast(model: LidarModel, origin_xy: np.ndarray, sensor_z_m: float, azimuth0_r
     horiz = np.minimum(hit_d, ground_d)  # (B, A)
     rng_m = horiz / np.cos(elev)
     valid = (rng_m <= model.max_range_m) & (rng_m >= MIN_RANGE_M)
-    valid &= rng.random(valid.shape) >= model.dropout
-    beam, az = np.nonzero(valid)
-    r = rng_m[beam, az] + rng.normal(0.0, model.range_noise_m, size=len(beam))
-    el = model.elevation_rad[beam]
-    al = alpha[az]
-    base = np.where(on_ground[beam, az], GROUND_INTENSITY, KIND_INTENSITY[hit_kind[beam, az]])
-    intensity = np.clip(base * rng.uniform(0.6, 1.4, size=len(beam)), 0.0, 255.0)
-    out = np.empty((len(beam), 5), dtype=np.float32)
-    out[:, 0] = r * np.cos(el) * np.cos(al)
-    out[:, 1] = r * np.cos(el) * np.sin(al)
-    out[:, 2] = r * np.sin(el)
-    out[:, 3] = intensity
-    out[:, 4] = beam
-    return out, np.where(on_ground[beam, az], -1, hit_obj[beam, az])
+    valid &= rng.random(valid.shape, dtype=np.float32) >= model.dropout
+    flat = np.flatnonzero(valid)  # index into (B, A): beam * A + azimuth
+    r = rng_m.ravel()[flat] + model.range_noise_m * rng.standard_normal(len(flat), dtype=np.float32)
+    ground = on_ground.ravel()[flat]
+    base = np.where(ground, GROUND_INTENSITY, KIND_INTENSITY[hit_kind.ravel()[flat]])
+    out = np.empty((len(flat), 5), dtype=np.float32)
+    out[:, :3] = r[:, None] * model.unit_rays.reshape(-1, 3)[flat]
+    out[:, 3] = np.clip(base * (0.6 + 0.8 * rng.random(len(flat), dtype=np.float32)), 0.0, 255.0)
+    out[:, 4] = flat // model.n_azimuth
+    return out, np.where(ground, -1, hit_obj.ravel()[flat])

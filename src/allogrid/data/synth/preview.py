@@ -42,13 +42,12 @@ def draw_preview(cfg: dict, out: Path, scene: str | None = None, at_s: float | N
     from allogrid.data.synth.scene import (
         LIDAR_XYZ_EGO_M,
         LIDAR_YAW_IN_EGO_RAD,
+        check_params,
         scene_rng,
         simulate_scene,
         sweep_points,
     )
     from allogrid.data.synth.world import CURB_M, LOT_OFFSET_M, box_corners
-
-    from allogrid.data.synth.scene import check_params
 
     check_params(cfg)
     split, index = _parse_scene(scene, cfg)
