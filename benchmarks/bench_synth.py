@@ -5,7 +5,8 @@ how fast the reader gives its frames back.
 
 Times each part of ``build_scene`` (world and traffic, lidar casting, writing sweeps and
 records, the static-truth raster) with numpy's thread pools pinned to one thread, then the
-reader's 10 Hz frames of the scene. Prints the median of the repeats; nothing is asserted.
+reader's 10 Hz frames of the scene. Prints the median of the repeats, wall-clock and CPU
+time (the CPU figure is the one to trust on a shared machine); nothing is asserted.
 """
 
 from __future__ import annotations
@@ -41,10 +42,10 @@ def one_scene(cfg: dict, index: int, out: Path) -> dict[str, float]:
     n_points = [len(scene_mod.sweep_points(sim, k, model, static, rng)[0]) for k in range(sim.n_sweeps)]
     t2 = time.perf_counter()
     rasterise(sim.world, cfg["truth_resolution_m"])
-    t3 = time.perf_counter()
+    t3, c3 = time.perf_counter(), time.process_time()
     build_scene(cfg, "train", index, out)  # everything again, as `allogrid synth` runs it
-    t4 = time.perf_counter()
-    return {"simulate": t1 - t0, "lidar": t2 - t1, "raster": t3 - t2, "build_scene": t4 - t3,
+    t4, c4 = time.perf_counter(), time.process_time()
+    return {"simulate": t1 - t0, "lidar": t2 - t1, "raster": t3 - t2, "build_scene": t4 - t3, "build_cpu": c4 - c3,
             "points_per_sweep": float(np.median(n_points)), "sweeps": sim.n_sweeps,
             "agents": len(sim.population.kind)}
 
@@ -64,12 +65,12 @@ def main() -> None:
         for rep in range(args.repeats):
             runs.append(one_scene(cfg, rep, Path(tmp) / f"r{rep}"))
             r = runs[-1]
-            print(f"  scene {rep}: build_scene {r['build_scene']:.2f} s (simulate {r['simulate']:.2f}, "
+            print(f"  scene {rep}: build_scene {r['build_scene']:.2f} s wall, {r['build_cpu']:.2f} s cpu (simulate {r['simulate']:.2f}, "
                   f"lidar {r['lidar']:.2f}, raster {r['raster']:.2f}), {r['agents']} agents, "
                   f"{r['points_per_sweep']:.0f} points/sweep")
         med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
         print(f"median of {args.repeats}: one 20 s scene ({med['sweeps']:.0f} sweeps) in "
-              f"{med['build_scene']:.2f} s: simulate {med['simulate']:.2f} s, lidar {med['lidar']:.2f} s "
+              f"{med['build_scene']:.2f} s wall ({med['build_cpu']:.2f} s cpu): simulate {med['simulate']:.2f} s, lidar {med['lidar']:.2f} s "
               f"({1000 * med['lidar'] / med['sweeps']:.1f} ms/sweep), raster {med['raster']:.2f} s, "
               f"writing = the rest")
 
