@@ -161,3 +161,28 @@ def test_evaluate_a_network_checkpoint(run_dir, tmp_path):
     result = json.loads(out.read_text())
     assert result["baseline"] is False and result["input_size"] == SIZE
     assert 0 < result["metrics"]["mse"]["mean"] < 1 and (tmp_path / "metrics" / "predrnn_ego_per_frame.csv").is_file()
+
+
+def test_several_seed_folders_give_mean_and_spread(run_dir, tmp_path):
+    """Each --metrics folder is one seed; the table shows the mean over seeds and their sd."""
+    seeds = []
+    for k, factor in enumerate((1.0, 1.2)):
+        d = tmp_path / f"seed{k}"
+        d.mkdir()
+        for src in (run_dir / "metrics").glob("*.json"):
+            result = json.loads(src.read_text())
+            result["metrics"]["mse"]["mean"] *= factor
+            (d / src.name).write_text(json.dumps(result))
+        seeds.append(str(d))
+    rc = cli.main(["report", "--params", str(run_dir / "params.yaml"), "--metrics", *seeds,
+                   "--predictions", str(tmp_path / "no_figures"), "--out", str(tmp_path / "out")])
+    assert rc == 0
+    base = json.loads((run_dir / "metrics" / "cv_allo.json").read_text())["metrics"]["mse"]["mean"] * 100
+    with open(tmp_path / "out" / "table.csv") as f:
+        row = next(r for r in csv.DictReader(f) if r["net"] == "cv" and r["frame"] == "allo")
+    assert row["n_seeds"] == "2"
+    assert float(row["mse_x100"]) == pytest.approx(base * 1.1, rel=1e-5)
+    assert float(row["mse_x100_seed_sd"]) == pytest.approx(np.std([base, 1.2 * base], ddof=1), rel=1e-5)
+    assert "(2 seeds)" in (tmp_path / "out" / "table.md").read_text()
+    summary = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert summary["cv_allo"]["n_seeds"] == 2

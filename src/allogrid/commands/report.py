@@ -19,7 +19,8 @@ log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--metrics", default="results/metrics", help="folder of evaluate JSONs")
+    parser.add_argument("--metrics", default=["results/metrics"], nargs="+",
+                        help="folder(s) of evaluate JSONs; several folders = several training seeds")
     parser.add_argument("--predictions", default="results/predictions", help="folder of evaluate npz files")
     parser.add_argument("--data", default="resources/sequences",
                         help="sequences folder: its <frame>/meta.json names the test scenes")

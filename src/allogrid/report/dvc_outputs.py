@@ -12,7 +12,7 @@ from allogrid.report.results import Entry
 
 
 def metrics_summary(entries: list[Entry]) -> dict:
-    """{"<net>_<frame>": {metric: horizon average}} for the evaluated models; MSE as x10^-2."""
+    """{"<net>_<frame>": {metric: horizon average (mean over seeds)}}; MSE as x10^-2."""
     out = {}
     for e in entries:
         if e.result is None:
@@ -22,6 +22,7 @@ def metrics_summary(entries: list[Entry]) -> dict:
             v = e.mean(m)
             row["mse_x100" if m == "mse" else m] = None if v is None else round(v * (100 if m == "mse" else 1), 6)
         row["n_sequences"] = e.result["n_sequences"]
+        row["n_seeds"] = e.n_seeds
         out[e.key] = row
     return out
 

@@ -2,6 +2,11 @@
 
 A model whose ``results/metrics/<net>_<frame>.json`` is absent is still a row of every
 table (with "n/a"), so a partial run reports what it has instead of failing.
+
+Several training seeds: each metrics folder given to the report holds one seed's results
+(e.g. ``results/metrics/seed0``, ``results/metrics/seed1``). A model's table value is then
+the mean over the seeds that have it, with the spread (sample standard deviation) beside
+it; curves and intervals are those of the first folder that has the model.
 """
 
 from __future__ import annotations
@@ -23,18 +28,37 @@ class Entry:
     net: str
     frame: str
     baseline: bool
-    result: dict | None  # the evaluate JSON, or None when the model was not evaluated
+    results: tuple[dict, ...] = ()  # one evaluate JSON per seed folder that has the model
 
     @property
     def key(self) -> str:
         return f"{self.net}_{self.frame}"
 
+    @property
+    def result(self) -> dict | None:
+        """The first seed's result (curves, intervals, counts), or None when not evaluated."""
+        return self.results[0] if self.results else None
+
+    @property
+    def n_seeds(self) -> int:
+        return len(self.results)
+
     def metric(self, name: str) -> dict | None:
         return None if self.result is None else self.result["metrics"].get(name)
 
+    def _seed_means(self, name: str) -> list[float]:
+        vals = [r["metrics"].get(name, {}).get("mean") for r in self.results]
+        return [v for v in vals if v is not None]
+
     def mean(self, name: str) -> float | None:
-        m = self.metric(name)
-        return None if m is None else m["mean"]
+        """Horizon average, averaged over seeds."""
+        vals = self._seed_means(name)
+        return float(np.mean(vals)) if vals else None
+
+    def seed_sd(self, name: str) -> float | None:
+        """Spread over seeds (sample sd); None with fewer than two seeds."""
+        vals = self._seed_means(name)
+        return float(np.std(vals, ddof=1)) if len(vals) > 1 else None
 
 
 def expected_models(params: dict) -> tuple[list[str], list[str], list[str]]:
@@ -44,24 +68,30 @@ def expected_models(params: dict) -> tuple[list[str], list[str], list[str]]:
     return nets, baselines, list(params["train"]["frames"])
 
 
-def load_entries(metrics_dir: str | Path, params: dict) -> list[Entry]:
-    """One entry per (frame, model) in table order: frames, then networks, then baselines."""
-    metrics_dir = Path(metrics_dir)
+def _read(path: Path) -> dict:
+    try:
+        result = json.loads(path.read_text())
+        result["metrics"]
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise AllogridError(f"{path}: not an `allogrid evaluate` result ({exc})") from exc
+    return result
+
+
+def load_entries(metrics_dirs, params: dict) -> list[Entry]:
+    """One entry per (frame, model) in table order: frames, then networks, then baselines.
+
+    ``metrics_dirs``: one folder or a list of folders, one per training seed.
+    """
+    dirs = [Path(metrics_dirs)] if isinstance(metrics_dirs, str | Path) else [Path(d) for d in metrics_dirs]
     nets, baselines, frames = expected_models(params)
     entries = []
     for frame in frames:
         for net in nets + baselines:
-            path = metrics_dir / f"{net}_{frame}.json"
-            result = None
-            if path.is_file():
-                try:
-                    result = json.loads(path.read_text())
-                    result["metrics"]
-                except (json.JSONDecodeError, KeyError, TypeError) as exc:
-                    raise AllogridError(f"{path}: not an `allogrid evaluate` result ({exc})") from exc
-            else:
-                log.warning("no %s: %s/%s is reported as n/a", path, net, frame)
-            entries.append(Entry(net, frame, net in baselines, result))
+            paths = [d / f"{net}_{frame}.json" for d in dirs]
+            found = tuple(_read(p) for p in paths if p.is_file())
+            if not found:
+                log.warning("no %s: %s/%s is reported as n/a", paths[0], net, frame)
+            entries.append(Entry(net, frame, net in baselines, found))
     return entries
 
 

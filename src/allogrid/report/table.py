@@ -29,11 +29,28 @@ def _fmt(v: float | None, digits: int = 3) -> str:
 
 
 def cell(entry: Entry, metric: str, scale: float) -> tuple[float | None, float | None, float | None]:
+    """(value, CI low, CI high); with several seeds the value is their mean and the
+    interval is the first seed's (see ``spread`` for the seed-to-seed variation)."""
     m = entry.metric(metric)
-    if m is None or m["mean"] is None:
+    mean = entry.mean(metric)
+    if m is None or mean is None:
         return None, None, None
     lo, hi = m["ci95"]
-    return (m["mean"] * scale, None if lo is None else lo * scale, None if hi is None else hi * scale)
+    return (mean * scale, None if lo is None else lo * scale, None if hi is None else hi * scale)
+
+
+def spread(entry: Entry, metric: str, scale: float) -> float | None:
+    sd = entry.seed_sd(metric)
+    return None if sd is None else sd * scale
+
+
+def _shown(entry: Entry, metric: str, scale: float) -> str:
+    mean, lo, hi = cell(entry, metric, scale)
+    sd = spread(entry, metric, scale)
+    if sd is not None:
+        return f"{_fmt(mean)} ± {sd:.3f} ({entry.n_seeds} seeds)"
+    ci = "" if lo is None or hi is None else f" [{lo:.3f}, {hi:.3f}]"
+    return _fmt(mean) + ci
 
 
 def paper_value(entry: Entry, index: int | None) -> float | None:
@@ -45,7 +62,8 @@ def header_lines(info: dict[str, str], horizon_s: float | None) -> list[str]:
     h = NA if horizon_s is None else f"{horizon_s:g} s"
     return [f"Dataset: {info['dataset']}; profile: {info['profile']}; commit: {info['commit']}; "
             f"test sequences: {info['test_sequences']}; averages over the {h} horizon, "
-            "[95% bootstrap CI over test sequences]; paper: Asghar et al., Table I (nuScenes)."]
+            "[95% bootstrap CI over test sequences] (several seeds: mean ± sd over seeds); "
+            "paper: Asghar et al., Table I (nuScenes)."]
 
 
 def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None) -> str:
@@ -61,9 +79,7 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
         for e in (e for e in entries if e.frame == frame):
             row = [display_name(e.net) + (" (baseline)" if e.baseline else "")]
             for metric, _, scale, paper in COLUMNS:
-                mean, lo, hi = cell(e, metric, scale)
-                ci = "" if lo is None or hi is None else f" [{lo:.3f}, {hi:.3f}]"
-                row.append(_fmt(mean) + ci)
+                row.append(_shown(e, metric, scale))
                 if paper is not None:
                     row.append(_fmt(paper_value(e, paper)))
             lines.append("| " + " | ".join(row) + " |")
@@ -74,16 +90,16 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
 def csv_text(entries: list[Entry]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    head = ["frame", "net", "name", "baseline", "n_sequences"]
+    head = ["frame", "net", "name", "baseline", "n_sequences", "n_seeds"]
     for metric, _, _scale, paper in COLUMNS:
         name = "mse_x100" if metric == "mse" else metric
-        head += [name, f"{name}_lo", f"{name}_hi"] + ([f"{name}_paper"] if paper is not None else [])
+        head += [name, f"{name}_lo", f"{name}_hi", f"{name}_seed_sd"] + ([f"{name}_paper"] if paper is not None else [])
     w.writerow(head)
     for e in entries:
         row = [e.frame, e.net, display_name(e.net), int(e.baseline),
-               NA if e.result is None else e.result["n_sequences"]]
+               NA if e.result is None else e.result["n_sequences"], e.n_seeds]
         for metric, _, scale, paper in COLUMNS:
-            row += [NA if v is None else f"{v:.6g}" for v in cell(e, metric, scale)]
+            row += [NA if v is None else f"{v:.6g}" for v in (*cell(e, metric, scale), spread(e, metric, scale))]
             if paper is not None:
                 p = paper_value(e, paper)
                 row.append(NA if p is None else p)
@@ -111,7 +127,8 @@ def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None) -
         for e in (e for e in entries if e.frame == frame):
             row = [_tex_escape(display_name(e.net))]
             for metric, _, scale, paper in COLUMNS:
-                row.append(_fmt(cell(e, metric, scale)[0]))
+                sd = spread(e, metric, scale)
+                row.append(_fmt(cell(e, metric, scale)[0]) + ("" if sd is None else rf" $\pm$ {sd:.3f}"))
                 if paper is not None:
                     row.append(_fmt(paper_value(e, paper)))
             out.append(" & ".join(row) + r" \\")
