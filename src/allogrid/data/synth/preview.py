@@ -14,7 +14,7 @@ from allogrid.errors import AllogridError
 
 log = logging.getLogger(__name__)
 
-KIND_COLOURS = ("#8c8c8c", "#b5651d", "#303030", "#4a6fa5", "#6b8e23")  # building wall pole parked island
+KIND_COLOURS = ("#8c8c8c", "#b5651d", "#303030", "#9fb3c8", "#6b8e23")  # building wall pole parked island
 AGENT_COLOURS = {"ego": "#d62728", "car": "#1f77b4", "bus": "#9467bd", "cyclist": "#ff7f0e", "pedestrian": "#2ca02c"}
 
 
@@ -63,35 +63,45 @@ def draw_preview(cfg: dict, out: Path, scene: str | None = None, at_s: float | N
     gy = origin[1] + np.sin(a) * points[:, 0] + np.cos(a) * points[:, 1]
 
     world = sim.world
-    fig, ax = plt.subplots(figsize=(10, 10), dpi=120)
-    size = world.size_m
-    for x in world.road_x_m:
-        ax.add_patch(plt.Rectangle((x - LOT_OFFSET_M, 0), 2 * LOT_OFFSET_M, size, color="#e8e8e8", zorder=0))
-        ax.add_patch(plt.Rectangle((x - CURB_M, 0), 2 * CURB_M, size, color="#c8c8c8", zorder=0))
-    for y in world.road_y_m:
-        ax.add_patch(plt.Rectangle((0, y - LOT_OFFSET_M), size, 2 * LOT_OFFSET_M, color="#e8e8e8", zorder=0))
-        ax.add_patch(plt.Rectangle((0, y - CURB_M), size, 2 * CURB_M, color="#c8c8c8", zorder=0))
-    ax.add_collection(PolyCollection(world.polygons, facecolors=[KIND_COLOURS[k] for k in world.kinds],
-                                     edgecolors="none", zorder=1))
     pop = sim.population
-    path = pop.agents.paths[0, : pop.agents.n_points[0]]
-    ax.plot(sim.xy_m[:, 0, 0], sim.xy_m[:, 0, 1], color=AGENT_COLOURS["ego"], lw=2.5, zorder=3, label="ego path (scene)")
-    ax.plot(path[:, 0], path[:, 1], color=AGENT_COLOURS["ego"], lw=0.8, ls=":", zorder=3)
-    boxes = box_corners(sim.xy_m[k], sim.yaw_rad[k], pop.agents.length, pop.agents.width)
-    ax.add_collection(PolyCollection(list(boxes), facecolors=[AGENT_COLOURS[kd] for kd in pop.kind],
-                                     edgecolors="k", linewidths=0.3, zorder=4))
-    sc = ax.scatter(gx, gy, c=points[:, 2] + LIDAR_XYZ_EGO_M[2], s=0.3, cmap="viridis", vmin=0, vmax=6, zorder=5)
-    fig.colorbar(sc, ax=ax, fraction=0.03, label="lidar return height [m]")
-    for kind, colour in AGENT_COLOURS.items():
-        ax.plot([], [], "s", color=colour, label=kind)
-    ax.set_xlim(0, size)
-    ax.set_ylim(0, size)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x east [m]")
-    ax.set_ylabel("y north [m]")
+    size = world.size_m
+    fig, axes = plt.subplots(1, 2, figsize=(18, 9), dpi=110)
     name = scene or f"synth-{split}-{index:04d}"
-    ax.set_title(f"{name}: t = {sim.times_s[k]:.1f} s, {len(points)} lidar points, {len(pop.kind) - 1} agents")
-    ax.legend(loc="upper right", fontsize=8)
+    boxes = box_corners(sim.xy_m[k], sim.yaw_rad[k], pop.agents.length, pop.agents.width)
+    path = pop.agents.paths[0, : pop.agents.n_points[0]]
+    for panel, ax in enumerate(axes):
+        for x in world.road_x_m:
+            ax.add_patch(plt.Rectangle((x - LOT_OFFSET_M, 0), 2 * LOT_OFFSET_M, size, color="#e8e8e8", zorder=0))
+            ax.add_patch(plt.Rectangle((x - CURB_M, 0), 2 * CURB_M, size, color="#c8c8c8", zorder=0))
+        for y in world.road_y_m:
+            ax.add_patch(plt.Rectangle((0, y - LOT_OFFSET_M), size, 2 * LOT_OFFSET_M, color="#e8e8e8", zorder=0))
+            ax.add_patch(plt.Rectangle((0, y - CURB_M), size, 2 * CURB_M, color="#c8c8c8", zorder=0))
+        ax.add_collection(PolyCollection(world.polygons, facecolors=[KIND_COLOURS[kd] for kd in world.kinds],
+                                         edgecolors="none", zorder=1))
+        ax.plot(path[:, 0], path[:, 1], color=AGENT_COLOURS["ego"], lw=0.8, ls=":", zorder=3)
+        ax.plot(sim.xy_m[:, 0, 0], sim.xy_m[:, 0, 1], color=AGENT_COLOURS["ego"], lw=2.0, zorder=3,
+                label="ego path in the scene (dotted: its route)")
+        ax.add_collection(PolyCollection(list(boxes), facecolors=[AGENT_COLOURS[kd] for kd in pop.kind],
+                                         edgecolors="k", linewidths=0.3, zorder=4))
+        sc = ax.scatter(gx, gy, c=points[:, 2] + LIDAR_XYZ_EGO_M[2], s=0.2 if panel == 0 else 0.6,
+                        cmap="viridis", vmin=0, vmax=6, zorder=5)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x east [m]")
+        ax.set_ylabel("y north [m]")
+        if panel == 0:
+            ax.set_xlim(0, size)
+            ax.set_ylim(0, size)
+            ax.set_title(f"{name}: the world, {len(pop.kind) - 1} agents")
+        else:
+            half = 45.0
+            ax.set_xlim(xy[0] - half, xy[0] + half)
+            ax.set_ylim(xy[1] - half, xy[1] + half)
+            ax.set_title(f"around the ego at t = {sim.times_s[k]:.1f} s: one sweep, {len(points)} points")
+            for kind, colour in AGENT_COLOURS.items():
+                ax.plot([], [], "s", color=colour, label=kind)
+            ax.plot([], [], "s", color=KIND_COLOURS[3], label="parked vehicle")
+            ax.legend(loc="upper right", fontsize=8)
+    fig.colorbar(sc, ax=axes, fraction=0.02, label="lidar return height [m]")
     out = Path(out)
     with atomic_path(out) as tmp:
         fig.savefig(tmp, format="png", bbox_inches="tight")
