@@ -67,7 +67,7 @@ def panel(frame: str, position: int, target: dict, models: dict[str, dict], hori
     turn = float(target["heading_change_rad"][position])
     turn_txt = "" if np.isnan(turn) else f", ego heading change {np.degrees(turn):.0f}°"
     fig.suptitle(f"{FRAME_NAMES.get(frame, frame)}: test sequence {seq}{where}{turn_txt}", fontsize=9)
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    fig.subplots_adjust(left=0.12, right=0.98, bottom=0.02, top=0.9, wspace=0.05, hspace=0.08)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)

@@ -76,7 +76,8 @@ def horizon_grid(entries: list[Entry], panels, path: Path, step_s: float | None,
     if handles:
         fig.legend(handles, labels, loc="upper right", fontsize=8)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0, 0.97, 0.95))
+    # fixed margins: tight_layout costs seconds per figure and the layout is regular
+    fig.subplots_adjust(left=0.07, right=0.95, bottom=0.09, top=0.88, wspace=0.3, hspace=0.25)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
