@@ -34,7 +34,7 @@ def sdist(request, tmp_path_factory) -> Path:
     from allogrid.data.download import fetch
 
     ev = load(ROOT / "params.yaml")["evaluate"]
-    cache = request.config.cache  # None under -p no:cacheprovider: fetch once per session then
+    cache = getattr(request.config, "cache", None)  # absent under -p no:cacheprovider: once per session
     folder = cache.mkdir("allogrid_lpips") if cache is not None else tmp_path_factory.mktemp("lpips")
     dest = Path(folder) / SDIST_NAME
     fetch(ev["lpips_url"], dest, sha256=ev["lpips_sha256"])
