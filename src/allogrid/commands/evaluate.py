@@ -125,6 +125,10 @@ def run(args: argparse.Namespace) -> int:
     keep = qualitative_indices(len(frames), ev["qualitative_sequences"], pose)
     lpips_net = load_lpips(args.lpips, device)
     torch.manual_seed(ev["seed"])
+    # TF32 convolutions would move LPIPS by ~1e-3 between a GPU and the CPU; scores must not
+    # depend on where they were computed
+    torch.backends.cudnn.allow_tf32 = False
+    torch.backends.cuda.matmul.allow_tf32 = False
 
     def predict(x):
         return predictor.predict(x, batch_size=ev["batch_size"])

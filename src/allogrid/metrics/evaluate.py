@@ -100,8 +100,8 @@ def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarra
                 raise ValueError(f"predictor returned {tuple(pred.shape)}, expected {tuple(target.shape)}")
             terms = score_batch(pred, target, mask, lpips_net, mse_over, static_threshold)
         for metric, (a, b) in terms.items():
-            num[metric][start:stop] = a.double().cpu().numpy()
-            den[metric][start:stop] = b.double().cpu().numpy()
+            num[metric][start:stop] = a.cpu().double().numpy()
+            den[metric][start:stop] = b.cpu().double().numpy()
         for i in keep.intersection(range(start, stop)):
             frames = apply_mask(pred[i - start], mask[i - start])
             kept[i] = (frames * 255).round().to(torch.uint8).cpu().numpy()
