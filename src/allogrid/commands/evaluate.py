@@ -125,8 +125,8 @@ def run(args: argparse.Namespace) -> int:
     keep = qualitative_indices(len(frames), ev["qualitative_sequences"], pose)
     lpips_net = load_lpips(args.lpips, device)
     torch.manual_seed(ev["seed"])
-    # TF32 convolutions would move LPIPS by ~1e-3 between a GPU and the CPU; scores must not
-    # depend on where they were computed
+    # cuDNN's default TF32 convolutions keep 10 mantissa bits; scores must not depend on
+    # whether they were computed on a GPU or the CPU
     torch.backends.cudnn.allow_tf32 = False
     torch.backends.cuda.matmul.allow_tf32 = False
 
