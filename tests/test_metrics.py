@@ -7,6 +7,7 @@ import pytest
 import torch
 from skimage.metrics import structural_similarity
 
+from allogrid.errors import AllogridError
 from allogrid.metrics.bootstrap import bootstrap_ratio, ratio
 from allogrid.metrics.evaluate import evaluate_sequences, per_frame_table, score_batch, summarise
 from allogrid.metrics.lpips import LPIPS
@@ -121,8 +122,10 @@ def test_persistence_on_a_moving_agent_degrades_with_horizon():
 
 def test_evaluation_rejects_a_wrongly_shaped_prediction():
     frames, mask = static_sequences(n=1)
-    with pytest.raises(ValueError, match="predictor returned"):
+    with pytest.raises(AllogridError, match="predictor returned"):
         evaluate_sequences(lambda x: x, frames, mask, FRAMES_IN, FRAMES_OUT, lpips_net=None)
+    with pytest.raises(AllogridError, match="sequence.frames_in"):
+        evaluate_sequences(persistence, frames[:, :30], mask[:, :30], FRAMES_IN, FRAMES_OUT, lpips_net=None)
 
 
 def test_occupancy_measures_by_hand():

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from allogrid.errors import AllogridError
 from allogrid.metrics.bootstrap import bootstrap_ratio, ratio
 from allogrid.metrics.lpips import LPIPS, lpips_distance
 from allogrid.metrics.masking import apply_mask, zero_unknown
@@ -77,9 +78,10 @@ def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarra
     """
     n, t = frames_u8.shape[:2]
     if t < frames_in + frames_out:
-        raise ValueError(f"sequences have {t} frames, need frames_in + frames_out = {frames_in + frames_out}")
+        raise AllogridError(f"test sequences have {t} frames, but sequence.frames_in + sequence.frames_out "
+                            f"= {frames_in + frames_out}")
     if masks.shape != (n, t, *frames_u8.shape[-2:]):
-        raise ValueError(f"masks {masks.shape} do not match frames {frames_u8.shape}")
+        raise AllogridError(f"test masks {masks.shape} do not match the test frames {frames_u8.shape}")
     device = torch.device(device)
     if lpips_net is not None:
         lpips_net = lpips_net.to(device)
@@ -97,7 +99,8 @@ def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarra
         with torch.inference_mode():
             pred = predict(inputs).to(device).float().clamp(0.0, 1.0)
             if pred.shape != target.shape:
-                raise ValueError(f"predictor returned {tuple(pred.shape)}, expected {tuple(target.shape)}")
+                raise AllogridError(f"the predictor returned {tuple(pred.shape)}, expected {tuple(target.shape)} "
+                                    "(was it trained with other sequence.frames_out?)")
             terms = score_batch(pred, target, mask, lpips_net, mse_over, static_threshold)
         for metric, (a, b) in terms.items():
             num[metric][start:stop] = a.cpu().double().numpy()
