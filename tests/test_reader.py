@@ -176,3 +176,47 @@ def test_read_points_layout(dataroot):
     assert pts.dtype == np.float32 and pts.shape[1] == 5
     assert set(np.unique(pts[:, 4]).astype(int)) <= set(range(32))
     assert (pts[:, 3] >= 0).all() and (pts[:, 3] <= 255).all()
+
+
+def test_every_obstacle_return_is_ground_truth(tmp_path):
+    """Each return above the ground lies on the static map or inside an annotated box: the
+    truth the grid filter is scored against explains the whole sweep."""
+    from allogrid.data.synth_truth import load_static_map
+
+    params = make_tiny_dataroot(tmp_path, agent_density=4.0, duration_s=2.0)
+    root, version = params["dataset"]["root"], params["dataset"]["version"]
+    reader = SceneReader(root, version)
+    static = load_static_map(root, "synth-train-0000")
+    assert static.occupied.any() and not static.occupied.all()
+    n_obstacle = n_agent = 0
+    for frame in list(reader.frames("synth-train-0000"))[::4]:
+        c, s = np.cos(frame.ego_yaw_rad), np.sin(frame.ego_yaw_rad)
+        p = frame.points_ego[:, :3].astype(np.float64)
+        xy = frame.ego_xy_m + np.stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1]], axis=1)
+        xy = xy[p[:, 2] > 0.2]
+        # within a cell diagonal of an occupied cell (thin walls and poles fill part of a cell)
+        near_static = np.zeros(len(xy), dtype=bool)
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                near_static |= static.lookup(xy + static.resolution_m * np.array([dx, dy]))
+        boxes = reader.boxes("synth-train-0000", frame.timestamp_us)
+        rel = xy[:, None, :] - boxes.center_xy_m[None]
+        cy, sy = np.cos(boxes.yaw_rad), np.sin(boxes.yaw_rad)
+        along, across = rel[..., 0] * cy + rel[..., 1] * sy, -rel[..., 0] * sy + rel[..., 1] * cy
+        in_box = ((np.abs(along) <= boxes.size_lw_m[:, 0] / 2 + 0.1) & (np.abs(across) <= boxes.size_lw_m[:, 1] / 2 + 0.1)).any(1)
+        assert np.all(near_static | in_box)
+        n_obstacle += len(xy)
+        n_agent += int((in_box & ~near_static).sum())
+    assert n_obstacle > 1000 and n_agent > 0
+
+
+def test_second_version_folder_holds_the_test_split(dataroot, tmp_path):
+    """The paper's layout: v1.0-trainval and v1.0-test side by side in one dataroot."""
+    src, version = dataroot
+    root = tmp_path / "two"
+    shutil.copytree(src, root, copy_function=os.link)
+    shutil.copytree(root / version, root / "v1.0-other")
+    reader = SceneReader(root, version, test_version="v1.0-other")
+    assert reader.scene_names("test") == ["synth-test-0000"]
+    frames = list(reader.frames("synth-test-0000"))
+    assert len(frames) == 31
