@@ -310,3 +310,12 @@ def test_cli_synth_and_preview(tmp_path, monkeypatch):
     assert main(["synth", "--params", str(path), "--preview", str(tmp_path / "q.png"), "--scene", "synth-test-0009"]) == 2
     assert main(["synth", "--params", str(path)]) == 0
     assert (tmp_path / "synth" / "v1.0-synth" / ".complete").is_file()
+
+
+def test_never_replaces_a_folder_that_is_not_synthetic(tmp_path):
+    real = tmp_path / "synth" / "v1.0-mini"
+    real.mkdir(parents=True)
+    (real / "scene.json").write_text("[]")
+    with pytest.raises(AllogridError, match="not a synthetic dataroot"):
+        dataroot_mod.generate_dataroot(tiny_params(tmp_path / "synth", duration_s=1.0))
+    assert (real / "scene.json").is_file()

@@ -17,6 +17,7 @@ import numpy as np
 from allogrid.atomic import atomic_path
 from allogrid.data import splits as splits_mod
 from allogrid.data import synth_truth
+from allogrid.errors import AllogridError
 from allogrid.progress import progress
 from allogrid.scenes import synth_scene_name
 
@@ -66,6 +67,12 @@ def generate_dataroot(params: dict, jobs: int = 1) -> Path:
     root = Path(params["dataset"]["root"])
     version = params["dataset"]["version"]
     scenes = scene_list(cfg)
+    if root.exists() and any(root.iterdir()) and not splits_mod.is_synthetic(root):
+        # replacing the folder wholesale must never delete a real (downloaded) dataroot
+        raise AllogridError(
+            f"dataset.root {root} exists and is not a synthetic dataroot (no {splits_mod.SPLITS_FILE}); "
+            "refusing to replace it: point dataset.root at a new folder for dataset.source: synth"
+        )
     with atomic_path(root, directory=True) as tmp:
         per_scene: dict[str, dict] = {}
         bar = progress(total=len(scenes), desc="synth scenes", unit="scene")

@@ -70,8 +70,12 @@ def simulate_scene(cfg: dict, split: str, index: int) -> SceneSim:
     sim_t, s_hist, v_hist = simulate(pop.agents, duration + SIM_DT_S, SIM_DT_S)
     n_sweeps = int(round(duration * SWEEP_HZ)) + 1  # both ends are keyframes
     times = np.arange(n_sweeps) / SWEEP_HZ
-    s = np.stack([np.interp(times, sim_t, s_hist[:, k]) for k in range(s_hist.shape[1])], axis=1)
-    v = np.stack([np.interp(times, sim_t, v_hist[:, k]) for k in range(v_hist.shape[1])], axis=1)
+    # linear in time between traffic steps, all agents at once (the steps are uniform)
+    pos = np.clip(times / SIM_DT_S, 0, len(sim_t) - 1 - 1e-9)
+    i0, w = np.floor(pos).astype(np.int64), (pos - np.floor(pos))[:, None]
+    i1 = np.minimum(i0 + 1, len(sim_t) - 1)
+    s = (1 - w) * s_hist[i0] + w * s_hist[i1]  # (T, N)
+    v = (1 - w) * v_hist[i0] + w * v_hist[i1]
     xy, yaw = pose_at(pop.agents, s.T)  # (N, T, ...)
     return SceneSim(world, pop, times, xy.transpose(1, 0, 2), yaw.T, v)
 
