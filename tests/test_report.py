@@ -113,7 +113,7 @@ def test_dvc_files(run_dir):
 
 
 def test_plots_and_figures(run_dir):
-    for name in ("fig3.png", "beyond.png"):
+    for name in ("fig3.png", "beyond.png", "table1.png"):
         assert (run_dir / "results" / "plots" / name).stat().st_size > 1000
     figs = sorted(p.name for p in (run_dir / "results" / "figures").iterdir())
     assert figs == ["anim_allo_0.gif", "anim_allo_1.gif", "anim_ego_0.gif", "anim_ego_1.gif",

@@ -4,7 +4,7 @@ Reads ``<metrics>/<net>_<frame>.json`` and ``<predictions>/<net>_<frame>.npz`` o
 network in ``train.nets`` and baseline in ``evaluate.baselines`` for every frame in
 ``train.frames`` (missing ones become "n/a") and writes, under ``--out``:
 ``table.md``, ``table.csv``, ``table.tex``, ``metrics.json`` (DVC metrics),
-``plots/`` (fig3.png, beyond.png, horizon.csv, horizon/<net>_<frame>.csv) and
+``plots/`` (fig3.png, beyond.png, table1.png, horizon.csv, horizon/<net>_<frame>.csv) and
 ``figures/`` (fig4_<frame>_<k>.png, anim_<frame>_<k>.gif).
 """
 
@@ -57,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
                            f"Fig. 3: metrics per horizon ({info['dataset']}, profile {info['profile']})")
         plots.horizon_grid(entries, plots.BEYOND_PANELS, tmp / "beyond.png", None, rp["dpi"],
                            "Beyond the paper: dynamic occupancy kept and static structure kept")
+        plots.table_vs_paper(entries, tmp / "table1.png", rp["dpi"])
         (tmp / "horizon.csv").write_text(dvc_outputs.horizon_csv_all(entries))
         (tmp / "horizon").mkdir()
         for e in done:

@@ -81,3 +81,40 @@ def horizon_grid(entries: list[Entry], panels, path: Path, step_s: float | None,
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
+
+
+def table_vs_paper(entries: list[Entry], path: Path, dpi: int) -> None:
+    """Table I as bars: ours (solid) beside the paper's (hatched), allo blue, ego orange."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from allogrid.report.paper import TABLE_I
+
+    models = list(dict.fromkeys(e.net for e in entries))
+    fig, axes = plt.subplots(1, len(PAPER_PANELS), figsize=(3.2 * len(PAPER_PANELS) + 0.4, 3.0), squeeze=False)
+    x = np.arange(len(models))
+    frames = list(dict.fromkeys(e.frame for e in entries))
+    width = 0.8 / (2 * max(len(frames), 1))
+    for col, (metric, label, scale) in enumerate(PAPER_PANELS):
+        ax = axes[0, col]
+        for j, frame in enumerate(frames):
+            by_net = {e.net: e for e in entries if e.frame == frame}
+            ours = [by_net[n].mean(metric) if n in by_net else None for n in models]
+            paper = [TABLE_I.get((n, frame), (None,) * 3)[col] for n in models]
+            offset = (2 * j - len(frames)) * width + width / 2
+            ax.bar(x + offset, [np.nan if v is None else v * scale for v in ours], width,
+                   color=COLORS.get(frame), label=f"{frame} (ours)")
+            ax.bar(x + offset + width, [np.nan if v is None else v for v in paper], width,
+                   color="none", edgecolor=COLORS.get(frame), hatch="///", label=f"{frame} (paper)")
+        ax.set_xticks(x, [display_name(n) for n in models], rotation=30, ha="right", fontsize=7)
+        ax.set_title(label, fontsize=9)
+        ax.tick_params(axis="y", labelsize=7)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0, -1].legend(fontsize=6, loc="best")
+    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.3, top=0.8, wspace=0.3)
+    fig.suptitle("Table I: ours and the paper's (2.5 s averages)", fontsize=10)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
