@@ -90,8 +90,10 @@ grids:
     max_dynamic: 0.99      # cap of a cell's dynamic mass (keeps every cell revisable)
     position_noise_m: 0.1  # per-step position noise of a particle
     velocity_noise_mps: 0.3  # per-step velocity noise (~3 m/s^2 of manoeuvring)
-    birth_speed_mps: 6.0   # spread (per axis) of newborn velocities: urban traffic speeds
+    birth_speed_mps: 15.0  # newborn velocities: uniform over the disc of this radius (urban speeds)
     max_speed_mps: 20.0    # 72 km/h: faster than anything in town
+    evidence_min_mass: 0.1 # occupancy appearing in known-free space above this is evidence of motion
+    velocity_min_age: 6    # particles vote on a cell's velocity after 6 confirmed steps in a row
     motion_transfer: 0.3   # share of static mass handed per step to particles that agree on a speed
     motion_min_speed_mps: 0.8
     motion_min_mass: 0.2

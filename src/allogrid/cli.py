@@ -17,8 +17,11 @@ from allogrid.errors import AllogridError
 
 # subcommand -> module under allogrid.commands; adding a stage is one line here.
 COMMANDS: dict[str, str] = {
+    "data": "data",
     "synth": "synth",
     "grids": "grids",
+    "grid-accuracy": "grid_accuracy",
+    "grids-figure": "grids_figure",
     "download": "download",
     "scenes": "scenes",
     "sequences": "sequences",

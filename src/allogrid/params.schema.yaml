@@ -138,6 +138,8 @@ properties:
           velocity_noise_mps: {type: number, minimum: 0}
           birth_speed_mps: {type: number, minimum: 0}
           max_speed_mps: {$ref: "#/$defs/posnum"}
+          evidence_min_mass: {$ref: "#/$defs/prob"}
+          velocity_min_age: {$ref: "#/$defs/nonnegint"}
           motion_transfer: {$ref: "#/$defs/prob"}
           motion_min_speed_mps: {type: number, minimum: 0}
           motion_min_mass: {$ref: "#/$defs/prob"}

@@ -12,8 +12,8 @@ samples, so that scenes combine exactly (``combine``):
   thinner than a cell counts), away from moving agents, the share with P(dynamic) >
   P(static). Goal: at most 0.05.
 - **velocity error**: per moving agent and frame (seen long enough, hit this frame), the
-  distance between its true velocity and the dynamic-mass-weighted mean of the cell
-  velocities inside its box. Goal: median at most 1 m/s.
+  distance between its true velocity and the mean velocity of the particles inside its
+  box that vote on velocities (see ``DynamicGridFilter.velocity_mass``); zero if none. Goal: median at most 1 m/s.
 - **persistence behind occluders**: when an agent that had been tracked for
   ``persistence_min_seen_s`` stops being hit while it is within sensor range and inside
   the grid, the dynamic mass inside its true box relative to the mass at its last
@@ -79,6 +79,7 @@ class AccuracyScorer:
         static = filt.static.detach().cpu().numpy()
         dynamic = filt.dynamic.detach().cpu().numpy()
         vel = filt.velocity.detach().cpu().numpy()
+        vmass = filt.velocity_mass.detach().cpu().numpy()
         hit = hits.detach().cpu().numpy() > 0
         is_dyn = dynamic > static
         self.frames += 1
@@ -105,7 +106,7 @@ class AccuracyScorer:
                 if t_s - self.first_seen[token] >= self.cfg.seen_for_s - 1e-6:
                     self.moving_cells += int(cell_hit.sum())
                     self.moving_dynamic += int((cell_hit & is_dyn[rows, cols]).sum())
-                    d = dynamic[rows, cols] * inside
+                    d = vmass[rows, cols] * inside
                     if d.sum() > 1e-6:
                         v_est = np.array([(vel[0][rows, cols] * d).sum(), (vel[1][rows, cols] * d).sum()]) / d.sum()
                     else:

@@ -44,8 +44,10 @@ class FilterConfig:
     max_dynamic: float = 0.99
     position_noise_m: float = 0.1
     velocity_noise_mps: float = 0.3
-    birth_speed_mps: float = 6.0
+    birth_speed_mps: float = 15.0
     max_speed_mps: float = 20.0
+    evidence_min_mass: float = 0.1
+    velocity_min_age: int = 6
     motion_transfer: float = 0.3
     motion_min_speed_mps: float = 0.8
     motion_min_mass: float = 0.2

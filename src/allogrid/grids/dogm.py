@@ -98,6 +98,7 @@ class DynamicGridFilter:
         self.dynamic = torch.zeros((n, n), **kw)
         self.free = torch.zeros((n, n), **kw)
         self.velocity = torch.zeros((2, n, n), **kw)
+        self.velocity_mass = torch.zeros((n, n), **kw)  # mass of the particles that voted
         self.gen = torch.Generator(device=self.device)
         self.gen.manual_seed(cfg.seed if seed is None else seed)
         self.particles = particles.Particles.empty(cfg.filter.particles, self.device)
@@ -137,6 +138,7 @@ class DynamicGridFilter:
         self.dynamic = _shift(self.dynamic, dcol, drow, 0.0)
         self.free = _shift(self.free, dcol, drow, 0.0)
         self.velocity = _shift(self.velocity, dcol, drow, 0.0)
+        self.velocity_mass = _shift(self.velocity_mass, dcol, drow, 0.0)
         self.geom.origin_cells = new
 
     # -- one step ------------------------------------------------------------------
@@ -187,12 +189,22 @@ class DynamicGridFilter:
         # update
         o, f = m_occ, m_free
         keep = 1.0 - f
-        # newly seen occupancy first goes to the particles that predicted it (Nuss et al.'s
-        # split between persistent and newborn mass, p_B = birth_prior)
-        share_0 = d_pred / (d_pred + fc.birth_prior * u_0).clamp_min(EPS)
-        share_d = d_pred / (d_pred + fc.birth_prior * u_d).clamp_min(EPS)
-        persistent = (share_0 * u_0 + share_d * u_d) * o
         from_free = (f_aged + u_f) * o
+        # occupancy appearing where free space was known is evidence of motion; particles
+        # whose prediction lands on it carry that evidence from now on
+        evidence = from_free > fc.evidence_min_mass
+        p.evidence |= evidence.reshape(-1)[flat] & inside
+        # a wrong velocity survives a few steps on an extended object (sliding along its
+        # side); only a run of confirmed predictions singles out the right one
+        confirmed = (o > 0).reshape(-1)[flat] & inside
+        p.age = torch.where(confirmed, p.age + 1, torch.zeros_like(p.age))
+        d_evident = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
+        # newly seen occupancy first goes to the particles that predicted it, if they have
+        # met evidence of motion (Nuss et al.'s persistent/newborn split, p_B = birth_prior);
+        # otherwise particles drifting along a wall would claim the wall's unseen parts
+        share_0 = d_evident / (d_evident + fc.birth_prior * u_0).clamp_min(EPS)
+        share_d = d_evident / (d_evident + fc.birth_prior * u_d).clamp_min(EPS)
+        persistent = (share_0 * u_0 + share_d * u_d) * o
         from_unknown = (1.0 - share_0) * u_0 * o
         born = (fc.birth_from_free * from_free + fc.birth_from_unknown * from_unknown
                 + (1.0 - share_d) * u_d * o)
@@ -200,11 +212,14 @@ class DynamicGridFilter:
                   + (1.0 - fc.birth_from_unknown) * from_unknown)
         free = f_aged * (1.0 - o) + (s_aged + d_pred + u_s + u_f + u_0 + u_d) * f
         dyn_kept = d_pred * keep + persistent
-        p.weight = p.weight * (dyn_kept / d_pred.clamp_min(EPS)).reshape(-1)[flat]
+        # the persistent gain goes to the evident particles only
+        gain_evident = (d_evident * keep + persistent) / (d_evident * keep).clamp_min(EPS)
+        gain = torch.where(p.evidence, gain_evident.reshape(-1)[flat], keep.reshape(-1)[flat])
+        p.weight = p.weight * gain
 
         # motion confirmation: static mass joins particles that agree on a speed
-        # newborns have random velocities: only particles that survived an update vote
-        w = p.weight * (p.age >= 1)
+        # newborns have random velocities: only particles confirmed since a step vote
+        w = p.weight * ((p.age >= 1) & p.evidence)
         w_sum = particles.cell_sum(flat, w, n * n).clamp_min(EPS)
         mean_v = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k], n * n) for k in range(2)]) / w_sum
         mean_v2 = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k] ** 2, n * n) for k in range(2)]) / w_sum
@@ -212,16 +227,17 @@ class DynamicGridFilter:
         speed2 = (mean_v ** 2).sum(0)
         moving = ((speed2 > fc.motion_min_speed_mps ** 2)
                   & (speed2 > fc.motion_mahalanobis ** 2 * var)
-                  & (dyn_kept.reshape(-1) > fc.motion_min_mass)).view(n, n)
+                  & (w_sum > fc.motion_min_mass)).view(n, n)
         handed = torch.where(moving, static * fc.motion_transfer, torch.zeros_like(static))
         static = static - handed
-        gain = (dyn_kept + handed) / dyn_kept.clamp_min(EPS)
-        p.weight = p.weight * gain.reshape(-1)[flat]
+        ev_mass = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
+        gain = ((ev_mass + handed) / ev_mass.clamp_min(EPS)).reshape(-1)[flat]
+        p.weight = torch.where(p.evidence, p.weight * gain, p.weight)
         dynamic = dyn_kept + handed + born
 
         # birth and resampling
         n_birth = int(round(fc.birth_particles * fc.particles))
-        newborn = particles.birth(born, n_birth, geom, fc, self.gen)
+        newborn = particles.birth(born, evidence, n_birth, geom, fc, self.gen)
         pool = particles.Particles.cat(p, newborn)
         total = float(pool.weight.sum())
         if total > 0:
@@ -232,15 +248,22 @@ class DynamicGridFilter:
             self.particles = particles.Particles.empty(fc.particles, dev)
 
         self.static, self.dynamic, self.free = static, dynamic, free
-        self._update_velocity()
+        self._update_velocity(m_occ > 0)
         self.steps += 1
         return StepInfo(hits=hits, m_occ=m_occ, m_free=m_free)
 
-    def _update_velocity(self) -> None:
+    def _update_velocity(self, observed: torch.Tensor) -> None:
         p, n = self.particles, self.geom.n
+        fc_min_age = self.cfg.filter.velocity_min_age
         flat, inside = self.geom.cell_of(p.xy_m)
-        w = torch.where(inside & (p.age >= 1), p.weight, torch.zeros_like(p.weight))
-        w_sum = particles.cell_sum(flat, w, n * n).clamp_min(EPS)
+        # the velocity of a cell is that of its hypotheses whose last ``velocity_min_age``
+        # predictions were all confirmed by returns and that met evidence of motion
+        # (newborns' velocities are guesses; in shadows nothing weeds out wrong ones)
+        voters = inside & (p.age >= fc_min_age) & p.evidence & observed.reshape(-1)[flat]
+        w = torch.where(voters, p.weight, torch.zeros_like(p.weight))
+        w_sum = particles.cell_sum(flat, w, n * n)
+        self.velocity_mass = w_sum.view(n, n)
+        w_sum = w_sum.clamp_min(EPS)
         self.velocity = torch.stack(
             [particles.cell_sum(flat, w * p.v_mps[:, k], n * n) / w_sum for k in range(2)]
         ).view(2, n, n)

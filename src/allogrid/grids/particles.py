@@ -12,7 +12,11 @@ tensors so that every step is a handful of whole-array operations:
 - systematic resampling (one uniform draw, ``searchsorted`` on the cumulative weights;
   the issue measured ``torch.multinomial`` 6x slower);
 - birth: new particles drawn over cells in proportion to the birth mass, uniformly inside
-  their cell, with a zero-mean Gaussian velocity of spread ``birth_speed_mps``.
+  their cell, with a velocity drawn uniformly from the disc of radius ``birth_speed_mps``.
+
+Each particle also carries a flag: whether its hypothesis has met evidence of motion
+(occupancy appearing in space known to be free). Only flagged particles may claim newly
+seen occupancy or take over static mass (``allogrid.grids.dogm``).
 """
 
 from __future__ import annotations
@@ -30,7 +34,8 @@ class Particles:
     xy_m: torch.Tensor  # (N, 2) local frame
     v_mps: torch.Tensor  # (N, 2) local (= global) axes
     weight: torch.Tensor  # (N,) dynamic mass
-    age: torch.Tensor  # (N,) steps survived since birth (newborns: 0)
+    age: torch.Tensor  # (N,) consecutive steps its cell held a return (newborns: 0)
+    evidence: torch.Tensor  # (N,) bool: the hypothesis has met evidence of motion
 
     def __len__(self) -> int:
         return self.weight.shape[0]
@@ -38,15 +43,18 @@ class Particles:
     @classmethod
     def empty(cls, n: int, device) -> Particles:
         return cls(torch.zeros((n, 2), device=device), torch.zeros((n, 2), device=device),
-                   torch.zeros((n,), device=device), torch.zeros((n,), device=device))
+                   torch.zeros((n,), device=device), torch.zeros((n,), device=device),
+                   torch.zeros((n,), dtype=torch.bool, device=device))
 
     def take(self, index: torch.Tensor) -> Particles:
-        return Particles(self.xy_m[index], self.v_mps[index], self.weight[index], self.age[index])
+        return Particles(self.xy_m[index], self.v_mps[index], self.weight[index], self.age[index],
+                         self.evidence[index])
 
     @staticmethod
     def cat(a: Particles, b: Particles) -> Particles:
         return Particles(torch.cat([a.xy_m, b.xy_m]), torch.cat([a.v_mps, b.v_mps]),
-                         torch.cat([a.weight, b.weight]), torch.cat([a.age, b.age]))
+                         torch.cat([a.weight, b.weight]), torch.cat([a.age, b.age]),
+                         torch.cat([a.evidence, b.evidence]))
 
 
 def _clip_speed(v: torch.Tensor, max_speed: float) -> torch.Tensor:
@@ -61,7 +69,6 @@ def predict(p: Particles, dt_s: float, cfg: FilterConfig, gen: torch.Generator) 
     p.v_mps += noise[:, 2:] * cfg.velocity_noise_mps
     p.v_mps = _clip_speed(p.v_mps, cfg.max_speed_mps)
     p.weight *= cfg.survival
-    p.age += 1
 
 
 def cell_sum(flat: torch.Tensor, values: torch.Tensor, n_cells: int) -> torch.Tensor:
@@ -82,6 +89,7 @@ def systematic_indices(weight: torch.Tensor, count: int, gen: torch.Generator) -
 
 def birth(
     birth_mass: torch.Tensor,  # (n, n) dynamic mass to give to newborn particles
+    evidence: torch.Tensor,  # (n, n) bool: cells where the new occupancy is evidence of motion
     count: int,
     geom: GridGeometry,
     cfg: FilterConfig,
@@ -100,7 +108,11 @@ def birth(
     jitter = torch.rand((count, 2), generator=gen, device=device)
     xy = torch.stack([ox + (col.float() + jitter[:, 0]) * geom.resolution_m,
                       oy + (row.float() + jitter[:, 1]) * geom.resolution_m], dim=1)
-    v = torch.randn((count, 2), generator=gen, device=device) * cfg.birth_speed_mps
-    v = _clip_speed(v, cfg.max_speed_mps)
+    # uniform over the disc of radius birth_speed_mps: a prior peaked at zero (a Gaussian)
+    # biases every estimate on an extended object towards standing still
+    u = torch.rand((count, 2), generator=gen, device=device)
+    speed = cfg.birth_speed_mps * torch.sqrt(u[:, 0])
+    angle = u[:, 1] * (2 * torch.pi)
+    v = torch.stack([speed * torch.cos(angle), speed * torch.sin(angle)], dim=1)
     w = torch.full((count,), float(total) / count, device=device)
-    return Particles(xy, v, w, torch.zeros((count,), device=device))
+    return Particles(xy, v, w, torch.zeros((count,), device=device), evidence.reshape(-1)[cell])
