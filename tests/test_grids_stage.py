@@ -1,0 +1,101 @@
+"""`allogrid grids`, `grid-accuracy` and `grids-figure` on a tiny dataroot made by the
+synthetic generator (real-data-shaped: nuScenes tables, 20 Hz sweeps, annotations)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from allogrid import cli
+from allogrid.grids import storage
+from synth_fixtures import make_tiny_dataroot
+
+SCENE = "synth-test-0000"
+
+
+@pytest.fixture(scope="module")
+def stage(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("grids")
+    params = make_tiny_dataroot(tmp)
+    # short windows so that a 3 s scene holds several: 3 in + 5 out, every 8 frames
+    params["sequence"].update(frames_in=3, frames_out=5, warmup_s=0.5, window_stride=8)
+    params["grids"]["accuracy"]["seen_for_s"] = 0.5
+    path = tmp / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    out = tmp / "grids" / f"{SCENE}.npz"
+    rc = cli.main(["grids", "--params", str(path), "--scene", SCENE, "--out", str(out), "--device", "cpu"])
+    assert rc == 0
+    return tmp, path, out, params
+
+
+def test_grid_file_has_the_contract_arrays(stage):
+    _, _, out, params = stage
+    arrays, meta = storage.read(out)
+    s, t = arrays["ego"].shape[:2]
+    h = int(round(params["grids"]["size_m"] / params["grids"]["resolution_m"]))
+    assert t == 8 and s >= 2
+    assert arrays["ego"].shape == arrays["allo"].shape == (s, t, 3, h, h)
+    assert arrays["common_ego"].shape == (s, t, h, h) and arrays["common_ego"].dtype == bool
+    assert arrays["window_start"].dtype == np.int32
+    np.testing.assert_array_equal(np.diff(arrays["window_start"]), 8)
+    assert arrays["window_start"][0] == 5  # after 0.5 s of warm-up at 10 Hz
+    np.testing.assert_allclose(arrays["anchor_pose"], arrays["ego_pose"][:, 0])
+    assert np.all(np.diff(arrays["timestamp_us"], axis=1) > 0)
+    assert meta["resolution_m"] == params["grids"]["resolution_m"]
+    # channels are probabilities of disjoint states: R + G + B never exceeds one
+    total = arrays["ego"].astype(int).sum(2)
+    assert total.max() <= 257
+    # the first allo frame is the first ego frame shifted by 20 m (the ego sits 10 m up
+    # from the allo grid's bottom edge, 30 m in the ego grid): rows agree there
+    assert arrays["common_allo"][:, 0].any() and arrays["common_allo"][:, -1].sum() >= arrays["common_allo"][:, 0].sum()
+    shift = int(round(20 / params["grids"]["resolution_m"]))
+    ego0 = arrays["ego"][:, 0, :, :h - shift].astype(int)
+    allo0 = arrays["allo"][:, 0, :, shift:].astype(int)
+    assert np.abs(ego0 - allo0).max() <= 1
+
+
+def test_scores_against_ground_truth(stage):
+    _, _, out, _ = stage
+    report = json.loads(out.with_name(f"{SCENE}.accuracy.json").read_text())
+    assert report["scored"] is True
+    acc = report["accuracy"]
+    assert acc["static_cells"] > 1000
+    assert acc["static_dynamic"] / acc["static_cells"] < 0.1
+    assert acc["moving_visible_cells"] > 20
+    assert acc["moving_visible_dynamic"] / acc["moving_visible_cells"] > 0.7
+    assert report["timing"]["frames"] == 31
+
+
+def test_grid_accuracy_aggregates(stage):
+    tmp, path, out, _ = stage
+    metrics = tmp / "grid_accuracy.json"
+    assert cli.main(["grid-accuracy", "--params", str(path), "--grids", str(out), "--out", str(metrics)]) == 0
+    m = json.loads(metrics.read_text())
+    assert m["scenes"] == 1 and SCENE in m["per_scene"]
+    acc = json.loads(out.with_name(f"{SCENE}.accuracy.json").read_text())["accuracy"]
+    assert m["static_dynamic_fraction"] == pytest.approx(acc["static_dynamic"] / acc["static_cells"])
+    assert m["velocity_error_median_mps"] == pytest.approx(float(np.median(acc["velocity_errors_mps"])))
+
+
+def test_figure_and_animation(stage):
+    tmp, path, out, _ = stage
+    png, gif = tmp / "fig.png", tmp / "fig.gif"
+    assert cli.main(["grids-figure", "--params", str(path), "--grids", str(out), "--out", str(png), "--gif", str(gif)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    assert cli.main(["grids-figure", "--params", str(path), "--grids", str(out), "--out", str(png), "--window", "99"]) == 2
+
+
+def test_bad_input_is_reported(stage, capsys):
+    tmp, path, _, params = stage
+    assert cli.main(["grids", "--params", str(path), "--scene", "no-such-scene", "--out", str(tmp / "x.npz")]) == 2
+    assert "no-such-scene" in capsys.readouterr().err
+    bad = dict(params, grids=dict(params["grids"], allo_ahead_m=45.0))
+    bad_path = tmp / "bad.yaml"
+    bad_path.write_text(yaml.safe_dump(bad))
+    assert cli.main(["grids", "--params", str(bad_path), "--scene", SCENE, "--out", str(tmp / "y.npz")]) == 2
+    assert "allo_behind_m" in capsys.readouterr().err
+    assert not (tmp / "y.npz").exists()
