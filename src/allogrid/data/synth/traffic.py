@@ -40,17 +40,19 @@ def _road_km(world: World) -> float:
 
 
 def _ego_route(world: World, rng: np.random.Generator, min_nodes: int) -> tuple[list, int, bool]:
-    """A route with a turn and, where the world has one, a roundabout within its reach."""
+    """A route whose first node, the one a 20 s scene reaches, is a turn, and in half the
+    scenes of a world that has roundabouts, a roundabout (else a four-way intersection)."""
+    want_roundabout = bool(world.roundabout.any()) and rng.random() < 0.5
     best, best_score = None, -1
-    for _ in range(60):
+    for _ in range(100):
         route = P.random_route(world, rng, min_nodes)
-        turns, rb = P.route_features(world, route[: min(len(route), 4)])
-        score = int(turns > 0) + 2 * int(rb)
+        turns, rb = P.route_features(world, route[:3])
+        score = 2 * int(rb == want_roundabout) + int(turns > 0)
         if score > best_score:
             best, best_score = route, score
         if score == 3:
             break
-    turns, rb = P.route_features(world, best[: min(len(best), 4)])
+    turns, rb = P.route_features(world, best[:3])
     return best, turns, rb
 
 
