@@ -31,13 +31,22 @@ def resolve_device(name: str, local_rank: int = 0) -> torch.device:
     return torch.device(name)
 
 
+def cpu_has_amx() -> bool:
+    """Intel AMX tiles make bf16 convolutions several times faster than fp32 (docs/models.md)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return "amx_bf16" in f.read()
+    except OSError:
+        return False
+
+
 def amp_enabled(amp: str, device: torch.device) -> bool:
-    """amp: "auto" (bf16 on CUDA only), "bf16" (everywhere), "off"."""
+    """amp: "auto" (bf16 on CUDA and on CPUs with AMX), "bf16" (CUDA and CPU), "off"."""
     if amp == "off":
         return False
     if amp == "bf16":
         return device.type in ("cuda", "cpu")
-    return device.type == "cuda"
+    return device.type == "cuda" or (device.type == "cpu" and cpu_has_amx())
 
 
 def autocast(device: torch.device, enabled: bool):

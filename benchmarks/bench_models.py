@@ -1,0 +1,142 @@
+"""Training and inference throughput (sequences/s) and peak memory of every network.
+
+    python benchmarks/bench_models.py                       # default params.yaml, CPU, fp32 + bf16
+    python benchmarks/bench_models.py --config paper        # the paper's configurations
+    python benchmarks/bench_models.py --device cuda --config both
+
+Each (network, configuration, precision) runs in a fresh subprocess so that the peak
+resident memory it reports (CPU) is its own; on CUDA the peak allocated memory is reported.
+Medians of --repeats timed steps after one warm-up step. Prints, asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+# the paper's configuration of each network (Sec. IV-B, official code where the paper is silent);
+# docs/models.md lists the same values as a params block
+PAPER = {
+    "prednet": {"input_size": 160, "channels": [48, 96, 192], "kernel": 3, "lr": 1e-3, "batch_size": 4,
+                "alpha": 0.05, "beta": 0.8, "extrapolate": True},
+    "predrnn": {"input_size": 192, "layers": 4, "hidden": 64, "patch": 4, "kernel": 5, "layer_norm": False,
+                "lr": 1e-4, "batch_size": 4, "alpha": 0.2, "beta": 0.8, "decouple_beta": 0.1, "rss": True,
+                "rss_start": 0.3125, "rss_end": 0.625, "rss_exp": 0.0625},
+    "lmc": {"input_size": 192, "layers": 4, "hidden": 128, "encoder_width": 64, "motion_width": 64, "slots": 100,
+            "lr": 2e-4, "batch_size": 4, "alpha": 0.2, "beta": 0.8, "long_len": 35, "warmup": 0.0,
+            "warmup_out_len": 10},
+}
+
+
+def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats: int, threads: int) -> dict:
+    import torch
+    import yaml
+
+    from allogrid.models import registry
+    from allogrid.training.devices import autocast, resolve_device
+    from allogrid.training.methods import create_method
+    from allogrid.training.trainer import TRAINER_KEYS
+
+    if threads:
+        torch.set_num_threads(threads)
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    fin, fout = params["sequence"]["frames_in"], params["sequence"]["frames_out"]
+    block = PAPER[net] if config == "paper" else params["models"][net]
+    size = block["input_size"]
+    net_cfg, method_cfg = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS})
+    device = resolve_device(device_name)
+    torch.manual_seed(0)
+    model = registry.create(net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
+    method = create_method(net, model, fin, fout, 10**6, **method_cfg)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    gen = torch.Generator().manual_seed(0)
+    frames = torch.rand(batch, fin + fout, 3, size, size, device=device).round()
+
+    def sync():
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+
+    def timed(fn) -> float:
+        times = []
+        for i in range(repeats + 1):
+            sync()
+            t = time.perf_counter()
+            fn()
+            sync()
+            if i:  # the first call warms up allocators and kernels
+                times.append(time.perf_counter() - t)
+        return statistics.median(times)
+
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats()
+
+    def train():
+        with autocast(device, amp):
+            method.train_step(frames, 10**5, opt, gen)  # past every warm-up: the full 25-frame task
+
+    def infer():
+        with torch.no_grad(), autocast(device, amp):
+            model(frames[:, :fin])
+
+    t_train = timed(train)
+    t_infer = timed(infer)
+    peak = (torch.cuda.max_memory_allocated() / 2**20 if device.type == "cuda"
+            else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    return {"net": net, "config": config, "size": size, "amp": "bf16" if amp else "fp32", "batch": batch,
+            "device": str(device), "threads": torch.get_num_threads(),
+            "params_M": sum(p.numel() for p in model.parameters()) / 1e6,
+            "train_seq_s": batch / t_train, "infer_seq_s": batch / t_infer,
+            "train_s_per_seq": t_train / batch, "peak_MiB": peak}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", choices=["default", "paper", "both"], default="default")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--nets", nargs="+", default=["prednet", "predrnn", "lmc"])
+    ap.add_argument("--amp", choices=["fp32", "bf16", "both"], default="both")
+    ap.add_argument("--batch", type=int, default=None, help="default: 4, paper: 1 on CPU, 4 on CUDA")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--one", nargs=3, metavar=("NET", "CONFIG", "AMP"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.one:
+        net, config, amp = args.one
+        batch = args.batch or (4 if config == "default" or args.device == "cuda" else 1)
+        print(json.dumps(one(net, config, args.device, amp == "bf16", batch, args.repeats, args.threads)))
+        return
+    configs = ["default", "paper"] if args.config == "both" else [args.config]
+    amps = ["fp32", "bf16"] if args.amp == "both" else [args.amp]
+    print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs, device {args.device}, "
+          f"threads {args.threads or 'default'}, median of {args.repeats}")
+    print(f"{'net':8} {'config':8} {'px':>4} {'prec':5} {'batch':>5} {'Mparams':>8} {'train seq/s':>11} "
+          f"{'s/seq':>7} {'infer seq/s':>11} {'peak MiB':>9}")
+    for config in configs:
+        for net in args.nets:
+            for amp in amps:
+                cmd = [sys.executable, __file__, "--one", net, config, amp, "--device", args.device,
+                       "--repeats", str(args.repeats), "--threads", str(args.threads)]
+                if args.batch:
+                    cmd += ["--batch", str(args.batch)]
+                res = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO / "src")})
+                if res.returncode:
+                    print(f"{net:8} {config:8} failed: {res.stderr.strip().splitlines()[-1]}")
+                    continue
+                r = json.loads(res.stdout.strip().splitlines()[-1])
+                print(f"{r['net']:8} {r['config']:8} {r['size']:>4} {r['amp']:5} {r['batch']:>5} {r['params_M']:>8.3f} "
+                      f"{r['train_seq_s']:>11.3f} {r['train_s_per_seq']:>7.3f} {r['infer_seq_s']:>11.2f} "
+                      f"{r['peak_MiB']:>9.0f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
