@@ -74,7 +74,7 @@ def wall_scene(tmp_path_factory):
         centre = xy + 15.0 * heading + 8.15 * left  # 0.3 m thick: the near face is 8 m to the left
         sim.world.polygons = [box_corners(centre, yaw, 90.0, 0.3)]
         sim.world.heights_m, sim.world.kinds = [3.0], [WALL]
-        sim.world.parked = np.zeros((0, 5))
+        sim.world.parked = np.zeros((0, 6))
         wall[f"{split}-{index}"] = dict(point=xy + 8.0 * left, normal=left)
         return sim
 

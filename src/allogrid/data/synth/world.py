@@ -36,7 +36,7 @@ class World:
     polygons: list[np.ndarray] = field(default_factory=list)  # each (V, 2) global xy, CCW
     heights_m: list[float] = field(default_factory=list)
     kinds: list[int] = field(default_factory=list)
-    parked: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))  # (P, 5): x, y, yaw, length, width
+    parked: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))  # (P, 6): x, y, yaw, length, width, height
 
     def node_xy(self, i: int, j: int) -> np.ndarray:
         return np.array([self.road_x_m[i], self.road_y_m[j]], dtype=np.float64)
@@ -191,9 +191,10 @@ def make_world(rng: np.random.Generator, size_m: float, cfg: dict) -> World:
             for p in pts[take] + side * PARKING_OFFSET_M * right:
                 length, width = rng.uniform(4.0, 4.9), rng.uniform(1.75, 1.95)
                 p = p + rng.normal(0.0, 0.1, size=2)
-                world.add(box_corners(p, yaw, length, width), rng.uniform(1.45, 1.75), PARKED)
-                parked.append([p[0], p[1], yaw, length, width])
-    world.parked = np.array(parked, dtype=np.float64).reshape(-1, 5)
+                height = rng.uniform(1.45, 1.75)
+                world.add(box_corners(p, yaw, length, width), height, PARKED)
+                parked.append([p[0], p[1], yaw, length, width, height])
+    world.parked = np.array(parked, dtype=np.float64).reshape(-1, 6)
     return world
 
 

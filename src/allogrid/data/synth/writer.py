@@ -128,14 +128,14 @@ def _annotations(sim: SceneSim, name: str, samples: list[dict], key_idx: np.ndar
     """Boxes of every object that comes within ``annotation_range_m`` of the ego at some
     keyframe (moving agents and parked vehicles), annotated at every keyframe."""
     pop, world = sim.population, sim.world
-    parked = world.parked  # (P, 5)
+    parked = world.parked  # (P, 6)
     # (K, N + P, ...) box states at the keyframes; parked vehicles never move
     xy = np.concatenate([sim.xy_m[key_idx], np.broadcast_to(parked[None, :, :2], (len(key_idx), len(parked), 2))], axis=1)
     yaw = np.concatenate([sim.yaw_rad[key_idx], np.broadcast_to(parked[None, :, 2], (len(key_idx), len(parked)))], axis=1)
     speed = np.concatenate([sim.speed_mps[key_idx], np.zeros((len(key_idx), len(parked)))], axis=1)
     length = np.concatenate([pop.agents.length, parked[:, 3]])
     width = np.concatenate([pop.agents.width, parked[:, 4]])
-    height = np.concatenate([pop.agents.height, np.full(len(parked), 1.6)])
+    height = np.concatenate([pop.agents.height, parked[:, 5]])
     kinds = list(pop.kind) + ["parked"] * len(parked)
     cats = list(pop.category) + ["vehicle.car"] * len(parked)
     dist = np.linalg.norm(xy - sim.xy_m[key_idx, :1], axis=2)  # (K, N + P)
