@@ -175,9 +175,10 @@ def test_lidar_noise_and_dropout():
     assert 0.03 < np.std(r - expected) < 0.07
 
 
-def _clearance(sim, group):
+def _clearance(sim, group=None):
+    """Smallest gap between two bodies over the scene (None: all agents, across groups)."""
     ag = sim.population.agents
-    m = np.nonzero(ag.group == group)[0]
+    m = np.arange(len(ag)) if group is None else np.nonzero(ag.group == group)[0]
     worst = np.inf
     for k in range(0, sim.n_sweeps, 4):
         body = _circles(ag, sim.xy_m[k], sim.yaw_rad[k])[m]
@@ -195,7 +196,7 @@ def test_traffic_does_not_collide_and_keeps_moving():
         sim = scene_mod.simulate_scene(cfg, "train", index)
         ag = sim.population.agents
         assert (ag.group == 0).sum() > 15 and (ag.group == 1).sum() > 15
-        assert _clearance(sim, 0) > 0.0 and _clearance(sim, 1) > 0.0
+        assert _clearance(sim) > 0.0  # vehicles, pedestrians, and the two with each other
         walking = ag.v0 > 0.05
         stuck = (sim.speed_mps[:, walking] < 0.1).mean(axis=0) > 0.8
         assert stuck.mean() < 0.1
