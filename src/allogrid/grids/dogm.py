@@ -1,39 +1,41 @@
 """The four-state dynamic occupancy grid filter (the CMCDOT family; Nuss et al. 2018).
 
-Every cell holds P(static), P(dynamic), P(free), P(unknown), summing to one, and a
-velocity. Dynamic mass lives on particles (``allogrid.grids.particles``); static and free
-mass live on the cells. One step at time k, with measurement masses ``o`` (occupied) and
-``f`` (free) from the inverse sensor model (``u = 1 - o - f``):
+Every cell holds P(static) S, P(dynamic) D, P(free) F, P(unknown) U, summing to one, and
+a velocity. Dynamic mass lives on particles (``allogrid.grids.particles``); static and
+free mass live on the cells. One step, with measurement masses ``o`` (occupied) and ``f``
+(free) from the inverse sensor model (``u = 1 - o - f``):
 
 Prediction
-    D- = min(sum of particle weights in the cell, max_dynamic)          (particles moved)
-    S-, F-: the cell's non-dynamic mass, conditioned on "not dynamic", aged
-            (S times ``static_keep``, F times ``free_keep``; the rest becomes unknown,
-            which is how unobserved evidence fades), then rescaled to ``1 - D-``.
-    U- = 1 - S- - D- - F-
+    Particles move; one entering a cell is discounted by the cell's static mass (nothing
+    drives into a wall). D- = sum of the particle weights in the cell, capped at
+    ``min(max_dynamic, 1 - S)``. Static and free evidence age: S keeps ``static_keep``,
+    F keeps ``free_keep``; what they lose (``u_s``, ``u_f``) joins the unknown mass, as
+    does the mass particles carried away (``u_d``); ``u_0`` is the old unknown mass.
+    Particles that moved in push the free and unknown mass out in proportion.
 
 Update (each prior mass times each measurement mass goes to one posterior state, so the
-result sums to one by construction; a Dempster-Shafer combination in which the conflict
-is resolved by what it means rather than renormalised away):
-    S+ = S- (1 - f) + (1 - b_u) U- o + (1 - b_f) F- o
-    D+ = D- (1 - f) +      b_u  U- o +      b_f  F- o
-    F+ = F- (1 - o) + (S- + D- + U-) f
-    U+ = U- u
-Occupancy appearing where the cell was known free (``F- o``) means something moved in, so
-most of it (``birth_from_free``) becomes dynamic; occupancy appearing in unknown space is
-mostly static (``birth_from_unknown``): walls come into view far more often than cars
-do. Free evidence overrides occupancy: the object left, or never was.
+result sums to one by construction: a Dempster-Shafer combination whose conflicts are
+resolved by what they mean rather than renormalised away)
+    free evidence f moves every mass it meets to F;
+    o on aged static (``u_s``) returns to S;
+    o on known-free space (``F-`` and ``u_f``) means something moved in: evidence of
+      motion, ``birth_from_free`` of it becomes dynamic;
+    o on unknown space goes first to the particles that predicted it, if they carry
+      motion evidence (Nuss et al.'s persistent/newborn split with p_B =
+      ``birth_prior``); of the rest ``birth_from_unknown`` is dynamic and the remainder
+      static (walls come into view far more often than cars do);
+    u keeps everything where it is.
 
 Motion confirmation
-    A cell whose particles agree on a speed above ``motion_min_speed_mps`` (mean velocity
-    more than ``motion_mahalanobis`` standard deviations from zero), with at least
-    ``motion_min_mass`` dynamic mass, hands ``motion_transfer`` of its static mass per step
-    to those particles. This is CMCDOT's use of the velocity distribution to tell static
-    from dynamic: without it, a car first seen from unknown space stays mostly "static"
-    until it has driven its own length.
+    A cell whose confirmed particles agree on a speed above ``motion_min_speed_mps``
+    (mean velocity more than ``motion_mahalanobis`` standard deviations from zero), with
+    at least ``motion_min_mass`` of them, hands ``motion_transfer`` of its static mass
+    per step to them: CMCDOT's use of the velocity distribution to tell static from
+    dynamic. Without it, a car first seen in unknown space would stay mostly "static"
+    until it had driven its own length.
 
-The new dynamic mass ``D+ - D-(1-f)`` is given to newborn particles; survivors and
-newborns are resampled systematically to a fixed count.
+New dynamic mass goes to newborn particles; survivors and newborns are resampled
+systematically to a fixed count.
 
 Ego motion: the grid is world-aligned and moves with the ego by whole cells (a shift of
 the arrays, new cells unknown); particles live in continuous local coordinates and are not

@@ -34,8 +34,13 @@ def _ego_outline(spec, anchor, pose) -> np.ndarray:
 
 def _draw(ax, img, mask, outline, title):
     ax.imshow(_image(img), interpolation="nearest")
-    if mask.any() and not mask.all():
-        ax.contour(mask.astype(float), levels=[0.5], colors="yellow", linewidths=1.0, linestyles="--")
+    if mask.any():
+        # pad with a ring of False so that the outline also runs along the image border
+        padded = np.pad(mask.astype(float), 1)
+        coords = np.arange(-1, mask.shape[0] + 1)
+        ax.contour(coords, coords, padded, levels=[0.5], colors="yellow", linewidths=1.2, linestyles="--")
+    ax.set_xlim(-0.5, mask.shape[1] - 0.5)
+    ax.set_ylim(mask.shape[0] - 0.5, -0.5)
     ax.plot(outline[:, 0], outline[:, 1], color="#ff66cc", linewidth=1.0)
     ax.set_title(title, fontsize=8)
     ax.set_xticks([])
@@ -55,7 +60,7 @@ def draw(arrays: dict, meta: dict, out_png: str | Path, window: int = 0,
     anchor = arrays["anchor_pose"][window]
     T = poses.shape[0]
     frames = sorted({min(T - 1, int(round(t / meta["dt_s"]))) for t in instants_s})
-    fig, axes = plt.subplots(2, len(frames), figsize=(2.4 * len(frames), 5.2), squeeze=False)
+    fig, axes = plt.subplots(2, len(frames), figsize=(2.6 * len(frames), 6.0), squeeze=False)
     for j, k in enumerate(frames):
         t = k * meta["dt_s"]
         _draw(axes[0, j], arrays["allo"][window, k], arrays["common_allo"][window, k],
@@ -64,7 +69,7 @@ def draw(arrays: dict, meta: dict, out_png: str | Path, window: int = 0,
               _ego_outline(ego_v, poses[k], poses[k]), f"ego-centric, t = {t:.1f} s")
     fig.suptitle(f"{meta['scene']}, window {window}: R unknown, G dynamic, B static; "
                  "yellow: common region", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(h_pad=1.5)
     with atomic_path(out_png) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
