@@ -19,6 +19,7 @@ synth:
   agent_density: 1.0       # multiplier on the number of agents per km of road
   vehicles_per_km: 10.0    # cars, buses, cyclists per km of road at density 1 (a busy, not jammed, town)
   pedestrians_per_km: 12.0 # walkers per km of road (on the sidewalks around the blocks)
+  crossing_prob: 0.3       # at a corner, a walker crosses the street on the crosswalk (cars and walkers give way)
   block_min_m: 80.0        # road spacing range: urban blocks of 80-120 m
   block_max_m: 120.0
   roundabout_fraction: 0.3 # share of interior intersections that are roundabouts (the paper's scenes have both)
@@ -151,7 +152,7 @@ models:
 train:
   nets: [prednet, predrnn, lmc]
   frames: [allo, ego]
-  epochs: 2                # paper: 30 (models.<net>.epochs overrides it for one network)
+  epochs: 3                # paper: 30; 3 is where PredRNN first beat persistence on moving boxes (docs/models.md)
   seed: 0
   device: auto             # auto | cpu | cuda | mps (auto: CUDA, then MPS, then CPU)
   amp: auto                # auto: bf16 autocast on CUDA only | bf16: also on CPU | off

@@ -195,7 +195,8 @@ def test_traffic_does_not_collide_and_keeps_moving():
     for index in (0, 1):
         sim = scene_mod.simulate_scene(cfg, "train", index)
         ag = sim.population.agents
-        assert (ag.group == 0).sum() > 15 and (ag.group == 1).sum() > 15
+        on_foot = np.array([k == "pedestrian" for k in sim.population.kind])
+        assert (~on_foot).sum() > 15 and on_foot.sum() > 15
         assert _clearance(sim) > 0.0  # vehicles, pedestrians, and the two with each other
         walking = ag.v0 > 0.05
         stuck = (sim.speed_mps[:, walking] < 0.1).mean(axis=0) > 0.8
@@ -214,7 +215,7 @@ def _agents(paths, v0, v):
     n = len(paths)
     one = np.ones(n)
     return Agents(packed, n_points, curve, 4.5 * one, 1.9 * one, 1.6 * one, np.asarray(v0, float),
-                  1.5 * one, 2.5 * one, 1.2 * one, 2.0 * one, 40.0 * one, np.zeros(n, int),
+                  1.5 * one, 2.5 * one, 1.2 * one, 2.0 * one, 40.0 * one, np.zeros(n, int), 0.4 * one,
                   np.zeros(n), np.asarray(v, float), np.full(n, np.inf), np.zeros(n))
 
 
@@ -320,3 +321,23 @@ def test_never_replaces_a_folder_that_is_not_synthetic(tmp_path):
     with pytest.raises(AllogridError, match="not a synthetic dataroot"):
         dataroot_mod.generate_dataroot(tiny_params(tmp_path / "synth", duration_s=1.0))
     assert (real / "scene.json").is_file()
+
+
+def test_car_gives_way_to_a_walker_on_the_crosswalk():
+    from allogrid.data.synth.agents import simulate
+
+    t = np.arange(0.0, 120.0, 0.5)
+    road = np.stack([t, np.full_like(t, 60.0)], axis=1)  # a car driving east along y = 60
+    crosswalk = np.stack([np.full_like(t, 60.0), t], axis=1)  # a walker crossing north at x = 60
+    agents = _agents([road, crosswalk], v0=[10.0, 1.3], v=[10.0, 1.3])
+    agents.s = np.array([20.0, 56.0])  # the walker is already on the road, 4 m before the lane
+    agents.length[1] = agents.width[1] = 0.6
+    agents.lookahead_m[1], agents.margin_m[1], agents.a_max[1], agents.b_comf[1] = 6.0, 0.1, 0.8, 1.5
+    agents.headway_s[1], agents.s0_m[1] = 0.8, 0.5
+    _, s, v = simulate(agents, 20.0, 0.1)
+    car_x, walker_y = s[:, 0], s[:, 1]
+    # the car's front never reaches the walker's lane while the walker is in it
+    in_lane = np.abs(walker_y - 60.0) < (1.9 + 0.6) / 2
+    assert np.all(car_x[in_lane] + 4.5 / 2 < 60.0 - 0.3)
+    assert v[:, 0].min() < 3.0  # it slowed down for the walker ...
+    assert car_x[-1] > 80.0 and walker_y[-1] > 64.0  # ... and both went on

@@ -24,7 +24,7 @@ properties:
     type: object
     additionalProperties: false
     required: [seed, scenes_train, scenes_test, duration_s, world_size_m, agent_density,
-               vehicles_per_km, pedestrians_per_km, block_min_m, block_max_m, roundabout_fraction,
+               vehicles_per_km, pedestrians_per_km, crossing_prob, block_min_m, block_max_m, roundabout_fraction,
                yard_fraction, parked_fraction, pole_spacing_m, ego_speed_mps, ego_stop_s,
                annotation_range_m, truth_resolution_m, lidar_beams, lidar_elevation_max_deg,
                lidar_elevation_min_deg, lidar_azimuths, lidar_max_range_m, lidar_range_noise_m,
@@ -38,6 +38,7 @@ properties:
       agent_density: {type: number, minimum: 0}
       vehicles_per_km: {type: number, minimum: 0}
       pedestrians_per_km: {type: number, minimum: 0}
+      crossing_prob: {$ref: "#/$defs/prob"}
       block_min_m: {type: number, minimum: 40}
       block_max_m: {type: number, minimum: 40}
       roundabout_fraction: {$ref: "#/$defs/prob"}

@@ -2,7 +2,7 @@
 sidewalk walk) and picks its acceleration with the Intelligent Driver Model (Treiber,
 Hennecke, Helbing 2000) against the nearest obstacle ahead, of two sorts:
 
-- another agent of its group (vehicles, or pedestrians) whose body lies on its path now:
+- another agent whose body lies on its path now:
   car-following in a lane, queueing, stopping for whatever is in the way;
 - a conflict point where its path crosses or merges into another agent's path, when that
   agent is expected there first: yielding at intersections and roundabouts (first come,
@@ -19,7 +19,6 @@ from allogrid.data.synth.paths import STEP_M
 
 LOOKAHEAD = np.linspace(0.0, 1.0, 21)  # fractions of each agent's lookahead distance
 CROSSING_RAD = np.deg2rad(30.0)  # heading difference above which another agent is crossing
-MARGIN_M = (0.4, 0.1)  # clearance added to the two half-widths: vehicles, pedestrians
 LAT_ACC_MPS2 = 2.5  # comfortable lateral acceleration: speed limit in curves
 
 
@@ -40,6 +39,7 @@ class Agents:
     s0_m: np.ndarray  # jam distance
     lookahead_m: np.ndarray
     group: np.ndarray  # (N,) int: agents only interact within a group
+    margin_m: np.ndarray  # (N,) clearance each keeps: a pair keeps the mean of the two
     s: np.ndarray  # (N,) arc length [m]
     v: np.ndarray  # (N,) speed [m/s]
     stop_s: np.ndarray  # (N,) arc length of a stop line (inf: none)
@@ -92,13 +92,13 @@ def _circles(agents: Agents, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
 
 
 def _follow_gaps(members: np.ndarray, width: np.ndarray, body: np.ndarray,
-                 ahead_xy: np.ndarray, ahead_d: np.ndarray, margin: float) -> np.ndarray:
+                 ahead_xy: np.ndarray, ahead_d: np.ndarray, margin: np.ndarray) -> np.ndarray:
     """gap[i, j]: distance along i's path to where it would touch j's body as it is now
     (inf: never); i, j index ``members``. Car-following, and stopping for anything in the way."""
     n = len(members)
     q = ahead_xy[members]  # (n, M, 2)
     discs = body[members]  # (n, 3, 2)
-    reach = (width[members][:, None] + width[members][None, :]) / 2 + margin
+    reach = (width[members][:, None] + width[members][None, :] + margin[members][:, None] + margin[members][None, :]) / 2
     dx = q[:, :, None, None, 0] - discs[None, None, :, :, 0]
     dy = q[:, :, None, None, 1] - discs[None, None, :, :, 1]
     hit = (dx * dx + dy * dy).min(-1) < (reach * reach)[:, None, :]  # (n, M, n)
@@ -107,7 +107,7 @@ def _follow_gaps(members: np.ndarray, width: np.ndarray, body: np.ndarray,
 
 
 def _yield_gaps(members: np.ndarray, width: np.ndarray, v: np.ndarray, ahead_xy: np.ndarray,
-                ahead_yaw: np.ndarray, ahead_d: np.ndarray, margin: float) -> np.ndarray:
+                ahead_yaw: np.ndarray, ahead_d: np.ndarray, margin: np.ndarray) -> np.ndarray:
     """gap[i, j]: where i must stop to let j through a crossing or merge first (inf: i need
     not). Two paths conflict where they come within the two half-widths; at that point their
     headings differ (same-lane traffic is left to ``_follow_gaps``). The agent expected
@@ -115,7 +115,7 @@ def _yield_gaps(members: np.ndarray, width: np.ndarray, v: np.ndarray, ahead_xy:
     n = len(members)
     q = ahead_xy[members]  # (n, M, 2)
     d_ahead, yaw_ahead = ahead_d[members], ahead_yaw[members]
-    reach = (width[members][:, None] + width[members][None, :]) / 2 + margin
+    reach = (width[members][:, None] + width[members][None, :] + margin[members][:, None] + margin[members][None, :]) / 2
     # only pairs whose lookahead stretches can meet, each once (i < j)
     start = np.linalg.norm(q[:, None, 0] - q[None, :, 0], axis=-1)
     span = d_ahead[:, -1]
@@ -152,9 +152,8 @@ def step(agents: Agents, dt: float) -> None:
     lead_v = np.zeros(len(agents))
     for g in np.unique(agents.group):
         members = np.nonzero(agents.group == g)[0]
-        margin = MARGIN_M[min(int(g), 1)]
-        follow = _follow_gaps(members, agents.width, body, ahead_xy, ahead_d, margin)
-        give_way = _yield_gaps(members, agents.width, agents.v, ahead_xy, ahead_yaw, ahead_d, margin)
+        follow = _follow_gaps(members, agents.width, body, ahead_xy, ahead_d, agents.margin_m)
+        give_way = _yield_gaps(members, agents.width, agents.v, ahead_xy, ahead_yaw, ahead_d, agents.margin_m)
         n = len(members)
         j = follow.argmin(axis=1)
         g_follow = follow[np.arange(n), j]

@@ -19,7 +19,8 @@ SMOOTH_M = 6.0  # moving-average window: rounds intersection corners and ring en
 # lateral place on the sidewalk (positive: towards the houses) relative to its centre line
 PED_CCW_INSET_M = -0.8
 PED_CW_INSET_M = 0.4
-PED_STAND_INSET_M = 1.2
+PED_STAND_INSET_M = 1.3
+KEEP_RIGHT_M = 0.5  # walkers keep this far right of the sidewalk's (or crosswalk's) centre line
 
 
 def _right(h: np.ndarray) -> np.ndarray:
@@ -140,3 +141,55 @@ def route_features(world: World, route: list[tuple[int, int]]) -> tuple[int, boo
         turns += int(not np.array_equal(d_in, d_out))
         roundabout |= bool(world.roundabout[route[k]])
     return turns, roundabout
+
+
+def _corner_xy(world: World, corner: tuple[int, int, int, int]) -> np.ndarray:
+    i, j, sx, sy = corner
+    return world.node_xy(i, j) + SIDEWALK_OFFSET_M * np.array([sx, sy], dtype=np.float64)
+
+
+def _corner_moves(world: World, corner: tuple[int, int, int, int]) -> tuple[list, list]:
+    """Sidewalk corners one step away: along a sidewalk to the next intersection, and
+    across a road arm on a crosswalk (four-way intersections only)."""
+    i, j, sx, sy = corner
+    ni, nj = world.roundabout.shape
+    along = []
+    if 0 <= i + sx < ni:
+        along.append((i + sx, j, -sx, sy))
+    if 0 <= j + sy < nj:
+        along.append((i, j + sy, sx, -sy))
+    across = [] if world.roundabout[i, j] else [(i, j, -sx, sy), (i, j, sx, -sy)]
+    return along, across
+
+
+def _keep_right(points: np.ndarray, offset: float) -> np.ndarray:
+    """Shift a polyline ``offset`` to the right of its direction (mitred at the corners)."""
+    d = np.diff(points, axis=0)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    right = np.stack([d[:, 1], -d[:, 0]], axis=1)
+    normal = np.concatenate([right[:1], right[:-1] + right[1:], right[-1:]])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
+    cos_half = np.concatenate([[1.0], (normal[1:-1] * right[1:]).sum(1), [1.0]])
+    return points + offset * normal / np.maximum(cos_half, 0.5)[:, None]
+
+
+def sidewalk_walk(world: World, rng: np.random.Generator, length_m: float, crossing_prob: float) -> np.ndarray:
+    """A walk along the sidewalks, ``length_m`` long, from a random corner: at each corner on
+    along a sidewalk, or with ``crossing_prob`` over a crosswalk (where vehicles and walkers
+    meet and give way to each other), never straight back; keeping right."""
+    ni, nj = world.roundabout.shape
+    corner = (int(rng.integers(ni)), int(rng.integers(nj)), int(rng.choice([-1, 1])), int(rng.choice([-1, 1])))
+    route, previous, total = [corner], None, 0.0
+    while total < length_m + 20.0:
+        along, across = _corner_moves(world, route[-1])
+        along = [c for c in along if c != previous] or along
+        across = [c for c in across if c != previous]
+        options = across if (across and rng.random() < crossing_prob) else (along or across)
+        nxt = options[int(rng.integers(len(options)))]
+        total += float(np.linalg.norm(_corner_xy(world, nxt) - _corner_xy(world, route[-1])))
+        previous = route[-1]
+        route.append(nxt)
+    points = _keep_right(np.array([_corner_xy(world, c) for c in route]), KEEP_RIGHT_M)
+    pts = smooth_path(points)
+    start = rng.uniform(0.0, min(20.0, pts.shape[0] * STEP_M / 4))
+    return pts[int(start / STEP_M):]

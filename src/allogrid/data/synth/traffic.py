@@ -12,12 +12,12 @@ from allogrid.data.synth.agents import Agents, pack_paths
 from allogrid.data.synth.world import World
 
 # kind: category, length, width, height, desired speed (ranges), a_max, b_comf, headway, s0,
-# lookahead, group. Sizes and speeds are those of typical urban vehicles and walkers.
+# lookahead, clearance margin. Sizes and speeds are those of typical urban vehicles and walkers.
 KINDS = {
-    "car": ("vehicle.car", (4.2, 4.9), (1.75, 2.0), (1.45, 1.75), (8.0, 13.0), 1.5, 2.5, 1.2, 2.0, 40.0, 0),
-    "bus": ("vehicle.bus.rigid", (10.5, 12.0), (2.5, 2.6), (3.0, 3.4), (7.0, 10.0), 1.0, 2.0, 1.5, 3.0, 45.0, 0),
-    "cyclist": ("vehicle.bicycle", (1.7, 1.9), (0.6, 0.7), (1.6, 1.8), (4.0, 6.0), 1.0, 2.0, 1.0, 1.5, 20.0, 0),
-    "pedestrian": ("human.pedestrian.adult", (0.5, 0.7), (0.5, 0.7), (1.6, 1.9), (1.0, 1.6), 0.8, 1.5, 0.8, 0.5, 6.0, 1),
+    "car": ("vehicle.car", (4.2, 4.9), (1.75, 2.0), (1.45, 1.75), (8.0, 13.0), 1.5, 2.5, 1.2, 2.0, 40.0, 0.4),
+    "bus": ("vehicle.bus.rigid", (10.5, 12.0), (2.5, 2.6), (3.0, 3.4), (7.0, 10.0), 1.0, 2.0, 1.5, 3.0, 45.0, 0.4),
+    "cyclist": ("vehicle.bicycle", (1.7, 1.9), (0.6, 0.7), (1.6, 1.8), (4.0, 6.0), 1.0, 2.0, 1.0, 1.5, 20.0, 0.4),
+    "pedestrian": ("human.pedestrian.adult", (0.5, 0.7), (0.5, 0.7), (1.6, 1.9), (1.0, 1.6), 0.8, 1.5, 0.8, 0.5, 6.0, 0.1),
 }
 EGO_SIZE = (4.1, 1.75, 1.6)  # a compact car like nuScenes' Renault Zoe
 EGO_A_MAX = 2.0  # the ego drives briskly: it reaches its desired speed within a block
@@ -68,29 +68,30 @@ def make_population(world: World, rng: np.random.Generator, cfg: dict, duration_
     ego_route, turns, rb = _ego_route(world, rng, min_nodes)
     rows = [dict(kind="ego", category="ego", path=P.lane_path(world, ego_route), s=rng.uniform(0.0, 10.0),
                  length=EGO_SIZE[0], width=EGO_SIZE[1], height=EGO_SIZE[2], v0=ego_v0,
-                 params=(EGO_A_MAX,) + KINDS["car"][6:10], group=0,
+                 params=(EGO_A_MAX,) + KINDS["car"][6:10], margin=KINDS["car"][10], on_foot=False,
                  v=ego_v0 * rng.uniform(0.5, 0.9))]
-    placed = {0: [_start_xy(rows[0])], 1: []}
-    wanted = [(str(k), 0) for k in vehicle_kinds] + [("pedestrian", 1)] * (n_ped if loops else 0)
-    for kind, group in wanted:
+    placed = {False: [_start_xy(rows[0])], True: []}
+    wanted = [(str(k), False) for k in vehicle_kinds] + [("pedestrian", True)] * (n_ped if loops else 0)
+    for kind, on_foot in wanted:
         spec = KINDS[kind]
-        clearance = 14.0 if group == 0 else 1.5
+        clearance = 1.5 if on_foot else 14.0
         for _ in range(30):
-            if group == 0:
+            standing = on_foot and rng.random() < STANDING_FRACTION
+            if not on_foot:
                 path = P.lane_path(world, P.random_route(world, rng, min_nodes))
+            elif standing:
+                path = P.walk_path(loops[int(rng.integers(len(loops)))], rng, 20.0, standing=True)
             else:
-                standing = rng.random() < STANDING_FRACTION
-                path = P.walk_path(loops[int(rng.integers(len(loops)))], rng, 2.0 * duration_s + 20.0, standing)
-            row = dict(kind=kind, category=spec[0], path=path, s=rng.uniform(0.0, 40.0 if group == 0 else 1.0),
+                path = P.sidewalk_walk(world, rng, 2.0 * duration_s, cfg["crossing_prob"])
+            row = dict(kind=kind, category=spec[0], path=path, s=rng.uniform(0.0, 1.0 if on_foot else 40.0),
                        length=rng.uniform(*spec[1]), width=rng.uniform(*spec[2]), height=rng.uniform(*spec[3]),
-                       v0=rng.uniform(*spec[4]), params=spec[5:10], group=group)
+                       v0=0.0 if standing else rng.uniform(*spec[4]), params=spec[5:10], margin=spec[10],
+                       on_foot=on_foot)
             xy = _start_xy(row)
-            if all(np.linalg.norm(xy - q) > clearance for q in placed[group]):
-                if group == 1 and standing:
-                    row["v0"] = 0.0
+            if all(np.linalg.norm(xy - q) > clearance for q in placed[on_foot]):
                 row["v"] = row["v0"] * rng.uniform(0.5, 1.0)
                 rows.append(row)
-                placed[group].append(xy)
+                placed[on_foot].append(xy)
                 break
 
     paths, n_points, curve = pack_paths([r["path"] for r in rows])
@@ -105,7 +106,7 @@ def make_population(world: World, rng: np.random.Generator, cfg: dict, duration_
         paths=paths, n_points=n_points, curve_speed=curve,
         length=col("length"), width=col("width"), height=col("height"),
         v0=np.maximum(col("v0"), 0.01), a_max=a_max, b_comf=par[:, 1], headway_s=par[:, 2], s0_m=par[:, 3],
-        lookahead_m=par[:, 4], group=np.array([r["group"] for r in rows]),
+        lookahead_m=par[:, 4], group=np.zeros(len(rows), dtype=np.int64), margin_m=col("margin"),
         s=col("s"), v=col("v"),
         stop_s=np.concatenate([[stop_s], np.full(n - 1, np.inf)]),
         stop_wait_s=np.concatenate([[stop_wait], np.zeros(n - 1)]),
