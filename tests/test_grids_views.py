@@ -178,3 +178,41 @@ def test_grid_file_errors(tmp_path):
     np.savez(partial, ego=np.zeros((1, 1, 3, 2, 2), np.uint8))
     with pytest.raises(AllogridError, match="lacks arrays"):
         storage.read(partial)
+
+
+def test_accuracy_scorer_counts_what_it_should():
+    from allogrid.grids.accuracy import AccuracyScorer, TruthBoxes, summary
+    from allogrid.grids.config import AccuracyConfig
+
+    filt = DynamicGridFilter(GridsConfig(resolution_m=1.0, filter_size_m=40.0), (0.0, 0.0))
+    filt.follow(np.zeros(2))
+    n = filt.geom.n
+    hits = torch.zeros((n, n))
+
+    def cell(x, y):
+        flat, _ = filt.geom.cell_of(torch.tensor(filt.to_local((x, y))[None], dtype=torch.float32))
+        return divmod(int(flat), n)
+
+    # a wall at x = 10.5 (truth), hit at 4 cells: 3 static, 1 dynamic
+    for k, y in enumerate((-1.5, -0.5, 0.5, 1.5)):
+        r, c = cell(10.5, y)
+        hits[r, c] = 1
+        (filt.dynamic if k == 0 else filt.static)[r, c] = 0.9
+    # a car moving at (3, 0) centred at (0.5, 8.5), 3 x 1 m: 3 hit cells, 2 dynamic
+    for k, x in enumerate((-0.5, 0.5, 1.5)):
+        r, c = cell(x, 8.5)
+        hits[r, c] = 1
+        (filt.static if k == 0 else filt.dynamic)[r, c] = 0.9
+        filt.velocity[:, r, c] = torch.tensor([2.0, 0.0])
+        filt.velocity_mass[r, c] = 1.0
+    boxes = TruthBoxes(np.array([[0.5, 8.5]]), np.array([[3.0, 1.0]]), np.array([0.0]),
+                       np.array([[3.0, 0.0]]), ["car"])
+    scorer = AccuracyScorer(AccuracyConfig(seen_for_s=0.0), lambda xy: np.abs(xy[..., 0] - 10.5) < 0.3, 50.0)
+    scorer.update(0.0, filt, hits, boxes, (0.0, 0.0))
+    res = scorer.result()
+    assert (res["static_cells"], res["static_dynamic"]) == (4, 1)
+    assert (res["moving_visible_cells"], res["moving_visible_dynamic"]) == (3, 2)
+    assert res["velocity_errors_mps"] == [pytest.approx(1.0)]
+    s = summary([res, res])
+    assert s["static_dynamic_fraction"] == pytest.approx(0.25)
+    assert s["moving_visible_dynamic_fraction"] == pytest.approx(2 / 3)
