@@ -16,11 +16,9 @@ from allogrid.data.synth.world import (
 
 STEP_M = 0.5
 SMOOTH_M = 6.0  # moving-average window: rounds intersection corners and ring entries
-# lateral place on the sidewalk (positive: towards the houses) relative to its centre line
-PED_CCW_INSET_M = -0.8
-PED_CW_INSET_M = 0.4
-PED_STAND_INSET_M = 1.3
 KEEP_RIGHT_M = 0.5  # walkers keep this far right of the sidewalk's (or crosswalk's) centre line
+# people standing still: towards the houses, 0.9 m from the house-side walking stream
+PED_STAND_INSET_M = 1.4
 
 
 def _right(h: np.ndarray) -> np.ndarray:
@@ -113,23 +111,14 @@ def sidewalk_loops(world: World) -> list[np.ndarray]:
     return loops
 
 
-def walk_path(loop: np.ndarray, rng: np.random.Generator, length_m: float, standing: bool = False) -> np.ndarray:
-    """A walk round a sidewalk loop from a random point, ``length_m`` long, keeping right:
-    walkers going counter-clockwise use the kerb side of the sidewalk, clockwise the house
-    side, so that people walking towards each other pass; people standing still stand
-    nearer the houses, out of both streams."""
-    clockwise = rng.random() < 0.5
-    inset = PED_STAND_INSET_M if standing else (PED_CW_INSET_M if clockwise else PED_CCW_INSET_M)
+def standing_path(loop: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Where someone stands still: a random point on a block's sidewalk, near the houses,
+    out of both walking streams (a short path along the sidewalk, for the pose lookup)."""
     centre = loop.mean(axis=0)
-    loop = loop - np.sign(loop - centre) * inset
-    if clockwise:
-        loop = loop[::-1]
-    closed = np.concatenate([loop, loop[:1]])
-    perimeter = np.linalg.norm(np.diff(closed, axis=0), axis=1).sum()
-    turns = int(np.ceil(length_m / perimeter)) + 1
-    pts = smooth_path(np.concatenate([np.tile(loop, (turns, 1)), loop[:1]]), closed=False)
-    offset = int(rng.integers(int(perimeter / STEP_M)))
-    return pts[offset:]
+    loop = loop - np.sign(loop - centre) * PED_STAND_INSET_M
+    pts = smooth_path(np.concatenate([loop, loop[:1]]))
+    start = int(rng.integers(max(len(pts) - 10, 1)))
+    return pts[start:start + 10]
 
 
 def route_features(world: World, route: list[tuple[int, int]]) -> tuple[int, bool]:

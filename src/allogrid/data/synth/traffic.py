@@ -80,7 +80,7 @@ def make_population(world: World, rng: np.random.Generator, cfg: dict, duration_
             if not on_foot:
                 path = P.lane_path(world, P.random_route(world, rng, min_nodes))
             elif standing:
-                path = P.walk_path(loops[int(rng.integers(len(loops)))], rng, 20.0, standing=True)
+                path = P.standing_path(loops[int(rng.integers(len(loops)))], rng)
             else:
                 path = P.sidewalk_walk(world, rng, 2.0 * duration_s, cfg["crossing_prob"])
             row = dict(kind=kind, category=spec[0], path=path, s=rng.uniform(0.0, 1.0 if on_foot else 40.0),
