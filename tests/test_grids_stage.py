@@ -78,6 +78,10 @@ def test_grid_accuracy_aggregates(stage):
     acc = json.loads(out.with_name(f"{SCENE}.accuracy.json").read_text())["accuracy"]
     assert m["static_dynamic_fraction"] == pytest.approx(acc["static_dynamic"] / acc["static_cells"])
     assert m["velocity_error_median_mps"] == pytest.approx(float(np.median(acc["velocity_errors_mps"])))
+    # the workflow's form: the run's test scenes found in a folder
+    by_dir = tmp / "grid_accuracy_dir.json"
+    assert cli.main(["grid-accuracy", "--params", str(path), "--grids-dir", str(out.parent), "--out", str(by_dir)]) == 0
+    assert json.loads(by_dir.read_text()) == m
 
 
 def test_figure_and_animation(stage):

@@ -1,7 +1,8 @@
 """Aggregate the grid filter's scores against ground truth over scenes (a DVC metrics file).
 
 Reads the ``<stem>.accuracy.json`` that ``allogrid grids`` wrote next to each ``--grids``
-file, and writes ``--out``: the issue's figures over all scored scenes (share of visible
+file (or, with ``--grids-dir``, next to the grid file of each test scene of the run), and
+writes ``--out``: the issue's figures over all scored scenes (share of visible
 moving-agent cells classified dynamic, share of static-structure cells classified dynamic,
 median velocity error, persistence behind occluders) and the same per scene.
 """
@@ -13,8 +14,11 @@ import json
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--grids", nargs="+", required=True,
-                        help="grid files (resources/grids/NAME.npz); their .accuracy.json is read")
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument("--grids", nargs="+",
+                       help="grid files (resources/grids/NAME.npz); their .accuracy.json is read")
+    which.add_argument("--grids-dir",
+                       help="folder of grid files: scores the run's test scenes found there")
     parser.add_argument("--out", required=True, help="metrics file, e.g. results/grid_accuracy.json")
 
 
@@ -24,8 +28,16 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.errors import AllogridError
     from allogrid.grids.accuracy import summary
 
+    grids = args.grids
+    if args.grids_dir:
+        from pathlib import Path
+
+        from allogrid.params import load
+        from allogrid.scenes import scene_names
+
+        grids = [Path(args.grids_dir) / f"{name}.npz" for name in scene_names(load(args.params), "test")]
     parts, per_scene = [], {}
-    for grid in args.grids:
+    for grid in grids:
         path = accuracy_path(grid)
         if not path.is_file():
             raise AllogridError(f"{path} is missing: run `allogrid grids --out {grid}` first")
