@@ -15,9 +15,9 @@ samples, so that scenes combine exactly (``combine``):
   distance between its true velocity and the mean velocity of the particles inside its
   box that vote on velocities (see ``DynamicGridFilter.velocity_mass``); zero if none. Goal: median at most 1 m/s.
 - **persistence behind occluders**: when an agent that had been tracked for
-  ``persistence_min_seen_s`` stops being hit while it is within sensor range and inside
-  the grid, the dynamic mass inside its true box relative to the mass at its last
-  hit; the persistence is the time until that ratio falls under one half (an event that
+  ``persistence_min_seen_s`` stops being hit while it is within sensor range, inside
+  the grid and in a shadow (at most a fifth of its cells cleared by beams), the dynamic
+  mass inside its true box relative to the mass at its last hit; the persistence is the time until that ratio falls under one half (an event that
   ends first, because the agent is seen again or leaves, is censored at its length).
 
 An agent's cells are those whose centre lies in its box grown by one cell on every side:
@@ -71,7 +71,8 @@ class AccuracyScorer:
         self.events: list[dict] = []
         self.frames = 0
 
-    def update(self, t_s: float, filt, hits: torch.Tensor, boxes: TruthBoxes, ego_xy_m) -> None:
+    def update(self, t_s: float, filt, hits: torch.Tensor, boxes: TruthBoxes, ego_xy_m,
+               m_free: torch.Tensor | None = None) -> None:
         geom = filt.geom
         n, res = geom.n, geom.resolution_m
         ox, oy = geom.origin_m
@@ -81,6 +82,7 @@ class AccuracyScorer:
         vel = filt.velocity.detach().cpu().numpy()
         vmass = filt.velocity_mass.detach().cpu().numpy()
         hit = hits.detach().cpu().numpy() > 0
+        cleared = (m_free.detach().cpu().numpy() > 0) if m_free is not None else np.zeros_like(hit)
         is_dyn = dynamic > static
         self.frames += 1
 
@@ -116,7 +118,10 @@ class AccuracyScorer:
             in_range = np.linalg.norm(boxes.center_xy_m[k] - np.asarray(ego_xy_m)) < self.max_range_m
             tracked = token in self.first_seen and (
                 t_s - self.first_seen[token] >= self.cfg.persistence_min_seen_s - 1e-6)
-            if not (in_range and tracked):
+            # occluded = in a shadow; an agent the beams pass through (missed between rings)
+            # is cleared by the measurement, which is not what this figure is about
+            in_shadow = (cleared[rows, cols] & inside).sum() <= 0.2 * inside.sum()
+            if not (in_range and tracked and in_shadow):
                 self._end_occlusion(token, t_s)
                 continue
             if token not in self.occluded:

@@ -88,7 +88,8 @@ def run_scene(
             torch.cuda.synchronize()
         filter_s += time.perf_counter() - t0
         if scorer is not None:
-            scorer.update(frame.timestamp_us * 1e-6, filt, info.hits, boxes_at(frame.timestamp_us), frame.ego_xy_m)
+            scorer.update(frame.timestamp_us * 1e-6, filt, info.hits, boxes_at(frame.timestamp_us),
+                          frame.ego_xy_m, info.m_free)
         if k >= first and (k - first) % wcfg.window_stride == 0:
             open_windows.append(_Window(
                 k, np.zeros((T, 3, h, h), np.uint8), np.zeros((T, 3, h, h), np.uint8),
