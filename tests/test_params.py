@@ -46,3 +46,20 @@ def test_schema_symlink_for_snakemake_is_the_package_schema():
     assert (ROOT / "workflow/schemas/params.schema.yaml").resolve() == (
         ROOT / "src/allogrid/params.schema.yaml"
     ).resolve()
+
+
+def _dotted_keys(node, prefix=""):
+    if not isinstance(node, dict):
+        return {prefix}
+    keys = set()
+    for k, v in node.items():
+        keys |= _dotted_keys(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}"}
+    return keys
+
+
+@pytest.mark.parametrize("profile", sorted((ROOT / "profiles").glob("*.yaml")), ids=lambda p: p.stem)
+def test_profiles_have_the_default_keys(profile):
+    """A key added to params.yaml must be added to every profile too (no silent defaults)."""
+    ours = _dotted_keys(yaml.safe_load(profile.read_text()))
+    expected = _dotted_keys(default())
+    assert ours == expected, f"{profile.name}: missing {sorted(expected - ours)}, extra {sorted(ours - expected)}"
