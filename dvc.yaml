@@ -40,6 +40,8 @@ stages:
         - sequence
       outs:
         - resources/grids/${item}.npz
+        - resources/grids/${item}.accuracy.json:
+            cache: false
 
   grid_accuracy:
     cmd: allogrid grid-accuracy --params params.yaml --grids-dir resources/grids --out results/grid_accuracy.json
@@ -84,6 +86,14 @@ stages:
       - sequence
     outs:
       - results/models/${item.net}_${item.frame}/model.pt
+      - results/models/${item.net}_${item.frame}/train.json:
+          cache: false
+    metrics:
+      - results/models/${item.net}_${item.frame}/dvclive/metrics.json:
+          cache: false
+    plots:
+      - results/models/${item.net}_${item.frame}/dvclive/plots:
+          cache: false
 
   evaluate:
     matrix:
@@ -97,7 +107,12 @@ stages:
       - src/allogrid/metrics
     params:
       - evaluate
+      - sequence
       - models.${item.net}
+    outs:
+      - results/metrics/${item.net}_${item.frame}_per_frame.csv:
+          cache: false
+      - results/predictions/${item.net}_${item.frame}.npz
     metrics:
       - results/metrics/${item.net}_${item.frame}.json:
           cache: false
@@ -113,7 +128,12 @@ stages:
       - src/allogrid/metrics
     params:
       - evaluate
+      - sequence
       - models
+    outs:
+      - results/metrics/${item.baseline}_${item.frame}_per_frame.csv:
+          cache: false
+      - results/predictions/${item.baseline}_${item.frame}.npz
     metrics:
       - results/metrics/${item.baseline}_${item.frame}.json:
           cache: false
@@ -122,14 +142,33 @@ stages:
     cmd: allogrid report --params params.yaml --metrics results/metrics --predictions results/predictions --data resources/sequences --out results
     deps:
       - results/metrics
+      - results/predictions
       - resources/sequences
       - src/allogrid/report
     params:
       - report
-      - evaluate
+      - dataset.source
+      - dataset.version
+      - train.nets
+      - train.frames
+      - evaluate.baselines
     outs:
       - results/table.md:
           cache: false
+      - results/table.csv:
+          cache: false
+      - results/table.tex:
+          cache: false
+      - results/plots:
+          cache: false
+      - results/figures
     metrics:
       - results/metrics.json:
           cache: false
+
+# `dvc plots show` / `dvc plots diff`: the Fig. 3 curves (MSE per horizon, one file per model);
+# the training curves are the train stages' dvclive plots.
+plots:
+  - results/plots/horizon:
+      x: horizon_s
+      y: mse

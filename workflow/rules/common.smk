@@ -72,13 +72,21 @@ def grid_files(wildcards):
     return expand("resources/grids/{scene}.npz", scene=SCENES)
 
 
-def test_grid_files(wildcards):
-    return expand("resources/grids/{scene}.npz", scene=scene_names(config, "test"))
+def test_accuracy_files(wildcards):
+    return expand(
+        "resources/grids/{scene}.accuracy.json", scene=scene_names(config, "test")
+    )
 
 
 def metrics_files(wildcards=None):
     return expand(
         "results/metrics/{model}_{frame}.json", model=NETS + BASELINES, frame=FRAMES
+    )
+
+
+def prediction_files(wildcards=None):
+    return expand(
+        "results/predictions/{model}_{frame}.npz", model=NETS + BASELINES, frame=FRAMES
     )
 
 

@@ -7,17 +7,19 @@ rule evaluate:
         "resources/lpips/alex_lpips_v0.1.pt",
         "results/models/{net}_{frame}/model.pt",
     output:
-        "results/metrics/{net}_{frame}.json",
+        metrics="results/metrics/{net}_{frame}.json",
+        per_frame="results/metrics/{net}_{frame}_per_frame.csv",
+        predictions="results/predictions/{net}_{frame}.npz",
     log:
         "logs/evaluate/{net}_{frame}.log",
     conda:
         "../envs/allogrid.yaml"
     threads: 1
     params:
-        declared=declared("evaluate", "models.{net}"),
+        declared=declared("evaluate", "sequence", "models.{net}"),
         file=PARAMS_FILE,
     shell:
-        "allogrid evaluate --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output} > {log} 2>&1"
+        "allogrid evaluate --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output.metrics} > {log} 2>&1"
 
 
 rule evaluate_baseline:
@@ -25,14 +27,16 @@ rule evaluate_baseline:
         "resources/sequences/{frame}",
         "resources/lpips/alex_lpips_v0.1.pt",
     output:
-        "results/metrics/{baseline}_{frame}.json",
+        metrics="results/metrics/{baseline}_{frame}.json",
+        per_frame="results/metrics/{baseline}_{frame}_per_frame.csv",
+        predictions="results/predictions/{baseline}_{frame}.npz",
     log:
         "logs/evaluate/{baseline}_{frame}.log",
     conda:
         "../envs/allogrid.yaml"
     threads: 1
     params:
-        declared=declared("evaluate", "models"),
+        declared=declared("evaluate", "sequence", "models"),
         file=PARAMS_FILE,
     shell:
-        "allogrid evaluate --params {params.file} --net {wildcards.baseline} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output} > {log} 2>&1"
+        "allogrid evaluate --params {params.file} --net {wildcards.baseline} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output.metrics} > {log} 2>&1"

@@ -5,7 +5,8 @@ rule grids:
     input:
         "resources/dataset.json",
     output:
-        "resources/grids/{scene}.npz",
+        grid="resources/grids/{scene}.npz",
+        accuracy="resources/grids/{scene}.accuracy.json",
     log:
         "logs/grids/{scene}.log",
     conda:
@@ -17,12 +18,12 @@ rule grids:
         declared=declared("dataset", "grids", "sequence"),
         file=PARAMS_FILE,
     shell:
-        "allogrid grids --params {params.file} --scene {wildcards.scene} --out {output} > {log} 2>&1"
+        "allogrid grids --params {params.file} --scene {wildcards.scene} --out {output.grid} > {log} 2>&1"
 
 
 rule grid_accuracy:
     input:
-        test_grid_files,
+        test_accuracy_files,
     output:
         "results/grid_accuracy.json",
     log:

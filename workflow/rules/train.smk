@@ -5,7 +5,10 @@ rule train:
     input:
         "resources/sequences/{frame}",
     output:
-        "results/models/{net}_{frame}/model.pt",
+        model="results/models/{net}_{frame}/model.pt",
+        log="results/models/{net}_{frame}/train.json",
+        live_metrics="results/models/{net}_{frame}/dvclive/metrics.json",
+        live_plots=directory("results/models/{net}_{frame}/dvclive/plots"),
     log:
         "logs/train/{net}_{frame}.log",
     conda:

@@ -1,0 +1,219 @@
+"""What users do with the workflow, end to end on the micro profile (profiles/micro.yaml).
+
+One project copy is built once per module: Snakemake runs the whole study in it, then the
+tests change parameters and check what each front end reruns. The order of the tests
+matters (they share the copy), so they run top to bottom.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow
+
+COPY = ["Snakefile", "workflow", "dvc.yaml", ".dvcignore", "src"]
+
+
+def run(cmd, cwd, check=True, **kw):
+    env = {**os.environ, "ALLOGRID_NO_PROGRESS": "1"}
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env, **kw)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")
+    return proc
+
+
+def make_project(dest: Path, profile: str = "micro") -> Path:
+    for name in COPY:
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, dest / name, symlinks=True, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+        else:
+            shutil.copy2(src, dest / name)
+    shutil.copy2(ROOT / "profiles" / f"{profile}.yaml", dest / "params.yaml")
+    (dest / ".gitignore").write_text("/resources/\n/results/\n/logs/\n.snakemake/\n")
+    run(["allogrid", "scenes", "--write", "workflow/scenes.yaml"], dest)
+    run(["git", "init", "-q"], dest)
+    run(["git", "config", "user.email", "ci@allogrid"], dest)
+    run(["git", "config", "user.name", "ci"], dest)
+    run(["dvc", "init", "-q"], dest)
+    run(["dvc", "config", "core.analytics", "false"], dest)
+    run(["git", "add", "-A"], dest)
+    run(["git", "commit", "-qm", "micro project"], dest)
+    return dest
+
+
+def set_param(project: Path, dotted: str, value) -> None:
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    node = params
+    *head, last = dotted.split(".")
+    for key in head:
+        node = node[key]
+    node[last] = value
+    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+
+
+def get_param(project: Path, dotted: str):
+    node = yaml.safe_load((project / "params.yaml").read_text())
+    for key in dotted.split("."):
+        node = node[key]
+    return node
+
+
+def snakemake_planned(project: Path, *targets: str, force: bool = False) -> list[str]:
+    """Jobs a dry run would execute, as `rule` or `rule:wildcards` strings."""
+    args = ["snakemake", "-n", "--cores", "2", *targets] + (["--forceall"] if force else [])
+    out = run(args, project).stdout
+    jobs = []
+    for block in re.split(r"\n(?=\[[^\n]*\]\n(?:local)?rule )", out):
+        m = re.search(r"^(?:local)?rule (\w+):", block, re.M)
+        if not m or m.group(1) == "all":
+            continue
+        wc = re.search(r"^    wildcards: (.*)$", block, re.M)
+        jobs.append(m.group(1) + (f":{wc.group(1)}" if wc else ""))
+    return sorted(jobs)
+
+
+def dvc_ran(output: str) -> list[str]:
+    return sorted(set(re.findall(r"Running stage '([^']+)'", output)))
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory):
+    return make_project(tmp_path_factory.mktemp("micro"))
+
+
+def test_snakemake_reproduces_everything(project):
+    t0 = time.monotonic()
+    run(["snakemake", "--cores", "2"], project)
+    elapsed = time.monotonic() - t0
+    print(f"micro profile, snakemake --cores 2: {elapsed:.0f} s")
+    table = (project / "results/table.md").read_text()
+    for net in get_param(project, "train.nets"):
+        assert (project / f"results/metrics/{net}_allo.json").is_file()
+    assert "persistence" in table.lower()
+    assert json.loads((project / "results/metrics.json").read_text())
+
+
+def test_snakemake_second_run_does_nothing(project):
+    t0 = time.monotonic()
+    out = run(["snakemake", "--cores", "2"], project)
+    assert "Nothing to be done" in out.stdout + out.stderr
+    assert time.monotonic() - t0 < 30
+
+
+def test_snakemake_learning_rate_change_reruns_that_network_only(project):
+    old = get_param(project, "models.predrnn.lr")
+    set_param(project, "models.predrnn.lr", old * 2)
+    try:
+        planned = snakemake_planned(project)
+    finally:
+        set_param(project, "models.predrnn.lr", old)
+    frames = get_param(project, "train.frames")
+    expected = sorted(
+        [f"train:net=predrnn, frame={f}" for f in frames]
+        + [f"evaluate:net=predrnn, frame={f}" for f in frames]
+        + ["report"]
+    )
+    assert planned == expected
+
+
+def test_snakemake_resolution_change_reruns_from_grids(project):
+    old = get_param(project, "grids.resolution_m")
+    set_param(project, "grids.resolution_m", old * 1.25)
+    try:
+        planned = snakemake_planned(project)
+    finally:
+        set_param(project, "grids.resolution_m", old)
+    rules = {job.split(":")[0] for job in planned}
+    assert {"grids", "sequences", "train", "evaluate", "evaluate_baseline", "report"} <= rules
+    assert "data" not in rules and "lpips_weights" not in rules
+
+
+def test_snakemake_one_model_alone(project):
+    planned = snakemake_planned(project, "results/metrics/predrnn_allo.json", force=True)
+    rules = [job.split(":")[0] for job in planned]
+    assert "evaluate:net=predrnn, frame=allo" in planned
+    assert "train:net=predrnn, frame=allo" in planned
+    assert not [j for j in planned if "ego" in j.split(":", 1)[-1]]
+    assert rules.count("train") == 1 and "report" not in rules
+
+
+def test_snakemake_interrupted_training_leaves_nothing_complete(project):
+    model = project / "results/models/lmc_allo/model.pt"
+    model.unlink()
+    proc = subprocess.Popen(
+        ["snakemake", "--cores", "1", str(model.relative_to(project))], cwd=project,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+    )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not list(model.parent.glob("checkpoint*")):
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGINT)
+    proc.wait(timeout=60)
+    assert not model.exists(), "an interrupted training must not leave model.pt"
+    run(["snakemake", "--cores", "2"], project)
+    assert model.is_file()
+
+
+def test_dvc_repro_runs_the_same_stages(project):
+    out = run(["dvc", "repro"], project).stdout
+    ran = dvc_ran(out)
+    assert "data" in ran and "report" in ran
+    assert any(s.startswith("grids@") for s in ran)
+    run(["git", "add", "-A"], project)
+    run(["git", "commit", "-qm", "dvc repro"], project)
+
+
+def test_dvc_second_repro_does_nothing(project):
+    t0 = time.monotonic()
+    out = run(["dvc", "repro"], project).stdout
+    assert dvc_ran(out) == []
+    assert time.monotonic() - t0 < 30
+
+
+def test_dvc_learning_rate_change_reruns_that_network_only(project):
+    old = get_param(project, "models.predrnn.lr")
+    set_param(project, "models.predrnn.lr", old * 2)
+    out = run(["dvc", "repro"], project).stdout
+    frames = get_param(project, "train.frames")
+    expected = sorted([f"train@predrnn-{f}" for f in frames] + [f"evaluate@predrnn-{f}" for f in frames] + ["report"])
+    assert dvc_ran(out) == expected
+    set_param(project, "models.predrnn.lr", old)
+    run(["dvc", "repro"], project)  # back to the committed state (from the run cache)
+
+
+def test_dvc_resolution_change_reruns_from_grids(project):
+    old = get_param(project, "grids.resolution_m")
+    set_param(project, "grids.resolution_m", old * 1.25)
+    try:
+        status = json.loads(run(["dvc", "status", "--json"], project).stdout)
+    finally:
+        set_param(project, "grids.resolution_m", old)
+    changed = set(status)
+    assert any(s.startswith("grids@") for s in changed)
+    assert "data" not in changed and "lpips_weights" not in changed
+
+
+def test_dvc_one_model_alone(project):
+    out = run(["dvc", "repro", "--dry", "--force", "--single-item", "evaluate@predrnn-allo"], project).stdout
+    assert dvc_ran(out) == ["evaluate@predrnn-allo"]
+
+
+def test_dvc_experiments_compare_variants(project):
+    lr = get_param(project, "models.prednet.lr")
+    run(["git", "add", "-A"], project)
+    run(["git", "commit", "-qm", "state before experiments", "--allow-empty"], project)
+    run(["dvc", "exp", "run", "-n", "fast-prednet", "-S", f"models.prednet.lr={lr * 3}"], project)
+    shown = run(["dvc", "exp", "show", "--json"], project).stdout
+    assert "fast-prednet" in shown
