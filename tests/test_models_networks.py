@@ -53,6 +53,11 @@ def test_overfits_a_tiny_set(name, size, steps, lr):
     gen = torch.Generator().manual_seed(0)
     losses = [method.train_step(x, s, opt, gen)["loss"] for s in range(steps)]
     assert min(losses[-5:]) < losses[0] / 4, losses[::10]
+    if name == "predrnn":
+        # PredRNN memorises the moving boxes themselves, not only the unknown region: its
+        # occupancy error drops well below copying the last input
+        ev = method.evaluate(x)
+        assert ev["mse"] < ev["mse_persistence"] / 3, ev
 
 
 def test_decoupling_loss_is_in_the_graph():
