@@ -12,6 +12,8 @@ feature map addresses the memory on its own. The phases are run by
 
 from __future__ import annotations
 
+import contextlib
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -55,7 +57,8 @@ class MotionMemory(nn.Module):
     def forward(self, clip: torch.Tensor, phase: int) -> tuple[torch.Tensor, torch.Tensor]:
         """clip (B, T, C, H, W) -> (motion feature (B, out, H/4, W/4), addressing (B, h, w, slots))."""
         # bf16 Conv3d on CPU is pathologically slow (issue 4: 40 s against 0.06 s): stay in fp32
-        with torch.autocast(clip.device.type, enabled=False):
+        kind = clip.device.type
+        with torch.autocast(kind, enabled=False) if kind in ("cpu", "cuda", "mps") else contextlib.nullcontext():
             diff = (clip[:, 1:] - clip[:, :-1]).float().transpose(1, 2)  # (B, C, T-1, H, W)
             encoder = self.context_encoder if phase == 1 else self.matching_encoder
             query = encoder(diff).squeeze(2).permute(0, 2, 3, 1)  # (B, h, w, dim)
