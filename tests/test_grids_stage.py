@@ -4,6 +4,7 @@ synthetic generator (real-data-shaped: nuScenes tables, 20 Hz sweeps, annotation
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -103,3 +104,66 @@ def test_bad_input_is_reported(stage, capsys):
     assert cli.main(["grids", "--params", str(bad_path), "--scene", SCENE, "--out", str(tmp / "y.npz")]) == 2
     assert "allo_behind_m" in capsys.readouterr().err
     assert not (tmp / "y.npz").exists()
+
+
+def test_generator_scene_semantics(stage):
+    """On the generator's scene, at its last frame: structure hit by the lidar is static,
+    moving cars are dynamic and head the right way, cleared road is free, the inside of
+    buildings (behind their walls) is unknown."""
+    from scipy.ndimage import binary_erosion
+
+    from allogrid.data.reader import SceneReader
+    from allogrid.data.synth_truth import load_static_map
+    from allogrid.grids.accuracy import AccuracyScorer
+    from allogrid.grids.config import grids_config
+    from allogrid.grids.dogm import DynamicGridFilter
+
+    _, _, _, params = stage
+    cfg = grids_config(params)
+    reader = SceneReader(params["dataset"]["root"], params["dataset"]["version"])
+    static_map = load_static_map(params["dataset"]["root"], SCENE)
+    filt = None
+    for frame in reader.frames(SCENE, 10.0):
+        filt = filt or DynamicGridFilter(cfg, frame.ego_xy_m)
+        info = filt.step(frame.points_ego, frame.sensor_xyz_ego_m, frame.ego_xy_m, frame.ego_yaw_rad, 0.1)
+    boxes = reader.boxes(SCENE, frame.timestamp_us)
+    S, D, Fr, U = (a.numpy() for a in filt.state())
+    hit = info.hits.numpy() > 0
+    cx, cy = filt._cell_centres()
+    gx, gy = cx.numpy() + filt.reference_xy_m[0], cy.numpy() + filt.reference_xy_m[1]
+    offsets = (-0.2, 0.0, 0.2)
+    samples = np.stack([static_map.lookup(np.stack([gx + dx, gy + dy], -1)) for dx in offsets for dy in offsets])
+    structure = samples.any(0)
+    near_ego = np.hypot(gx - frame.ego_xy_m[0], gy - frame.ego_xy_m[1]) < 40.0
+
+    seen_structure = hit & structure
+    assert seen_structure.sum() > 100
+    assert (S[seen_structure] > D[seen_structure]).mean() > 0.9
+
+    scorer = AccuracyScorer(cfg.accuracy, static_map.lookup, cfg.sensor.max_range_m)
+    in_any_box = np.zeros_like(hit)
+    checked = 0
+    for k in range(len(boxes)):
+        rows, cols, inside = scorer._box_cells(boxes, k, filt.geom, filt.reference_xy_m)
+        if inside is None:
+            continue
+        in_any_box[rows, cols] |= inside
+        v_true = np.nan_to_num(boxes.velocity_xy_mps[k])
+        on = hit[rows, cols] & inside
+        if np.linalg.norm(v_true) < 3.0 or on.sum() < 3 or not boxes.category[k].startswith("vehicle"):
+            continue
+        assert (D[rows, cols][on] > S[rows, cols][on]).mean() >= 0.5
+        w = filt.velocity_mass.numpy()[rows, cols] * inside
+        v = np.array([(filt.velocity[i].numpy()[rows, cols] * w).sum() for i in range(2)]) / max(w.sum(), 1e-9)
+        cos = v @ v_true / (np.linalg.norm(v) * np.linalg.norm(v_true) + 1e-9)
+        assert cos > math.cos(math.radians(45)), f"{boxes.category[k]}: velocity {v}, truth {v_true}"
+        checked += 1
+    assert checked >= 1
+
+    road = (info.m_free.numpy() > 0) & ~structure & ~in_any_box & near_ego
+    assert road.sum() > 500
+    assert (Fr[road] > 0.5).mean() > 0.9
+
+    interior = binary_erosion(samples.all(0), iterations=3) & near_ego
+    assert interior.sum() > 50
+    assert (U[interior] > 0.8).mean() > 0.9
