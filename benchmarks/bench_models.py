@@ -99,6 +99,35 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
             "train_s_per_seq": t_train / batch, "peak_MiB": peak}
 
 
+def flops(net: str, config: str) -> float:
+    """FLOPs of one training step per 35-frame sequence, counted on meta tensors (no compute):
+    forward x 3 for forward + backward, x 2 for LMC-Memory's two phases."""
+    import torch
+    import yaml
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from allogrid.models import registry
+    from allogrid.training.trainer import TRAINER_KEYS
+
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    fin, fout = params["sequence"]["frames_in"], params["sequence"]["frames_out"]
+    block = PAPER[net] if config == "paper" else params["models"][net]
+    net_cfg, _ = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS})
+    with torch.device("meta"):
+        model = registry.create(net, frames_in=fin, frames_out=fout, **net_cfg)
+        x = torch.rand(1, fin + fout, 3, block["input_size"], block["input_size"])
+        mask = torch.ones(1, fin + fout - 2)
+    counter = FlopCounterMode(display=False)
+    with counter:
+        if net == "predrnn":
+            model(x, entry="rollout", mask=mask)
+        elif net == "prednet":
+            model(x, entry="rollout", extrap_start=fin)
+        else:
+            model(x[:, :fin], entry="predict", context_clip=x, out_len=fout, phase=1)
+    return counter.get_total_flops() * 3 * (2 if net == "lmc" else 1)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", choices=["default", "paper", "both"], default="default")
@@ -108,6 +137,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=None, help="default: 4, paper: 1 on CPU, 4 on CUDA")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--flops", action="store_true", help="print FLOP counts and the paper-scale total instead")
     ap.add_argument("--one", nargs=3, metavar=("NET", "CONFIG", "AMP"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
@@ -116,6 +146,18 @@ def main() -> None:
         print(json.dumps(one(net, config, args.device, amp == "bf16", batch, args.repeats, args.threads)))
         return
     configs = ["default", "paper"] if args.config == "both" else [args.config]
+    if args.flops:
+        sequences, epochs, frames = 4250, 30, 2  # paper: trainval sequences, epochs, ego + allo
+        for config in configs:
+            total = 0.0
+            for net in args.nets:
+                f = flops(net, config)
+                total += f * sequences * epochs * frames
+                print(f"{net:8} {config:8} {f / 1e9:9.1f} GFLOP per training sequence (forward + backward)")
+            print(f"{config}: {total:.3g} FLOP for the six models at paper scale "
+                  f"({sequences} sequences x {epochs} epochs x {frames} frames); "
+                  f"{total / 100e12 / 3600:.1f} h at 100 TFLOP/s sustained")
+        return
     amps = ["fp32", "bf16"] if args.amp == "both" else [args.amp]
     print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs, device {args.device}, "
           f"threads {args.threads or 'default'}, median of {args.repeats}")
