@@ -129,7 +129,6 @@ stages:
     params:
       - evaluate
       - sequence
-      - models
     outs:
       - results/metrics/${item.baseline}_${item.frame}_per_frame.csv:
           cache: false

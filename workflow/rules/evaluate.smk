@@ -36,7 +36,7 @@ rule evaluate_baseline:
         "../envs/allogrid.yaml"
     threads: 1
     params:
-        declared=declared("evaluate", "sequence", "models"),
+        declared=declared("evaluate", "sequence"),
         file=PARAMS_FILE,
     shell:
         "allogrid evaluate --params {params.file} --net {wildcards.baseline} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output.metrics} > {log} 2>&1"

@@ -111,11 +111,11 @@ def run(args: argparse.Namespace) -> int:
     if args.net not in registry.names():
         raise AllogridError(f"--net {args.net!r} is not registered; known: {registry.names()}")
 
-    block = {} if registry.is_trainable(args.net) else dict(params["models"].get(args.net) or {})
-    config = registry.split_config(args.net, block)[0] if block else None
+    # Baselines take no parameters from `models` (only networks have blocks there), so a
+    # network's learning rate never reruns a baseline's evaluation.
     predictor = load_predictor(args.net, args.frame, models_dir=args.models, device=device,
-                               frames_in=frames_in, frames_out=frames_out, config=config)
-    size = predictor.input_size or block.get("input_size") or ev["baseline_input_size"]
+                               frames_in=frames_in, frames_out=frames_out)
+    size = predictor.input_size or ev["baseline_input_size"]
     if size is None:
         sizes = available_sizes(frame_dir)
         if not sizes:
