@@ -95,6 +95,7 @@ grids:
     max_speed_mps: 20.0    # 72 km/h: faster than anything in town
     evidence_min_mass: 0.1 # occupancy appearing in known-free space above this is evidence of motion
     velocity_min_age: 6    # particles vote on a cell's velocity after 6 confirmed steps in a row
+    streak_bonus: 2.0      # a cell's mass leans up to 3x towards particles confirmed 10 steps in a row
     motion_transfer: 0.3   # share of static mass handed per step to particles that agree on a speed
     motion_min_speed_mps: 0.8
     motion_min_mass: 0.2

@@ -141,6 +141,7 @@ properties:
           max_speed_mps: {$ref: "#/$defs/posnum"}
           evidence_min_mass: {$ref: "#/$defs/prob"}
           velocity_min_age: {$ref: "#/$defs/nonnegint"}
+          streak_bonus: {type: number, minimum: 0}
           motion_transfer: {$ref: "#/$defs/prob"}
           motion_min_speed_mps: {type: number, minimum: 0}
           motion_min_mass: {$ref: "#/$defs/prob"}

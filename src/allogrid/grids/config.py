@@ -48,6 +48,7 @@ class FilterConfig:
     max_speed_mps: float = 20.0
     evidence_min_mass: float = 0.1
     velocity_min_age: int = 6
+    streak_bonus: float = 2.0
     motion_transfer: float = 0.3
     motion_min_speed_mps: float = 0.8
     motion_min_mass: float = 0.2

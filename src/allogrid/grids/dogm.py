@@ -218,6 +218,13 @@ class DynamicGridFilter:
         gain_evident = (d_evident * keep + persistent) / (d_evident * keep).clamp_min(EPS)
         gain = torch.where(p.evidence, gain_evident.reshape(-1)[flat], keep.reshape(-1)[flat])
         p.weight = p.weight * gain
+        if fc.streak_bonus > 0:
+            # within a cell, a hypothesis confirmed for longer is likelier right: shift the
+            # cell's mass towards long confirmation runs (the cell's total is unchanged)
+            bonus = 1.0 + fc.streak_bonus * (p.age.clamp(max=10.0) / 10.0)
+            before = particles.cell_sum(flat, p.weight, n * n)
+            after = particles.cell_sum(flat, p.weight * bonus, n * n)
+            p.weight = p.weight * bonus * (before / after.clamp_min(EPS))[flat]
 
         # motion confirmation: static mass joins particles that agree on a speed
         # newborns have random velocities: only particles confirmed since a step vote
