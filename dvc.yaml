@@ -50,6 +50,7 @@ stages:
       - src/allogrid/grids
     params:
       - dataset
+      - synth
       - grids
     metrics:
       - results/grid_accuracy.json:

@@ -90,6 +90,7 @@ grids:
     max_speed_mps: 20.0
     evidence_min_mass: 0.1
     velocity_min_age: 6
+    streak_bonus: 2.0
     motion_transfer: 0.3
     motion_min_speed_mps: 0.8
     motion_min_mass: 0.2

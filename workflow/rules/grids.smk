@@ -31,7 +31,7 @@ rule grid_accuracy:
     conda:
         "../envs/allogrid.yaml"
     params:
-        declared=declared("dataset", "grids"),
+        declared=declared("dataset", "synth", "grids"),
         file=PARAMS_FILE,
     shell:
         "allogrid grid-accuracy --params {params.file} --grids-dir resources/grids --out {output} > {log} 2>&1"

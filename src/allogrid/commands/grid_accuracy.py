@@ -53,8 +53,14 @@ def run(args: argparse.Namespace) -> int:
         scene_summary["filter_fps"] = report.get("timing", {}).get("filter_fps")
         per_scene[report["scene"]] = scene_summary
     if not parts:
-        raise AllogridError("none of the --grids files was scored (scoring needs synthetic scenes)")
+        # real nuScenes has no rasterised static truth: the metrics file says so instead of
+        # failing, so the same DAG runs on both kinds of data
+        out = {"scored": False, "scenes": 0,
+               "reason": "no scene carried ground truth for scoring (only synthetic scenes do)"}
+        write_text_atomic(args.out, json.dumps(out, indent=1) + "\n")
+        return 0
     out = summary(parts)
+    out["scored"] = True
     out["scenes"] = len(parts)
     out["per_scene"] = per_scene
     write_text_atomic(args.out, json.dumps(out, indent=1) + "\n")
