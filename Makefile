@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 CORES  ?= 2
 PROFILE ?=
 
-.PHONY: reproduce test lint env clean-results
+.PHONY: reproduce test lint env scenes dvc-repro
 
 env: $(STAMP)
 
@@ -23,11 +23,22 @@ $(STAMP): requirements/lock.txt pyproject.toml
 	$(BIN)/python -c "import torch, nuscenes, snakemake, dvc, lpips, allogrid"
 	touch $(STAMP)
 
+# `make reproduce PROFILE=paper` makes profiles/paper.yaml the params.yaml of this checkout
+# (both Snakemake and DVC read params.yaml), then runs the study.
 reproduce: $(STAMP)
 ifneq ($(PROFILE),)
 	cp profiles/$(PROFILE).yaml params.yaml
 endif
+	$(BIN)/allogrid scenes --write workflow/scenes.yaml
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/snakemake --cores $(CORES)
+
+# DVC's per-scene stages iterate over workflow/scenes.yaml: regenerate it after changing the
+# dataset or the number of scenes in params.yaml.
+scenes: $(STAMP)
+	$(BIN)/allogrid scenes --write workflow/scenes.yaml
+
+dvc-repro: scenes
+	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/dvc repro
 
 test: $(STAMP)
 	PATH=$(CURDIR)/$(BIN):$$PATH ALLOGRID_NO_PROGRESS=1 $(BIN)/python -m pytest $(PYTEST_ARGS)
