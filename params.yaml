@@ -119,6 +119,7 @@ models:
     alpha: 0.05            # paper (Eq. 1)
     beta: 0.8              # paper (Eq. 1)
     extrapolate: true      # feed own predictions past the inputs while training (25-step task)
+    output: linear         # original: satlu; linear keeps learning on sparse grids (docs/models.md)
   predrnn:
     input_size: 64         # paper: 192
     layers: 2              # paper: 4
@@ -149,6 +150,7 @@ models:
     long_len: 35           # phase-1 clip: the whole window (official: 30 of 40 frames)
     warmup: 0.0            # fraction of steps predicting only warmup_out_len frames (official 5k of 300k)
     warmup_out_len: 10     # official
+    l1_weight: 0.1         # paper: 1 (L1 + L2); at tiny widths full L1 pins occupancy at 0 (docs/models.md)
 
 train:
   nets: [prednet, predrnn, lmc]

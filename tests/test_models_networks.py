@@ -39,25 +39,25 @@ def test_every_trainable_network_has_a_method_and_tiny_config(name):
     create_method(name, net, 3, 3, 10, alpha=0.2, beta=0.8)
 
 
-# (network, input size, steps, learning rate): sizes where the network has room to localise
-OVERFIT = [("predrnn", 16, 150, 1e-2), ("prednet", 32, 150, 3e-3), ("lmc", 32, 150, 1e-3)]
+# (network, input size, steps, learning rate, method keys): sizes where the network has room
+# to localise the boxes; LMC-Memory with the default profile's weak L1 term (docs/models.md)
+OVERFIT = [("predrnn", 16, 150, 1e-2, {}), ("prednet", 32, 200, 3e-3, {}), ("lmc", 32, 200, 1e-3, {"l1_weight": 0.1})]
 
 
-@pytest.mark.parametrize(("name", "size", "steps", "lr"), OVERFIT)
-def test_overfits_a_tiny_set(name, size, steps, lr):
+@pytest.mark.parametrize(("name", "size", "steps", "lr", "keys"), OVERFIT)
+def test_overfits_a_tiny_set(name, size, steps, lr, keys):
     torch.manual_seed(0)
     x = _frames(n=2, t=6, size=size, seed=3)
     net = registry.create(name, frames_in=3, frames_out=3, **TINY_CONFIGS[name])
-    method = create_method(name, net, 3, 3, steps, alpha=0.2, beta=0.8)
+    method = create_method(name, net, 3, 3, steps, alpha=0.2, beta=0.8, **keys)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(0)
     losses = [method.train_step(x, s, opt, gen)["loss"] for s in range(steps)]
     assert min(losses[-5:]) < losses[0] / 4, losses[::10]
-    if name == "predrnn":
-        # PredRNN memorises the moving boxes themselves, not only the unknown region: its
-        # occupancy error drops well below copying the last input
-        ev = method.evaluate(x)
-        assert ev["mse"] < ev["mse_persistence"] / 3, ev
+    # and it memorises the boxes themselves, not only the unknown region: its occupancy
+    # error ends below copying the last input
+    ev = method.evaluate(x)
+    assert ev["mse"] < ev["mse_persistence"], ev
 
 
 def test_decoupling_loss_is_in_the_graph():

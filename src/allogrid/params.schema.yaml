@@ -172,6 +172,7 @@ properties:
           alpha: {type: number, minimum: 0}
           beta: {type: number, minimum: 0}
           extrapolate: {type: boolean}
+          output: {enum: [linear, sigmoid, satlu]}
       predrnn:
         type: object
         additionalProperties: false
@@ -212,6 +213,7 @@ properties:
           long_len: {type: integer, minimum: 3}
           warmup: {$ref: "#/$defs/prob"}
           warmup_out_len: {$ref: "#/$defs/posint"}
+          l1_weight: {type: number, minimum: 0}
     additionalProperties:
       type: object
       required: [input_size, lr, batch_size, alpha, beta]

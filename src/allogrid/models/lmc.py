@@ -94,8 +94,10 @@ class LMCMemory(Network):
             nn.ConvTranspose2d(2 * hidden, hidden, 3, stride=1, padding=1), nn.ELU(),
             nn.ConvTranspose2d(hidden, w, 3, stride=2, padding=1, output_padding=1), nn.ELU(),
             nn.ConvTranspose2d(w, w, 3, stride=1, padding=1), nn.ELU(),
-            nn.ConvTranspose2d(w, channels, 3, stride=2, padding=1, output_padding=1), nn.Sigmoid(),
+            nn.ConvTranspose2d(w, channels, 3, stride=2, padding=1, output_padding=1),
         )
+        # linear output, as the official MovingMNIST model (its KTH model adds a sigmoid, which
+        # saturates on sparse grids whose cells are mostly exactly 0; docs/models.md)
 
     def predict(self, short: torch.Tensor, context_clip: torch.Tensor, out_len: int, phase: int) -> torch.Tensor:
         """short (B, Tin, C, H, W) inputs; context_clip: the long clip (phase 1) or the inputs."""
@@ -105,7 +107,7 @@ class LMCMemory(Network):
         state = [cell.zero_state(feature, h_size, w_size) for cell in self.cells]
         outs: list[torch.Tensor] = []
         for t in range(tin + out_len - 1):
-            x = self.encoder(short[:, t] if t < tin else outs[-1])
+            x = self.encoder(short[:, t] if t < tin else outs[-1].clamp(0.0, 1.0))
             for i, cell in enumerate(self.cells):
                 state[i] = cell(x if i == 0 else state[i - 1][0], *state[i])
             if t >= tin - 1:

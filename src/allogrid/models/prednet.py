@@ -22,10 +22,10 @@ from allogrid.models.registry import register
 @register("prednet")
 class PredNet(Network):
     def __init__(self, frames_in: int, frames_out: int, channels: tuple[int, ...] | list[int] = (48, 96, 192),
-                 kernel: int = 3, output: str = "sigmoid", image_channels: int = 3):
+                 kernel: int = 3, output: str = "linear", image_channels: int = 3):
         super().__init__()
-        if output not in ("sigmoid", "satlu"):
-            raise ValueError(f"PredNet output must be sigmoid or satlu, got {output!r}")
+        if output not in ("linear", "sigmoid", "satlu"):
+            raise ValueError(f"PredNet output must be linear, sigmoid or satlu, got {output!r}")
         self.output = output
         self.frames_in, self.frames_out = frames_in, frames_out
         stack = [image_channels, *channels]  # A_l and R_l widths, equal as in the original
@@ -41,9 +41,12 @@ class PredNet(Network):
     def _pixels(self, x: torch.Tensor) -> torch.Tensor:
         if self.output == "satlu":
             return F.relu(x).clamp(max=1.0)  # the original: ReLU saturated at the pixel maximum
-        # on sparse grids the L1 loss first drives every pixel to 0, where the SatLU's
-        # gradient vanishes for good; a sigmoid has the same range and never dies
-        return torch.sigmoid(x)
+        if self.output == "sigmoid":
+            return torch.sigmoid(x)
+        # linear (default): on sparse grids most targets are exactly 0, so the loss drives a
+        # SatLU below 0, where its gradient vanishes for good, and a sigmoid into saturation;
+        # a linear output keeps learning (measured, docs/models.md). Clamped for feedback.
+        return x
 
     def rollout(self, frames: torch.Tensor, extrap_start: int, total: int | None = None) -> torch.Tensor:
         """Ahat_0(t) for t = 0..total-1, shape (B, total, C, H, W).
@@ -71,7 +74,7 @@ class PredNet(Network):
                 if i == 0:
                     ahat = self._pixels(ahat)
                     preds.append(ahat)
-                    a = frames[:, t] if t < min(extrap_start, frames.shape[1]) else ahat
+                    a = frames[:, t] if t < min(extrap_start, frames.shape[1]) else ahat.clamp(0.0, 1.0)
                 else:
                     ahat = F.relu(ahat)
                 e[i] = torch.cat([F.relu(a - ahat), F.relu(ahat - a)], dim=1)

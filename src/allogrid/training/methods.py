@@ -110,15 +110,18 @@ class PredNetMethod(Method):
 @method_for("lmc")
 class LMCMethod(Method):
     def __init__(self, net, frames_in, frames_out, total_steps, alpha, beta, long_len: int | None = None,
-                 warmup: float = 0.0, warmup_out_len: int = 10, **extra):
+                 warmup: float = 0.0, warmup_out_len: int = 10, l1_weight: float = 1.0, **extra):
         super().__init__(net, frames_in, frames_out, total_steps, alpha, beta, **extra)
+        # paper: L1 + L2. On sparse grids the L1 term pulls every uncertain cell to its median,
+        # 0, and on tiny networks it wins (docs/models.md); the default profile weakens it
+        self.l1_weight = l1_weight
         self.long_len = long_len or frames_in + frames_out
         if not 3 <= self.long_len <= frames_in + frames_out:
             raise AllogridError(f"models.lmc.long_len must be in [3, {frames_in + frames_out}], got {self.long_len}")
         self.warmup, self.warmup_out_len = warmup, min(warmup_out_len, frames_out)
 
     def _loss(self, pred, target):
-        return (channel_weighted("l1", pred, target, self.alpha, self.beta)
+        return (self.l1_weight * channel_weighted("l1", pred, target, self.alpha, self.beta)
                 + channel_weighted("l2", pred, target, self.alpha, self.beta))
 
     def train_step(self, frames, step, optimizer, generator):
