@@ -28,13 +28,13 @@ REPO = Path(__file__).resolve().parents[1]
 # docs/models.md lists the same values as a params block
 PAPER = {
     "prednet": {"input_size": 160, "channels": [48, 96, 192], "kernel": 3, "lr": 1e-3, "batch_size": 4,
-                "alpha": 0.05, "beta": 0.8, "extrapolate": True},
+                "alpha": 0.05, "beta": 0.8, "extrapolate": True, "output": "satlu"},
     "predrnn": {"input_size": 192, "layers": 4, "hidden": 64, "patch": 4, "kernel": 5, "layer_norm": False,
                 "lr": 1e-4, "batch_size": 4, "alpha": 0.2, "beta": 0.8, "decouple_beta": 0.1, "rss": True,
                 "rss_start": 0.3125, "rss_end": 0.625, "rss_exp": 0.0625},
     "lmc": {"input_size": 192, "layers": 4, "hidden": 128, "encoder_width": 64, "motion_width": 64, "slots": 100,
             "lr": 2e-4, "batch_size": 4, "alpha": 0.2, "beta": 0.8, "long_len": 35, "warmup": 0.0,
-            "warmup_out_len": 10},
+            "warmup_out_len": 10, "l1_weight": 1.0},
 }
 
 
