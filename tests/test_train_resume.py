@@ -53,7 +53,7 @@ def test_train_writes_outputs_and_is_deterministic(workspace):
     summary = json.loads((workspace / "a" / "train.json").read_text())
     assert summary["config"]["net"] == "predrnn" and summary["steps"] > 0
     assert len(summary["history"]) == 2 and "val/mse" in summary["history"][0]
-    assert (workspace / "a" / "checkpoint.pt").is_file()
+    assert not (workspace / "a" / "checkpoint.pt").exists(), "a finished run keeps no checkpoint to resume"
     metrics = json.loads((workspace / "a" / "dvclive" / "metrics.json").read_text())
     assert "train" in metrics and "val" in metrics
     tsv = (workspace / "a" / "dvclive" / "plots" / "metrics" / "train" / "loss.tsv").read_text().splitlines()

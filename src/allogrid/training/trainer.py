@@ -93,6 +93,14 @@ def fingerprint(obj: Any) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+def file_sha256(path: Path, chunk: int = 1 << 24) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def _batch(arr: np.ndarray, rows: np.ndarray, frames: int, device: torch.device) -> torch.Tensor:
     order = np.argsort(rows)  # mmap reads in file order, then back to the sampled order
     x = np.asarray(arr[rows[order], :frames])[np.argsort(order)]
@@ -162,6 +170,8 @@ def run(job: Job) -> dict[str, Any]:
         "train": {k: train.get(k) for k in ("seed", "amp", "lr_schedule", "warmup_frac", "val_fraction",
                                             "max_train_sequences")},
         "amp": use_amp, "data_shape": list(arr.shape), "n_train": len(train_rows), "n_val": len(val_rows),
+        # new grids of the same shape must not resume an old run's checkpoint
+        "data_sha256": file_sha256(job.data_dir / job.frame / f"train_{size}.npy"),
     }
     tag = fingerprint(config)
     ckpt_path = job.out_dir / "checkpoint.pt"
@@ -251,6 +261,10 @@ def run(job: Job) -> dict[str, Any]:
         with atomic_path(job.out_dir / "model.pt") as tmp:
             torch.save(blob, tmp)
         write_text_atomic(job.out_dir / "train.json", json.dumps(summary, indent=2) + "\n")
+        # also when a finished run is resumed from its last checkpoint and trains no epoch
+        write_dvclive(job.out_dir / "dvclive", state["history"])
+        # the checkpoint only serves an interrupted run; a finished one must not be resumed
+        ckpt_path.unlink(missing_ok=True)
         log.info("wrote %s (%.1f s)", job.out_dir / "model.pt", state["elapsed_s"])
     distributed.barrier(world)
     distributed.shutdown(world)
