@@ -53,7 +53,7 @@ sequence:
   dt_s: 0.1                # grid period (every other 20 Hz sweep)
   per_scene: 5             # sequences per 20 s scene
   warmup_s: 2.0            # filter warm-up before the first sequence starts
-  window_stride: 35        # frames between window starts: 35 = disjoint (the paper's 5 per 20 s scene); smaller overlaps
+  window_stride: 10       # frames between window starts: overlapping windows give the networks 3.5x more training sequences; test windows stay the disjoint ones (starts a multiple of 35 after the first)
 
 grids:
   size_m: 60.0             # both views are 60 x 60 m (paper, Section IV-A)

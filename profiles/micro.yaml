@@ -112,6 +112,7 @@ models:
     alpha: 0.05
     beta: 0.8
     extrapolate: true
+    output: linear
   predrnn:
     input_size: 32
     layers: 1
@@ -142,6 +143,7 @@ models:
     long_len: 35
     warmup: 0.0
     warmup_out_len: 10
+    l1_weight: 0.1
 train:
   nets:
   - prednet
