@@ -1,0 +1,51 @@
+"""The micro profile through Snakemake's SLURM executor, on a real single-node cluster.
+
+`.ci/slurm.sh` starts the cluster (Debian's slurm-wlm and munge on 127.0.0.1); CI runs it
+before `make test` and sets ALLOGRID_REQUIRE_SLURM=1, so a missing cluster fails there
+instead of skipping.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from micro_project import make_project, run
+
+pytestmark = [pytest.mark.slurm, pytest.mark.slow]
+
+
+def cluster_idle() -> bool:
+    try:
+        out = subprocess.run(["sinfo", "-h", "-o", "%t"], capture_output=True, text=True, timeout=20)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return out.returncode == 0 and any(s.strip() in ("idle", "mix") for s in out.stdout.splitlines())
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    if not cluster_idle():
+        if os.environ.get("ALLOGRID_REQUIRE_SLURM"):
+            pytest.fail("no idle SLURM node: .ci/slurm.sh should have started one")
+        pytest.skip("no SLURM cluster here (run .ci/slurm.sh as root to start one)")
+
+
+def test_micro_profile_runs_through_the_slurm_executor(cluster, tmp_path):
+    project = make_project(tmp_path / "micro")
+    # the CI node has 2 CPUs, ~23 GB and no GPU: shrink the profile's requests to fit it
+    fit = []
+    for rule in ("data", "grids", "train", "evaluate", "evaluate_baseline"):
+        fit += [f"{rule}:gpu=0", f"{rule}:mem_mb=2000", f"{rule}:cpus_per_task=1"]
+    run(
+        ["snakemake", "--workflow-profile", "workflow/profiles/slurm", "--jobs", "4",
+         "--set-resources", *fit, "--set-threads", "data=1", "train=1", "--default-resources", "mem_mb=1000", "runtime=30"],
+        project, timeout=1200,
+    )
+    assert (project / "results/table.md").is_file()
+    slurm_logs = list(Path(project, ".snakemake/slurm_logs").rglob("*.log"))
+    assert any("rule_train" in str(p) for p in slurm_logs), "training must have run as SLURM jobs"
+    assert any("rule_grids" in str(p) for p in slurm_logs), "each scene's grids must be a SLURM job"
