@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 CORES  ?= 2
 PROFILE ?=
 
-.PHONY: reproduce test lint env scenes dvc-repro
+.PHONY: reproduce test lint env scenes dvc-repro readme-figures
 
 env: $(STAMP)
 
@@ -47,3 +47,8 @@ lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/snakefmt --check Snakefile workflow/rules
 	$(BIN)/snakemake --lint
+
+# The small figures the README shows, copied from the last default run's results/.
+readme-figures:
+	mkdir -p docs/figures
+	cp results/plots/fig3.png results/figures/fig4_allo_0.png results/figures/fig4_ego_0.png docs/figures/
