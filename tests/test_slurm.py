@@ -35,17 +35,19 @@ def cluster():
 
 
 def test_micro_profile_runs_through_the_slurm_executor(cluster, tmp_path):
-    project = make_project(tmp_path / "micro")
+    project = make_project(tmp_path)
     # the CI node has 2 CPUs, ~23 GB and no GPU: shrink the profile's requests to fit it
     fit = []
     for rule in ("data", "grids", "train", "evaluate", "evaluate_baseline"):
         fit += [f"{rule}:gpu=0", f"{rule}:mem_mb=2000", f"{rule}:cpus_per_task=1"]
     run(
         ["snakemake", "--workflow-profile", "workflow/profiles/slurm", "--jobs", "4",
+         "--slurm-keep-successful-logs", "--slurm-no-account",
+         "--slurm-init-seconds-before-status-checks", "1", "--seconds-between-status-checks", "2",
          "--set-resources", *fit, "--set-threads", "data=1", "train=1", "--default-resources", "mem_mb=1000", "runtime=30"],
         project, timeout=1200,
     )
     assert (project / "results/table.md").is_file()
-    slurm_logs = list(Path(project, ".snakemake/slurm_logs").rglob("*.log"))
+    slurm_logs = list(Path(project, ".snakemake/slurm_logs").rglob("*"))
     assert any("rule_train" in str(p) for p in slurm_logs), "training must have run as SLURM jobs"
     assert any("rule_grids" in str(p) for p in slurm_logs), "each scene's grids must be a SLURM job"

@@ -126,21 +126,32 @@ def test_snakemake_interrupted_training_leaves_nothing_complete(project):
         ["snakemake", "--cores", "1", str(model.relative_to(project))], cwd=project,
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
     )
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not list(model.parent.glob("checkpoint*")):
-        time.sleep(0.2)
-    os.killpg(proc.pid, signal.SIGINT)
+    log = project / "logs/train/lmc_allo.log"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and "training lmc" not in (log.read_text() if log.exists() else ""):
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C while the network trains
     proc.wait(timeout=60)
+    assert proc.returncode != 0
     assert not model.exists(), "an interrupted training must not leave model.pt"
-    run(["snakemake", "--cores", "2"], project)
+    assert not [p for p in model.parent.iterdir() if ".partial-" in p.name]
+    run(["snakemake", "--cores", "2", str(model.relative_to(project))], project)
     assert model.is_file()
+    run(["snakemake", "--cores", "2"], project)  # the newer model reruns its evaluation and the report
+
+
+def test_dvc_one_model_alone(project):
+    """Before any `dvc repro`: one model's evaluation builds just what it needs."""
+    ran = dvc_ran(run(["dvc", "repro", "evaluate@predrnn-allo"], project).stdout)
+    scenes = yaml.safe_load((project / "workflow/scenes.yaml").read_text())["scenes"]
+    expected = ["data", "lpips_weights", "sequences@allo", "train@predrnn-allo", "evaluate@predrnn-allo"]
+    assert ran == sorted(expected + [f"grids@{s}" for s in scenes])
 
 
 def test_dvc_repro_runs_the_same_stages(project):
-    out = run(["dvc", "repro"], project).stdout
-    ran = dvc_ran(out)
-    assert "data" in ran and "report" in ran
-    assert any(s.startswith("grids@") for s in ran)
+    ran = dvc_ran(run(["dvc", "repro"], project).stdout)
+    assert "report" in ran and "sequences@ego" in ran and "train@lmc-ego" in ran
+    assert "data" not in ran and "train@predrnn-allo" not in ran, "what is up to date is not rerun"
     run(["git", "add", "-A"], project)
     run(["git", "commit", "-qm", "dvc repro"], project)
 
@@ -173,11 +184,6 @@ def test_dvc_resolution_change_reruns_from_grids(project):
     changed = set(status)
     assert any(s.startswith("grids@") for s in changed)
     assert "data" not in changed and "lpips_weights" not in changed
-
-
-def test_dvc_one_model_alone(project):
-    out = run(["dvc", "repro", "--dry", "--force", "--single-item", "evaluate@predrnn-allo"], project).stdout
-    assert dvc_ran(out) == ["evaluate@predrnn-allo"]
 
 
 def test_dvc_experiments_compare_variants(project):
