@@ -113,7 +113,7 @@ models:
     alpha: 0.05
     beta: 0.8
     extrapolate: true
-    output: linear
+    output: satlu
   predrnn:
     input_size: 192
     layers: 4
@@ -144,7 +144,7 @@ models:
     long_len: 35
     warmup: 0.0
     warmup_out_len: 10
-    l1_weight: 0.1
+    l1_weight: 1.0
 train:
   nets:
   - prednet
