@@ -51,4 +51,5 @@ lint: $(STAMP)
 # The small figures the README shows, copied from the last default run's results/.
 readme-figures:
 	mkdir -p docs/figures
-	cp results/plots/fig3.png results/figures/fig4_allo_0.png results/figures/fig4_ego_0.png docs/figures/
+	cp results/plots/fig3.png results/figures/fig4_allo_0.png docs/figures/
+	cp $$(ls results/grids/fig2_*.png | head -1) docs/figures/fig2.png

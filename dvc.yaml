@@ -43,6 +43,17 @@ stages:
         - resources/grids/${item}.accuracy.json:
             cache: false
 
+  grids_figure:
+    cmd: allogrid grids-figure --params params.yaml --grids resources/grids/${figure_scene}.npz --out results/grids/fig2_${figure_scene}.png --gif results/grids/fig2_${figure_scene}.gif
+    deps:
+      - resources/grids/${figure_scene}.npz
+      - src/allogrid/grids
+    outs:
+      - results/grids/fig2_${figure_scene}.png:
+          cache: false
+      - results/grids/fig2_${figure_scene}.gif:
+          cache: false
+
   grid_accuracy:
     cmd: allogrid grid-accuracy --params params.yaml --grids-dir resources/grids --out results/grid_accuracy.json
     deps:

@@ -22,6 +22,8 @@ if workflow.config_settings.config:
     )
 
 SCENES = scene_names(config, "all")
+# the scene of the Fig. 2 picture: the first test scene
+FIGURE_SCENE = scene_names(config, "test")[0]
 NETS = config["train"]["nets"]
 FRAMES = config["train"]["frames"]
 BASELINES = config["evaluate"]["baselines"]
@@ -94,4 +96,5 @@ def final_outputs():
     return [
         "results/table.md",
         "results/grid_accuracy.json",
+        f"results/grids/fig2_{FIGURE_SCENE}.png",
     ]

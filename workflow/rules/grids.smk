@@ -35,3 +35,20 @@ rule grid_accuracy:
         file=PARAMS_FILE,
     shell:
         "allogrid grid-accuracy --params {params.file} --grids-dir resources/grids --out {output} > {log} 2>&1"
+
+
+rule grids_figure:
+    input:
+        "resources/grids/{scene}.npz",
+    output:
+        png="results/grids/fig2_{scene}.png",
+        gif="results/grids/fig2_{scene}.gif",
+    log:
+        "logs/grids_figure/{scene}.log",
+    conda:
+        "../envs/allogrid.yaml"
+    params:
+        declared=declared(),
+        file=PARAMS_FILE,
+    shell:
+        "allogrid grids-figure --params {params.file} --grids {input} --out {output.png} --gif {output.gif} > {log} 2>&1"
