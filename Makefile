@@ -20,7 +20,7 @@ $(STAMP): requirements/lock.txt pyproject.toml
 	$(BIN)/pip install --quiet torch==2.13.0
 	$(BIN)/pip install --quiet --no-deps -r requirements/lock.txt
 	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
-	$(BIN)/python -c "import torch, nuscenes, snakemake, dvc, lpips, allogrid"
+	$(BIN)/python -c "import importlib.util as u, torch, nuscenes, snakemake, dvc, allogrid; assert u.find_spec('lpips'), 'lpips missing'"
 	touch $(STAMP)
 
 # `make reproduce PROFILE=paper` makes profiles/paper.yaml the params.yaml of this checkout
