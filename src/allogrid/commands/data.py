@@ -19,6 +19,19 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", type=Path, default=Path("resources/dataset.json"))
 
 
+def _package_sha256(package: str) -> str:
+    """One digest of a package's Python sources, in a stable order."""
+    import hashlib
+    from importlib import resources
+
+    digest = hashlib.sha256()
+    root = resources.files(package)
+    for path in sorted(Path(str(root)).rglob("*.py")):
+        digest.update(path.relative_to(Path(str(root))).as_posix().encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
 def run(args) -> int:
     import json
 
@@ -51,6 +64,13 @@ def run(args) -> int:
                 f"{missing[:5]}{' ...' if len(missing) > 5 else ''}"
             )
         summary["scenes"][split] = planned
+    # Later stages depend on this file, not on the (possibly huge, untracked) dataroot, so
+    # it must change whenever the dataroot could: it carries the parameters and the code
+    # that made it (and, for nuScenes, the archives' sha256 from the download manifest).
+    summary["made_with"] = {
+        "params": {key: params[key] for key in ("dataset", dataset["source"] if dataset["source"] == "synth" else "download")},
+        "code_sha256": _package_sha256("allogrid.data"),
+    }
     manifest = Path(dataset["root"]) / "manifest.json"
     if manifest.is_file():
         summary["download_manifest"] = json.loads(manifest.read_text())
