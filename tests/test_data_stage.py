@@ -3,9 +3,9 @@
 import json
 
 import yaml
-from synth_fixtures import tiny_params
 
 from allogrid import cli
+from synth_fixtures import tiny_params
 
 
 def _write(tmp_path, params):
