@@ -38,7 +38,8 @@ PAPER = {
 }
 
 
-def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats: int, threads: int) -> dict:
+def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats: int, threads: int,
+        channels_last: bool = False) -> dict:
     import torch
     import yaml
 
@@ -57,6 +58,13 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
     device = resolve_device(device_name)
     torch.manual_seed(0)
     model = registry.create(net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
+    if channels_last:
+        # 2-D convolutions follow their weight's layout, so NHWC weights carry the layout
+        # through every step's activations (the 5-D inputs themselves stay contiguous)
+        # (LMC-Memory's 3-D convolutions have no channels-last form and stay as they are)
+        for module in model.modules():
+            if isinstance(module, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
+                module.weight.data = module.weight.data.to(memory_format=torch.channels_last)
     method = create_method(net, model, fin, fout, 10**6, **method_cfg)
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
     gen = torch.Generator().manual_seed(0)
@@ -93,6 +101,7 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
     peak = (torch.cuda.max_memory_allocated() / 2**20 if device.type == "cuda"
             else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
     return {"net": net, "config": config, "size": size, "amp": "bf16" if amp else "fp32", "batch": batch,
+            "layout": "NHWC" if channels_last else "NCHW",
             "device": str(device), "threads": torch.get_num_threads(),
             "params_M": sum(p.numel() for p in model.parameters()) / 1e6,
             "train_seq_s": batch / t_train, "infer_seq_s": batch / t_infer,
@@ -138,12 +147,15 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--flops", action="store_true", help="print FLOP counts and the paper-scale total instead")
-    ap.add_argument("--one", nargs=3, metavar=("NET", "CONFIG", "AMP"), help=argparse.SUPPRESS)
+    ap.add_argument("--layout", choices=["nchw", "nhwc", "both"], default="nchw",
+                    help="memory format of the convolution weights (nhwc: torch.channels_last)")
+    ap.add_argument("--one", nargs=4, metavar=("NET", "CONFIG", "AMP", "LAYOUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
-        net, config, amp = args.one
+        net, config, amp, layout = args.one
         batch = args.batch or (4 if config == "default" or args.device == "cuda" else 1)
-        print(json.dumps(one(net, config, args.device, amp == "bf16", batch, args.repeats, args.threads)))
+        print(json.dumps(one(net, config, args.device, amp == "bf16", batch, args.repeats, args.threads,
+                             channels_last=layout == "nhwc")))
         return
     configs = ["default", "paper"] if args.config == "both" else [args.config]
     if args.flops:
@@ -161,12 +173,13 @@ def main() -> None:
     amps = ["fp32", "bf16"] if args.amp == "both" else [args.amp]
     print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs, device {args.device}, "
           f"threads {args.threads or 'default'}, median of {args.repeats}")
-    print(f"{'net':8} {'config':8} {'px':>4} {'prec':5} {'batch':>5} {'Mparams':>8} {'train seq/s':>11} "
+    layouts = ["nchw", "nhwc"] if args.layout == "both" else [args.layout]
+    print(f"{'net':8} {'config':8} {'px':>4} {'prec':5} {'layout':6} {'batch':>5} {'Mparams':>8} {'train seq/s':>11} "
           f"{'s/seq':>7} {'infer seq/s':>11} {'peak MiB':>9}")
     for config in configs:
         for net in args.nets:
-            for amp in amps:
-                cmd = [sys.executable, __file__, "--one", net, config, amp, "--device", args.device,
+            for amp, layout in [(a, lay) for a in amps for lay in layouts]:
+                cmd = [sys.executable, __file__, "--one", net, config, amp, layout, "--device", args.device,
                        "--repeats", str(args.repeats), "--threads", str(args.threads)]
                 if args.batch:
                     cmd += ["--batch", str(args.batch)]
@@ -175,7 +188,7 @@ def main() -> None:
                     print(f"{net:8} {config:8} failed: {res.stderr.strip().splitlines()[-1]}")
                     continue
                 r = json.loads(res.stdout.strip().splitlines()[-1])
-                print(f"{r['net']:8} {r['config']:8} {r['size']:>4} {r['amp']:5} {r['batch']:>5} {r['params_M']:>8.3f} "
+                print(f"{r['net']:8} {r['config']:8} {r['size']:>4} {r['amp']:5} {r['layout']:6} {r['batch']:>5} {r['params_M']:>8.3f} "
                       f"{r['train_seq_s']:>11.3f} {r['train_s_per_seq']:>7.3f} {r['infer_seq_s']:>11.2f} "
                       f"{r['peak_MiB']:>9.0f}", flush=True)
 
