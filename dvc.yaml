@@ -80,6 +80,12 @@ stages:
         - models.prednet.input_size
         - models.predrnn.input_size
         - models.lmc.input_size
+        # which scenes are train and which test (allogrid.scenes)
+        - dataset.source
+        - dataset.version
+        - dataset.test_version
+        - synth.scenes_train
+        - synth.scenes_test
       outs:
         - resources/sequences/${item}
 

@@ -11,7 +11,16 @@ rule sequences:
     conda:
         "../envs/allogrid.yaml"
     params:
-        declared=declared("sequence", "models.*.input_size", "train.nets"),
+        declared=declared(
+            "sequence",
+            "models.*.input_size",
+            "train.nets",
+            "dataset.source",
+            "dataset.version",
+            "dataset.test_version",
+            "synth.scenes_train",
+            "synth.scenes_test",
+        ),
         file=PARAMS_FILE,
     shell:
         "allogrid sequences --params {params.file} --frame {wildcards.frame} --grids-dir resources/grids --out {output} > {log} 2>&1"
