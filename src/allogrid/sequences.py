@@ -109,18 +109,17 @@ def resize_masks(masks: np.ndarray, size: int) -> np.ndarray:
 
 
 def _load_windows(refs: Sequence[WindowRef], frame: str, with_mask: bool):
-    """Group by file so each compressed file is decompressed once."""
-    frames, masks, poses = [], [], []
+    """Yield one file's windows at a time, each compressed file decompressed once.
+
+    Yielding per file keeps memory at one scene's windows, however many scenes there are.
+    """
     by_path: dict[Path, list[int]] = {}
     for ref in refs:
         by_path.setdefault(ref.path, []).append(ref.index)
     for path, rows in by_path.items():
         data = _open_grid_file(path)
-        frames.append(np.asarray(data[frame])[rows])
-        poses.append(np.asarray(data["ego_pose"])[rows])
-        if with_mask:
-            masks.append(np.asarray(data[f"common_{frame}"])[rows].astype(bool))
-    yield from zip(by_path, frames, masks if with_mask else [None] * len(frames), poses, strict=True)
+        mask = np.asarray(data[f"common_{frame}"])[rows].astype(bool) if with_mask else None
+        yield path, np.asarray(data[frame])[rows], mask, np.asarray(data["ego_pose"])[rows]
 
 
 def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out_dir: Path, split: str, masked: bool) -> dict:
