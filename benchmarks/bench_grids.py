@@ -5,10 +5,14 @@ profile's resolution and at the paper's.
     python benchmarks/bench_grids.py                      # CPU, 2 threads
     python benchmarks/bench_grids.py --threads 1
     python benchmarks/bench_grids.py --device cuda        # on a GPU
+    python benchmarks/bench_grids.py --stages             # + where a step's time goes
 
 Input: lidar sweeps ray-cast from a street scene (``allogrid.grids.toy``: 32 rings, 1,080
 azimuths, ~27k points a sweep, like nuScenes' LIDAR_TOP), generated before timing so that
-only the filter is measured. Prints the median over frames after a warm-up.
+only the filter is measured. Prints the median over frames after a warm-up; with
+``--stages``, the share of each labelled part of the step (``grids.measure``, ...) from
+``torch.profiler`` over the same frames, run again after the timing (the profiler's own
+overhead is not in the frames per second).
 """
 
 from __future__ import annotations
@@ -26,6 +30,9 @@ from allogrid.grids import toy, views
 from allogrid.grids.config import FilterConfig, GridsConfig, SensorConfig
 from allogrid.grids.dogm import DynamicGridFilter
 
+STAGES = ("grids.measure", "grids.predict", "grids.update", "grids.motion", "grids.resample",
+          "grids.velocity")
+
 PROFILES = {
     # name: (resolution_m, particles, azimuth_bins)
     "default (0.5 m)": (0.5, 100_000, 720),
@@ -33,14 +40,19 @@ PROFILES = {
 }
 
 
-def bench(profile: str, device: torch.device, frames: list, warmup: int) -> tuple[float, float]:
+def make_filter(profile: str, frames: list, device: torch.device) -> DynamicGridFilter:
     res, n_particles, n_az = PROFILES[profile]
     base = GridsConfig()
     cfg = replace(base, resolution_m=res, filter=replace(FilterConfig(), particles=n_particles),
                   sensor=replace(SensorConfig(), azimuth_bins=n_az))
+    return DynamicGridFilter(cfg, frames[0].ego_xy_m, device=device)
+
+
+def bench(profile: str, device: torch.device, frames: list, warmup: int) -> tuple[float, float]:
+    filt = make_filter(profile, frames, device)
+    cfg, res = filt.cfg, filt.cfg.resolution_m
     ego_v = views.ego_spec(cfg.size_m, res)
     allo_v = views.allo_spec(cfg.size_m, res, cfg.allo_ahead_m)
-    filt = DynamicGridFilter(cfg, frames[0].ego_xy_m, device=device)
     anchor = np.array([*frames[0].ego_xy_m, frames[0].ego_yaw_rad])
     times, filter_only = [], []
     for i, fr in enumerate(frames):
@@ -61,6 +73,30 @@ def bench(profile: str, device: torch.device, frames: list, warmup: int) -> tupl
     return statistics.median(times), statistics.median(filter_only)
 
 
+def stage_shares(profile: str, device: torch.device, frames: list, warmup: int) -> dict[str, tuple[float, float]]:
+    """Per labelled stage: (host ms, device ms) per step, from torch.profiler."""
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
+
+    filt = make_filter(profile, frames, device)
+    for fr in frames[:warmup]:
+        filt.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, 0.1)
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.type == "cuda" else [])
+    timed = frames[warmup:]
+    with torch_profile(activities=activities) as prof:
+        for fr in timed:
+            filt.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, 0.1)
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+    out = {}
+    for ev in prof.key_averages():
+        if ev.key in STAGES:
+            host, dev = out.get(ev.key, (0.0, 0.0))
+            dev_us = getattr(ev, "device_time_total", getattr(ev, "cuda_time_total", 0.0))
+            out[ev.key] = (host + ev.cpu_time_total / 1e3 / len(timed), dev + dev_us / 1e3 / len(timed))
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
@@ -68,6 +104,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--profiles", nargs="+", default=list(PROFILES), choices=list(PROFILES))
+    parser.add_argument("--stages", action="store_true", help="also print where a step's time goes")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
@@ -83,6 +120,13 @@ def main() -> None:
         print(f"{profile:16s} filter {cells}x{cells} cells, {n_particles:,} particles: "
               f"{1 / total:6.1f} frames/s with both views ({total * 1e3:6.1f} ms), "
               f"filter step alone {filt * 1e3:6.1f} ms (median of {args.frames})")
+        if args.stages:
+            shares = stage_shares(profile, device, frames, args.warmup)
+            total_host = sum(h for h, _ in shares.values()) or 1.0
+            for name in STAGES:
+                host, dev = shares.get(name, (0.0, 0.0))
+                extra = f", device {dev:6.2f} ms" if device.type == "cuda" else ""
+                print(f"    {name:16s} host {host:6.1f} ms ({100 * host / total_host:4.1f} %){extra}")
 
 
 if __name__ == "__main__":

@@ -123,3 +123,43 @@ def test_systematic_resampling_is_proportional():
     counts = torch.bincount(idx, minlength=4).numpy()
     assert counts[1] == 0
     assert np.all(np.abs(counts - 1000 * w.numpy()) <= 1)
+
+
+# what, on a GPU, makes the host wait for the device (or stalls it behind a copy)
+_READBACKS = ("item", "tolist", "numpy", "cpu", "__float__", "__int__", "__bool__", "__index__")
+
+
+def test_step_reads_nothing_back_from_the_device(monkeypatch):
+    """A step only queues work: no value, count or mask selection comes back to the host,
+    and no tensor is built from host data except the sweep itself. Checked on the CPU by
+    trapping the calls that would synchronise a GPU."""
+    world = toy.crossing_scene()
+    frames = list(world.frames((0.0, 0.0), (2.0, 0.0), 0.0, 4, DT))
+    filt = DynamicGridFilter(GridsConfig(), frames[0].ego_xy_m)
+    filt.step(frames[0].points_ego, frames[0].sensor_xyz_ego_m, frames[0].ego_xy_m, 0.0, DT)
+    calls: list[str] = []
+
+    def trap(name, original):
+        def wrapper(*args, **kwargs):
+            calls.append(name)
+            return original(*args, **kwargs)
+        return wrapper
+
+    for name in _READBACKS:
+        monkeypatch.setattr(torch.Tensor, name, trap(name, getattr(torch.Tensor, name)))
+    for name in ("nonzero", "tensor", "masked_select", "unique"):
+        monkeypatch.setattr(torch, name, trap(name, getattr(torch, name)))
+    getitem = torch.Tensor.__getitem__
+
+    def selecting(self, index):
+        parts = index if isinstance(index, tuple) else (index,)
+        if any(isinstance(i, torch.Tensor) and i.dtype == torch.bool for i in parts):
+            calls.append("boolean mask selection")
+        return getitem(self, index)
+
+    monkeypatch.setattr(torch.Tensor, "__getitem__", selecting)
+    for fr in frames[1:]:
+        filt.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, DT)
+    monkeypatch.undo()
+    assert calls == [], f"a step read back from the device: {sorted(set(calls))}"
+    assert filt.particles.weight.sum() > 0  # the trapped steps did real work

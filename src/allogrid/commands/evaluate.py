@@ -139,14 +139,15 @@ def run(args: argparse.Namespace) -> int:
                                batch_size=ev["batch_size"], device=device, mse_over=ev["mse_over"],
                                static_threshold=ev["static_threshold"], keep=keep)
     elapsed = time.perf_counter() - t0
+    # timings go to the log, not into the metrics file: they change on every run and would
+    # be noise in `dvc metrics diff`
+    frames_per_s = len(frames) * frames_out / elapsed if elapsed > 0 else 0.0
     summary = {
         "net": args.net, "frame": args.frame, "baseline": not registry.is_trainable(args.net),
         "input_size": int(size), "n_sequences": int(len(frames)), "frames_in": frames_in,
         "frames_out": frames_out, "dt_s": dt_s, "device": str(device),
         "mse_over": ev["mse_over"], "static_threshold": ev["static_threshold"],
         "bootstrap_samples": ev["bootstrap_samples"], "seed": ev["seed"],
-        "elapsed_s": round(elapsed, 3),
-        "frames_per_s": round(len(frames) * frames_out / elapsed, 2) if elapsed > 0 else None,
         "qualitative_sequences": keep,
         "metrics": summarise(terms, dt_s, ev["bootstrap_samples"], ev["seed"]),
     }
@@ -173,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
     # JSON last: it is the file the workflow waits for
     write_text_atomic(out, json.dumps(summary, indent=1, default=json_default) + "\n")
     m = summary["metrics"]
-    log.info("%s/%s: MSE %.4f x1e-2, SSIM %.4f, LPIPS %s (%.1f frames/s)", args.net, args.frame,
+    log.info("%s/%s: MSE %.4f x1e-2, SSIM %.4f, LPIPS %s (%.1f s, %.1f frames/s)", args.net, args.frame,
              100 * (m["mse"]["mean"] or float("nan")), m["ssim"]["mean"] or float("nan"),
-             m["lpips"]["mean"], summary["frames_per_s"] or 0)
+             m["lpips"]["mean"], elapsed, frames_per_s)
     return 0

@@ -50,7 +50,8 @@ def run(args: argparse.Namespace) -> int:
         parts.append(report["accuracy"])
         scene_summary = summary([report["accuracy"]])
         scene_summary.pop("goals")
-        scene_summary["filter_fps"] = report.get("timing", {}).get("filter_fps")
+        # (the scene's timing stays in its own file: in this DVC metric it would change on
+        # every run)
         per_scene[report["scene"]] = scene_summary
     if not parts:
         # real nuScenes has no rasterised static truth: the metrics file says so instead of

@@ -40,6 +40,11 @@ systematically to a fixed count.
 Ego motion: the grid is world-aligned and moves with the ego by whole cells (a shift of
 the arrays, new cells unknown); particles live in continuous local coordinates and are not
 touched, so nothing is smeared and no sub-cell remainder is lost.
+
+Each part of a step is labelled for ``torch.profiler`` (``grids.measure``, ``.predict``,
+``.update``, ``.motion``, ``.resample``, ``.velocity``; ``benchmarks/bench_grids.py
+--stages`` prints them), and a step never waits on the device: no value travels back to
+the host inside it, so on a GPU the host only queues kernels.
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch.profiler import record_function
 
 from allogrid.grids import ground, particles, sensor_model
 from allogrid.grids.config import GridsConfig
@@ -67,6 +73,15 @@ class StepInfo:
     hits: torch.Tensor  # obstacle returns per cell
     m_occ: torch.Tensor
     m_free: torch.Tensor
+
+
+def _upload(points, device: torch.device) -> torch.Tensor:
+    """The sweep as float32 on ``device``: the step's one host-to-device transfer (through
+    pinned memory on a GPU, so that the copy does not stall the host)."""
+    host = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32))
+    if device.type == "cuda":
+        return host.pin_memory().to(device, non_blocking=True)
+    return host
 
 
 def _shift(a: torch.Tensor, dcol: int, drow: int, fill: float) -> torch.Tensor:
@@ -151,113 +166,116 @@ class DynamicGridFilter:
         self.follow(ego_local)
         geom, n = self.geom, self.geom.n
 
-        pts = torch.as_tensor(np.asarray(points_ego), dtype=torch.float32, device=dev)
-        sensor_ego = torch.as_tensor(np.asarray(sensor_xyz_ego_m), dtype=torch.float32, device=dev)
-        is_obs, is_gnd, _ = ground.classify_points(pts, sensor_ego, cfg.ground, cfg.sensor.max_range_m)
-        c, s = math.cos(ego_yaw_rad), math.sin(ego_yaw_rad)
-        rot = torch.tensor([[c, -s], [s, c]], dtype=torch.float32, device=dev)
-        t = torch.tensor(ego_local, dtype=torch.float32, device=dev)
-        xy_local = pts[:, :2] @ rot.T + t
-        sensor_local = sensor_ego[:2] @ rot.T + t
-        m_occ, m_free, hits = sensor_model.measurement_masses(
-            xy_local[is_obs], xy_local[is_gnd], sensor_local, geom, cfg.sensor, self._cell_centres())
+        with record_function("grids.measure"):
+            pts = _upload(points_ego, dev)
+            sensor = np.asarray(sensor_xyz_ego_m, dtype=np.float64)
+            is_obs, is_gnd, _ = ground.classify_points(pts, sensor.tolist(), cfg.ground, cfg.sensor.max_range_m)
+            # ego frame to local frame with host scalars: a small tensor built on the host
+            # would be one more (synchronising) upload
+            c, s = math.cos(ego_yaw_rad), math.sin(ego_yaw_rad)
+            tx, ty = float(ego_local[0]), float(ego_local[1])
+            xy_local = torch.stack([c * pts[:, 0] - s * pts[:, 1] + tx, s * pts[:, 0] + c * pts[:, 1] + ty], dim=1)
+            sensor_local = (c * sensor[0] - s * sensor[1] + tx, s * sensor[0] + c * sensor[1] + ty)
+            m_occ, m_free, hits = sensor_model.measurement_masses(
+                xy_local, is_obs, is_gnd, sensor_local, geom, cfg.sensor, self._cell_centres())
 
-        # prediction
-        p = self.particles
-        if self.steps > 0:
-            particles.predict(p, dt_s, fc, self.gen)
-        flat, inside = geom.cell_of(p.xy_m)
-        s_aged = self.static * fc.static_keep
-        # nothing moves into static structure: a particle predicted into a cell is
-        # discounted by the static mass there (so walls do not collect dynamic mass)
-        blocked = (1.0 - s_aged).reshape(-1)[flat]
-        p.weight = torch.where(inside, p.weight * blocked, torch.zeros_like(p.weight))
-        d_sum = particles.cell_sum(flat, p.weight, n * n).view(n, n)
-        d_cap = torch.minimum((1.0 - s_aged), torch.full_like(s_aged, fc.max_dynamic))
-        cap = torch.clamp(d_cap / d_sum.clamp_min(EPS), max=1.0)
-        p.weight = p.weight * cap.reshape(-1)[flat]
-        d_pred = torch.minimum(d_sum, d_cap)
+        with record_function("grids.predict"):
+            p = self.particles
+            if self.steps > 0:
+                particles.predict(p, dt_s, fc, self.gen)
+            flat, inside = geom.cell_of(p.xy_m)
+            s_aged = self.static * fc.static_keep
+            # nothing moves into static structure: a particle predicted into a cell is
+            # discounted by the static mass there (so walls do not collect dynamic mass)
+            blocked = (1.0 - s_aged).reshape(-1)[flat]
+            p.weight = torch.where(inside, p.weight * blocked, torch.zeros_like(p.weight))
+            d_sum = particles.cell_sum(flat, p.weight, n * n).view(n, n)
+            d_cap = torch.minimum((1.0 - s_aged), torch.full_like(s_aged, fc.max_dynamic))
+            cap = torch.clamp(d_cap / d_sum.clamp_min(EPS), max=1.0)
+            p.weight = p.weight * cap.reshape(-1)[flat]
+            d_pred = torch.minimum(d_sum, d_cap)
 
-        # prediction of the cell's own mass, split by where it came from (see module doc)
-        f_aged = self.free * fc.free_keep
-        u_s = self.static - s_aged
-        u_f = self.free - f_aged
-        u_0 = (1.0 - self.static - self.dynamic - self.free).clamp_min(0.0)
-        u_d = (self.dynamic - d_pred).clamp_min(0.0)
-        # particles that moved in push the cell's free and unknown mass out in proportion
-        squeeze = ((1.0 - s_aged - d_pred) / (1.0 - s_aged - self.dynamic).clamp_min(EPS)).clamp(0.0, 1.0)
-        f_aged, u_s, u_f, u_0 = (a * squeeze for a in (f_aged, u_s, u_f, u_0))
+            # prediction of the cell's own mass, split by where it came from (see module doc)
+            f_aged = self.free * fc.free_keep
+            u_s = self.static - s_aged
+            u_f = self.free - f_aged
+            u_0 = (1.0 - self.static - self.dynamic - self.free).clamp_min(0.0)
+            u_d = (self.dynamic - d_pred).clamp_min(0.0)
+            # particles that moved in push the cell's free and unknown mass out in proportion
+            squeeze = ((1.0 - s_aged - d_pred) / (1.0 - s_aged - self.dynamic).clamp_min(EPS)).clamp(0.0, 1.0)
+            f_aged, u_s, u_f, u_0 = (a * squeeze for a in (f_aged, u_s, u_f, u_0))
 
-        # update
-        o, f = m_occ, m_free
-        keep = 1.0 - f
-        from_free = (f_aged + u_f) * o
-        # occupancy appearing where free space was known is evidence of motion; particles
-        # whose prediction lands on it carry that evidence from now on
-        evidence = from_free > fc.evidence_min_mass
-        p.evidence |= evidence.reshape(-1)[flat] & inside
-        # a wrong velocity survives a few steps on an extended object (sliding along its
-        # side); only a run of confirmed predictions singles out the right one
-        confirmed = (o > 0).reshape(-1)[flat] & inside
-        p.age = torch.where(confirmed, p.age + 1, torch.zeros_like(p.age))
-        d_evident = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
-        # newly seen occupancy first goes to the particles that predicted it, if they have
-        # met evidence of motion (Nuss et al.'s persistent/newborn split, p_B = birth_prior);
-        # otherwise particles drifting along a wall would claim the wall's unseen parts
-        share_0 = d_evident / (d_evident + fc.birth_prior * u_0).clamp_min(EPS)
-        share_d = d_evident / (d_evident + fc.birth_prior * u_d).clamp_min(EPS)
-        persistent = (share_0 * u_0 + share_d * u_d) * o
-        from_unknown = (1.0 - share_0) * u_0 * o
-        born = (fc.birth_from_free * from_free + fc.birth_from_unknown * from_unknown
-                + (1.0 - share_d) * u_d * o)
-        static = (s_aged * keep + u_s * o + (1.0 - fc.birth_from_free) * from_free
-                  + (1.0 - fc.birth_from_unknown) * from_unknown)
-        free = f_aged * (1.0 - o) + (s_aged + d_pred + u_s + u_f + u_0 + u_d) * f
-        dyn_kept = d_pred * keep + persistent
-        # the persistent gain goes to the evident particles only
-        gain_evident = (d_evident * keep + persistent) / (d_evident * keep).clamp_min(EPS)
-        gain = torch.where(p.evidence, gain_evident.reshape(-1)[flat], keep.reshape(-1)[flat])
-        p.weight = p.weight * gain
-        if fc.streak_bonus > 0:
-            # within a cell, a hypothesis confirmed for longer is likelier right: shift the
-            # cell's mass towards long confirmation runs (the cell's total is unchanged)
-            bonus = 1.0 + fc.streak_bonus * (p.age.clamp(max=10.0) / 10.0)
-            before = particles.cell_sum(flat, p.weight, n * n)
-            after = particles.cell_sum(flat, p.weight * bonus, n * n)
-            p.weight = p.weight * bonus * (before / after.clamp_min(EPS))[flat]
+        with record_function("grids.update"):
+            o, f = m_occ, m_free
+            keep = 1.0 - f
+            from_free = (f_aged + u_f) * o
+            # occupancy appearing where free space was known is evidence of motion; particles
+            # whose prediction lands on it carry that evidence from now on
+            evidence = from_free > fc.evidence_min_mass
+            p.evidence |= evidence.reshape(-1)[flat] & inside
+            # a wrong velocity survives a few steps on an extended object (sliding along its
+            # side); only a run of confirmed predictions singles out the right one
+            confirmed = (o > 0).reshape(-1)[flat] & inside
+            p.age = torch.where(confirmed, p.age + 1, torch.zeros_like(p.age))
+            d_evident = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
+            # newly seen occupancy first goes to the particles that predicted it, if they have
+            # met evidence of motion (Nuss et al.'s persistent/newborn split, p_B = birth_prior);
+            # otherwise particles drifting along a wall would claim the wall's unseen parts
+            share_0 = d_evident / (d_evident + fc.birth_prior * u_0).clamp_min(EPS)
+            share_d = d_evident / (d_evident + fc.birth_prior * u_d).clamp_min(EPS)
+            persistent = (share_0 * u_0 + share_d * u_d) * o
+            from_unknown = (1.0 - share_0) * u_0 * o
+            born = (fc.birth_from_free * from_free + fc.birth_from_unknown * from_unknown
+                    + (1.0 - share_d) * u_d * o)
+            static = (s_aged * keep + u_s * o + (1.0 - fc.birth_from_free) * from_free
+                      + (1.0 - fc.birth_from_unknown) * from_unknown)
+            free = f_aged * (1.0 - o) + (s_aged + d_pred + u_s + u_f + u_0 + u_d) * f
+            dyn_kept = d_pred * keep + persistent
+            # the persistent gain goes to the evident particles only
+            gain_evident = (d_evident * keep + persistent) / (d_evident * keep).clamp_min(EPS)
+            gain = torch.where(p.evidence, gain_evident.reshape(-1)[flat], keep.reshape(-1)[flat])
+            p.weight = p.weight * gain
+            if fc.streak_bonus > 0:
+                # within a cell, a hypothesis confirmed for longer is likelier right: shift the
+                # cell's mass towards long confirmation runs (the cell's total is unchanged)
+                bonus = 1.0 + fc.streak_bonus * (p.age.clamp(max=10.0) / 10.0)
+                before = particles.cell_sum(flat, p.weight, n * n)
+                after = particles.cell_sum(flat, p.weight * bonus, n * n)
+                p.weight = p.weight * bonus * (before / after.clamp_min(EPS))[flat]
 
-        # motion confirmation: static mass joins particles that agree on a speed
-        # newborns have random velocities: only particles confirmed since a step vote
-        w = p.weight * ((p.age >= 1) & p.evidence)
-        w_sum = particles.cell_sum(flat, w, n * n).clamp_min(EPS)
-        mean_v = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k], n * n) for k in range(2)]) / w_sum
-        mean_v2 = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k] ** 2, n * n) for k in range(2)]) / w_sum
-        var = (mean_v2 - mean_v ** 2).clamp_min(0.0).sum(0) * 0.5 + 0.05
-        speed2 = (mean_v ** 2).sum(0)
-        moving = ((speed2 > fc.motion_min_speed_mps ** 2)
-                  & (speed2 > fc.motion_mahalanobis ** 2 * var)
-                  & (w_sum > fc.motion_min_mass)).view(n, n)
-        handed = torch.where(moving, static * fc.motion_transfer, torch.zeros_like(static))
-        static = static - handed
-        ev_mass = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
-        gain = ((ev_mass + handed) / ev_mass.clamp_min(EPS)).reshape(-1)[flat]
-        p.weight = torch.where(p.evidence, p.weight * gain, p.weight)
-        dynamic = dyn_kept + handed + born
+        with record_function("grids.motion"):
+            # motion confirmation: static mass joins particles that agree on a speed
+            # newborns have random velocities: only particles confirmed since a step vote
+            w = p.weight * ((p.age >= 1) & p.evidence)
+            w_sum = particles.cell_sum(flat, w, n * n).clamp_min(EPS)
+            mean_v = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k], n * n) for k in range(2)]) / w_sum
+            mean_v2 = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k] ** 2, n * n) for k in range(2)]) / w_sum
+            var = (mean_v2 - mean_v ** 2).clamp_min(0.0).sum(0) * 0.5 + 0.05
+            speed2 = (mean_v ** 2).sum(0)
+            moving = ((speed2 > fc.motion_min_speed_mps ** 2)
+                      & (speed2 > fc.motion_mahalanobis ** 2 * var)
+                      & (w_sum > fc.motion_min_mass)).view(n, n)
+            handed = torch.where(moving, static * fc.motion_transfer, torch.zeros_like(static))
+            static = static - handed
+            ev_mass = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
+            gain = ((ev_mass + handed) / ev_mass.clamp_min(EPS)).reshape(-1)[flat]
+            p.weight = torch.where(p.evidence, p.weight * gain, p.weight)
+            dynamic = dyn_kept + handed + born
 
-        # birth and resampling
-        n_birth = int(round(fc.birth_particles * fc.particles))
-        newborn = particles.birth(born, evidence, n_birth, geom, fc, self.gen)
-        pool = particles.Particles.cat(p, newborn)
-        total = float(pool.weight.sum())
-        if total > 0:
+        with record_function("grids.resample"):
+            n_birth = int(round(fc.birth_particles * fc.particles))
+            newborn = particles.birth(born, evidence, n_birth, geom, fc, self.gen)
+            pool = particles.Particles.cat(p, newborn)
+            # no host-side test of the total (a GPU synchronisation): with no dynamic mass
+            # left, every resampled particle gets weight zero, which acts as an empty set
+            total = pool.weight.sum()
             idx = particles.systematic_indices(pool.weight, fc.particles, self.gen)
             self.particles = pool.take(idx)
-            self.particles.weight = torch.full((fc.particles,), total / fc.particles, device=dev)
-        else:
-            self.particles = particles.Particles.empty(fc.particles, dev)
+            self.particles.weight = (total / fc.particles).expand(fc.particles).clone()
 
         self.static, self.dynamic, self.free = static, dynamic, free
-        self._update_velocity(m_occ > 0)
+        with record_function("grids.velocity"):
+            self._update_velocity(m_occ > 0)
         self.steps += 1
         return StepInfo(hits=hits, m_occ=m_occ, m_free=m_free)
 

@@ -26,7 +26,7 @@ from allogrid.grids.config import GroundConfig
 
 def classify_points(
     points_ego: torch.Tensor,  # (N, >=3) x, y, z in the ego frame [m]
-    sensor_xyz_ego_m: torch.Tensor,  # (3,)
+    sensor_xyz_ego_m,  # (3,) floats or a tensor
     cfg: GroundConfig,
     max_range_m: float,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -46,9 +46,8 @@ def classify_points(
     rbin = (rng / cfg.bin_m).long().clamp_(0, n_bin - 1)
     flat = sec * n_bin + rbin
 
-    inf = torch.tensor(float("inf"), dtype=xyz.dtype, device=xyz.device)
     lowest = torch.full((n_sec * n_bin,), float("inf"), dtype=xyz.dtype, device=xyz.device)
-    z_use = torch.where(usable, xyz[:, 2], inf)
+    z_use = torch.where(usable, xyz[:, 2], float("inf"))
     lowest.scatter_reduce_(0, flat, z_use, reduce="amin", include_self=True)
     lowest = lowest.view(n_sec, n_bin)
 

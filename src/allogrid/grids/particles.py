@@ -99,8 +99,10 @@ def birth(
     device = birth_mass.device
     flat_mass = birth_mass.reshape(-1)
     total = flat_mass.sum()
-    if count <= 0 or float(total) <= 0.0:
+    if count <= 0:
         return Particles.empty(0, device)
+    # drawn even when there is no birth mass (they then weigh nothing): testing the total
+    # on the host would synchronise a GPU every step
     cell = systematic_indices(flat_mass, count, gen)
     row = torch.div(cell, geom.n, rounding_mode="floor")
     col = cell - row * geom.n
@@ -114,5 +116,5 @@ def birth(
     speed = cfg.birth_speed_mps * torch.sqrt(u[:, 0])
     angle = u[:, 1] * (2 * torch.pi)
     v = torch.stack([speed * torch.cos(angle), speed * torch.sin(angle)], dim=1)
-    w = torch.full((count,), float(total) / count, device=device)
+    w = (total / count).expand(count).clone()
     return Particles(xy, v, w, torch.zeros((count,), device=device), evidence.reshape(-1)[cell])

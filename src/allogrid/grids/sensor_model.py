@@ -26,39 +26,40 @@ from __future__ import annotations
 import math
 
 import torch
-import torch.nn.functional as F
 
 from allogrid.grids.config import SensorConfig
 from allogrid.grids.geometry import GridGeometry
 
 
 def measurement_masses(
-    obstacle_xy_m: torch.Tensor,  # (No, 2) local frame
-    ground_xy_m: torch.Tensor,  # (Ng, 2) local frame
-    sensor_xy_m: torch.Tensor,  # (2,) local frame
+    xy_m: torch.Tensor,  # (N, 2) every lidar return, local frame
+    is_obstacle: torch.Tensor,  # (N,) bool: an obstacle return
+    is_ground: torch.Tensor,  # (N,) bool: a ground return (evidence of free space)
+    sensor_xy_m: tuple[float, float],  # local frame
     geom: GridGeometry,
     cfg: SensorConfig,
     cell_xy: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Return (m_occ, m_free, hits): two (n, n) float mass grids and the (n, n) count of
-    obstacle returns per cell."""
-    device = sensor_xy_m.device
+    obstacle returns per cell.
+
+    The point classes come as masks rather than as selected subsets: selecting with a mask
+    needs the count of selected points on the host, a device synchronisation on a GPU.
+    """
+    device = xy_m.device
+    sx, sy = (float(v) for v in sensor_xy_m)
     n_az = cfg.azimuth_bins
     n = geom.n
     scale = n_az / (2 * math.pi)
 
-    def polar(xy):
-        d = xy - sensor_xy_m
-        r = torch.hypot(d[:, 0], d[:, 1])
-        a = ((torch.atan2(d[:, 1], d[:, 0]) + math.pi) * scale).long().clamp_(0, n_az - 1)
-        return r, a
-
-    r_obs, a_obs = polar(obstacle_xy_m)
-    r_gnd, a_gnd = polar(ground_xy_m)
+    dx, dy = xy_m[:, 0] - sx, xy_m[:, 1] - sy
+    r = torch.hypot(dx, dy)
+    a = ((torch.atan2(dy, dx) + math.pi) * scale).long().clamp_(0, n_az - 1)
     hit_range = torch.full((n_az,), float("inf"), device=device)
-    hit_range.scatter_reduce_(0, a_obs, r_obs, reduce="amin", include_self=True)
+    hit_range.scatter_reduce_(0, a, torch.where(is_obstacle, r, float("inf")), reduce="amin",
+                              include_self=True)
     ground_range = torch.zeros((n_az,), device=device)
-    ground_range.scatter_reduce_(0, a_gnd, r_gnd, reduce="amax", include_self=True)
+    ground_range.scatter_reduce_(0, a, torch.where(is_ground, r, 0.0), reduce="amax", include_self=True)
     guard = cfg.hit_guard_cells * geom.resolution_m
     free_range = torch.where(torch.isfinite(hit_range), hit_range - guard, ground_range)
     free_range = free_range.clamp_(max=cfg.max_range_m)
@@ -66,24 +67,37 @@ def measurement_masses(
     if cell_xy is None:
         cell_xy = geom.centres(device)
     cx, cy = cell_xy
-    dx = cx - sensor_xy_m[0]
-    dy = cy - sensor_xy_m[1]
+    dx = cx - sx
+    dy = cy - sy
     r_cell = torch.hypot(dx, dy)
     a_cell = ((torch.atan2(dy, dx) + math.pi) * scale).long().clamp_(0, n_az - 1)
     free = r_cell < free_range[a_cell]
 
-    flat, inside = geom.cell_of(obstacle_xy_m)
+    flat, inside = geom.cell_of(xy_m)
     hits = torch.zeros(n * n, device=device)
-    hits.index_add_(0, flat[inside], torch.ones_like(flat[inside], dtype=hits.dtype))
+    hits.index_add_(0, flat, (inside & is_obstacle).to(hits.dtype))
     hits = hits.view(n, n)
     occupied = hits > 0
     if cfg.hit_guard_cells > 0:
-        k = 2 * cfg.hit_guard_cells + 1
-        near_hit = F.max_pool2d(occupied[None, None].float(), k, stride=1,
-                                padding=cfg.hit_guard_cells)[0, 0] > 0
-        free &= ~near_hit
+        free &= ~_dilate(occupied, cfg.hit_guard_cells)
     free &= ~occupied
 
     m_occ = occupied.float() * cfg.occ_mass
     m_free = free.float() * cfg.free_mass
     return m_occ, m_free, hits
+
+
+def _dilate(mask: torch.Tensor, radius: int) -> torch.Tensor:
+    """Cells within ``radius`` cells (Chebyshev) of a set cell: separable shifted ORs,
+    exact, and ~10x faster on the CPU than a float ``max_pool2d`` of the same window."""
+    k = 2 * radius + 1
+    padded = torch.zeros((mask.shape[0] + 2 * radius, mask.shape[1] + 2 * radius),
+                         dtype=torch.bool, device=mask.device)
+    padded[radius:-radius, radius:-radius] = mask
+    rows = padded[:, 0:padded.shape[1] - k + 1].clone()
+    for j in range(1, k):
+        rows |= padded[:, j:padded.shape[1] - k + 1 + j]
+    out = rows[0:rows.shape[0] - k + 1].clone()
+    for i in range(1, k):
+        out |= rows[i:rows.shape[0] - k + 1 + i]
+    return out
