@@ -22,14 +22,16 @@ import platform
 import statistics
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from allogrid.grids import toy, views
-from allogrid.grids.config import FilterConfig, GridsConfig, SensorConfig
+from allogrid.grids.config import default_grids_config
 from allogrid.grids.dogm import DynamicGridFilter
 
+PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"  # every other filter parameter
 STAGES = ("grids.measure", "grids.predict", "grids.update", "grids.motion", "grids.resample",
           "grids.velocity")
 
@@ -42,9 +44,9 @@ PROFILES = {
 
 def make_filter(profile: str, frames: list, device: torch.device) -> DynamicGridFilter:
     res, n_particles, n_az = PROFILES[profile]
-    base = GridsConfig()
-    cfg = replace(base, resolution_m=res, filter=replace(FilterConfig(), particles=n_particles),
-                  sensor=replace(SensorConfig(), azimuth_bins=n_az))
+    base = default_grids_config(PARAMS)
+    cfg = replace(base, resolution_m=res, filter=replace(base.filter, particles=n_particles),
+                  sensor=replace(base.sensor, azimuth_bins=n_az))
     return DynamicGridFilter(cfg, frames[0].ego_xy_m, device=device)
 
 
@@ -116,7 +118,7 @@ def main() -> None:
     for profile in args.profiles:
         total, filt = bench(profile, device, frames, args.warmup)
         res, n_particles, n_az = PROFILES[profile]
-        cells = int(round(GridsConfig().filter_size_m / res))
+        cells = int(round(default_grids_config(PARAMS).filter_size_m / res))
         print(f"{profile:16s} filter {cells}x{cells} cells, {n_particles:,} particles: "
               f"{1 / total:6.1f} frames/s with both views ({total * 1e3:6.1f} ms), "
               f"filter step alone {filt * 1e3:6.1f} ms (median of {args.frames})")

@@ -5,16 +5,18 @@ removal on slopes; whole-cell shifts keep the map; resampling is proportional.""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from allogrid.grids import ground, particles, toy
-from allogrid.grids.config import GridsConfig, GroundConfig
+from allogrid.grids.config import default_grids_config
 from allogrid.grids.dogm import DynamicGridFilter
 
 DT = 0.1
+DEFAULTS = default_grids_config(Path(__file__).parents[1] / "params.yaml")
 
 
 def _cell(filt, xy_global):
@@ -31,7 +33,7 @@ def crossing():
     world = toy.crossing_scene()
     world.moving[0] = toy.Box((25.0, -10.0), 4.5, 1.9, yaw_rad=math.pi / 2, velocity_mps=(0.0, 6.0))
     frames = list(world.frames((0.0, 0.0), (2.0, 0.0), 0.0, 25, DT))
-    filt = DynamicGridFilter(GridsConfig(), frames[0].ego_xy_m)
+    filt = DynamicGridFilter(DEFAULTS, frames[0].ego_xy_m)
     for fr in frames:
         info = filt.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, DT)
     return filt, info, frames[-1]
@@ -89,7 +91,7 @@ def test_ground_removal_holds_on_slopes():
     pts = world.scan(np.array([30.0, 0.0]), 0.0, 0.0)
     xyz = torch.as_tensor(pts)
     sensor = torch.tensor(world.sensor_xyz_ego_m, dtype=torch.float32)
-    obstacle, gnd, _ = ground.classify_points(xyz, sensor, GroundConfig(), 50.0)
+    obstacle, gnd, _ = ground.classify_points(xyz, sensor, DEFAULTS.ground, 50.0)
     # truth: height above the sloped plane, in the ego frame (ego at x=30 on the slope)
     gx = pts[:, 0] + 30.0
     plane_z = world.ground_z(gx, pts[:, 1]) - world.ground_z(30.0, 0.0)
@@ -104,7 +106,7 @@ def test_ground_removal_holds_on_slopes():
 
 
 def test_whole_cell_shift_keeps_the_world_fixed():
-    filt = DynamicGridFilter(GridsConfig(), (0.0, 0.0))
+    filt = DynamicGridFilter(DEFAULTS, (0.0, 0.0))
     filt.follow(np.zeros(2))
     filt.steps = 1
     r, c = _cell(filt, (7.3, -4.1))
@@ -135,7 +137,7 @@ def test_step_reads_nothing_back_from_the_device(monkeypatch):
     trapping the calls that would synchronise a GPU."""
     world = toy.crossing_scene()
     frames = list(world.frames((0.0, 0.0), (2.0, 0.0), 0.0, 4, DT))
-    filt = DynamicGridFilter(GridsConfig(), frames[0].ego_xy_m)
+    filt = DynamicGridFilter(DEFAULTS, frames[0].ego_xy_m)
     filt.step(frames[0].points_ego, frames[0].sensor_xyz_ego_m, frames[0].ego_xy_m, 0.0, DT)
     calls: list[str] = []
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +14,10 @@ import torch.nn.functional as F
 
 from allogrid.errors import AllogridError
 from allogrid.grids import common_region, storage, views
-from allogrid.grids.config import GridsConfig
+from allogrid.grids.config import default_grids_config
 from allogrid.grids.dogm import DynamicGridFilter
+
+DEFAULTS = default_grids_config(Path(__file__).parents[1] / "params.yaml")
 
 RES = 0.5
 SIZE = 60.0
@@ -22,7 +26,7 @@ AHEAD = 50.0
 
 def _smooth_filter(centre_xy):
     """A filter whose state is smooth blobs of static and dynamic mass around ``centre_xy``."""
-    filt = DynamicGridFilter(GridsConfig(resolution_m=RES), centre_xy)
+    filt = DynamicGridFilter(replace(DEFAULTS, resolution_m=RES), centre_xy)
     filt.follow(filt.to_local(centre_xy))
     cx, cy = filt._cell_centres()
     gen = np.random.default_rng(3)
@@ -91,7 +95,7 @@ def test_ego_and_allo_agree_after_transformation(scene):
 
 
 def test_heading_is_up_and_left_is_left():
-    filt = DynamicGridFilter(GridsConfig(resolution_m=RES), (0.0, 0.0))
+    filt = DynamicGridFilter(replace(DEFAULTS, resolution_m=RES), (0.0, 0.0))
     filt.follow(np.zeros(2))
     yaw = math.radians(30)
     ahead = (20 * math.cos(yaw), 20 * math.sin(yaw))  # 20 m in front of the ego
@@ -182,9 +186,8 @@ def test_grid_file_errors(tmp_path):
 
 def test_accuracy_scorer_counts_what_it_should():
     from allogrid.grids.accuracy import AccuracyScorer, TruthBoxes, summary
-    from allogrid.grids.config import AccuracyConfig
 
-    filt = DynamicGridFilter(GridsConfig(resolution_m=1.0, filter_size_m=40.0), (0.0, 0.0))
+    filt = DynamicGridFilter(replace(DEFAULTS, resolution_m=1.0, filter_size_m=40.0), (0.0, 0.0))
     filt.follow(np.zeros(2))
     n = filt.geom.n
     hits = torch.zeros((n, n))
@@ -207,7 +210,7 @@ def test_accuracy_scorer_counts_what_it_should():
         filt.velocity_mass[r, c] = 1.0
     boxes = TruthBoxes(np.array([[0.5, 8.5]]), np.array([[3.0, 1.0]]), np.array([0.0]),
                        np.array([[3.0, 0.0]]), ["car"])
-    scorer = AccuracyScorer(AccuracyConfig(seen_for_s=0.0), lambda xy: np.abs(xy[..., 0] - 10.5) < 0.3, 50.0)
+    scorer = AccuracyScorer(replace(DEFAULTS.accuracy, seen_for_s=0.0), lambda xy: np.abs(xy[..., 0] - 10.5) < 0.3, 50.0)
     scorer.update(0.0, filt, hits, boxes, (0.0, 0.0))
     res = scorer.result()
     assert (res["static_cells"], res["static_dynamic"]) == (4, 1)

@@ -82,7 +82,7 @@ properties:
   sequence:
     type: object
     additionalProperties: false
-    required: [frames_in, frames_out, dt_s, per_scene, warmup_s]
+    required: [frames_in, frames_out, dt_s, per_scene, warmup_s, window_stride]
     properties:
       frames_in: {$ref: "#/$defs/posint"}
       frames_out: {$ref: "#/$defs/posint"}

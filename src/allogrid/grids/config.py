@@ -2,79 +2,82 @@
 
 The filter, the views and the scoring take these dataclasses rather than the raw mapping,
 so each function states which numbers it depends on. Every field has its default, reason
-and unit in ``params.yaml`` (section ``grids``); this module only converts.
+and unit in ``params.yaml`` (sections ``grids`` and ``sequence``) and nowhere else: the
+fields have no defaults of their own, and code that wants the defaults (tests, benchmarks)
+reads them from a params file with :func:`default_grids_config`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 
 @dataclass(frozen=True)
 class GroundConfig:
-    sector_deg: float = 2.0
-    bin_m: float = 2.0
-    max_slope: float = 0.15
-    obstacle_min_m: float = 0.3
-    obstacle_max_m: float = 3.0
-    ego_ground_z_m: float = 0.0
-    ego_box_m: tuple[float, float, float, float] = (-1.2, 3.4, -1.2, 1.2)
+    sector_deg: float
+    bin_m: float
+    max_slope: float
+    obstacle_min_m: float
+    obstacle_max_m: float
+    ego_ground_z_m: float
+    ego_box_m: tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
 class SensorConfig:
-    max_range_m: float = 50.0
-    azimuth_bins: int = 720
-    occ_mass: float = 0.9
-    free_mass: float = 0.7
-    hit_guard_cells: int = 1
+    max_range_m: float
+    azimuth_bins: int
+    occ_mass: float
+    free_mass: float
+    hit_guard_cells: int
 
 
 @dataclass(frozen=True)
 class FilterConfig:
-    particles: int = 100_000
-    birth_particles: float = 0.1
-    survival: float = 0.99
-    birth_prior: float = 0.3
-    birth_from_unknown: float = 0.1
-    birth_from_free: float = 0.9
-    static_keep: float = 0.98
-    free_keep: float = 0.95
-    max_dynamic: float = 0.99
-    position_noise_m: float = 0.1
-    velocity_noise_mps: float = 0.3
-    birth_speed_mps: float = 15.0
-    max_speed_mps: float = 20.0
-    evidence_min_mass: float = 0.1
-    velocity_min_age: int = 6
-    streak_bonus: float = 2.0
-    motion_transfer: float = 0.3
-    motion_min_speed_mps: float = 0.8
-    motion_min_mass: float = 0.2
-    motion_mahalanobis: float = 2.0
+    particles: int
+    birth_particles: float
+    survival: float
+    birth_prior: float
+    birth_from_unknown: float
+    birth_from_free: float
+    static_keep: float
+    free_keep: float
+    max_dynamic: float
+    position_noise_m: float
+    velocity_noise_mps: float
+    birth_speed_mps: float
+    max_speed_mps: float
+    evidence_min_mass: float
+    velocity_min_age: int
+    streak_bonus: float
+    motion_transfer: float
+    motion_min_speed_mps: float
+    motion_min_mass: float
+    motion_mahalanobis: float
 
 
 @dataclass(frozen=True)
 class AccuracyConfig:
-    moving_speed_mps: float = 1.0
-    seen_for_s: float = 1.0
-    persistence_min_seen_s: float = 1.0
+    moving_speed_mps: float
+    seen_for_s: float
+    persistence_min_seen_s: float
 
 
 @dataclass(frozen=True)
 class GridsConfig:
-    size_m: float = 60.0
-    resolution_m: float = 0.5
-    allo_behind_m: float = 10.0
-    allo_ahead_m: float = 50.0
-    filter_size_m: float = 120.0
-    device: str = "auto"
-    seed: int = 0
-    ground: GroundConfig = field(default_factory=GroundConfig)
-    sensor: SensorConfig = field(default_factory=SensorConfig)
-    filter: FilterConfig = field(default_factory=FilterConfig)
-    accuracy: AccuracyConfig = field(default_factory=AccuracyConfig)
+    size_m: float
+    resolution_m: float
+    allo_behind_m: float
+    allo_ahead_m: float
+    filter_size_m: float
+    device: str
+    seed: int
+    ground: GroundConfig
+    sensor: SensorConfig
+    filter: FilterConfig
+    accuracy: AccuracyConfig
 
     @property
     def view_cells(self) -> int:
@@ -87,27 +90,28 @@ class GridsConfig:
 
 @dataclass(frozen=True)
 class WindowConfig:
-    frames_in: int = 10
-    frames_out: int = 25
-    dt_s: float = 0.1
-    warmup_s: float = 2.0
-    window_stride: int = 35
+    frames_in: int
+    frames_out: int
+    dt_s: float
+    warmup_s: float
+    window_stride: int
 
     @property
     def frames(self) -> int:
         return self.frames_in + self.frames_out
 
 
-def _sub(cls, mapping: dict[str, Any] | None):
-    mapping = dict(mapping or {})
+def _sub(cls, mapping: dict[str, Any]):
+    mapping = dict(mapping)
     if "ego_box_m" in mapping:
         mapping["ego_box_m"] = tuple(float(v) for v in mapping["ego_box_m"])
     return cls(**mapping)
 
 
 def grids_config(params: dict[str, Any]) -> GridsConfig:
-    g = dict(params.get("grids", {}))
-    nested = {k: g.pop(k, None) for k in ("ground", "sensor", "filter", "accuracy")}
+    """From validated params (the schema requires every key, so none is filled in here)."""
+    g = dict(params["grids"])
+    nested = {k: g.pop(k) for k in ("ground", "sensor", "filter", "accuracy")}
     return GridsConfig(
         **g,
         ground=_sub(GroundConfig, nested["ground"]),
@@ -118,14 +122,16 @@ def grids_config(params: dict[str, Any]) -> GridsConfig:
 
 
 def window_config(params: dict[str, Any]) -> WindowConfig:
-    s = params.get("sequence", {})
-    return WindowConfig(
-        frames_in=int(s.get("frames_in", 10)),
-        frames_out=int(s.get("frames_out", 25)),
-        dt_s=float(s.get("dt_s", 0.1)),
-        warmup_s=float(s.get("warmup_s", 2.0)),
-        window_stride=int(s.get("window_stride", s.get("frames_in", 10) + s.get("frames_out", 25))),
-    )
+    s = params["sequence"]
+    return WindowConfig(frames_in=int(s["frames_in"]), frames_out=int(s["frames_out"]), dt_s=float(s["dt_s"]),
+                        warmup_s=float(s["warmup_s"]), window_stride=int(s["window_stride"]))
+
+
+def default_grids_config(params_path: str | Path = "params.yaml") -> GridsConfig:
+    """The grids configuration of a params file (by default the project's own)."""
+    from allogrid import params as params_mod
+
+    return grids_config(params_mod.load(params_path))
 
 
 def resolve_device(name: str):
