@@ -15,6 +15,7 @@ env: $(STAMP)
 # rest comes from the lock without resolution, which keeps lpips from dragging in
 # torchvision (it breaks the torch build, see DESIGN.md).
 $(STAMP): requirements/lock.txt pyproject.toml
+	@$(PYTHON) -c "import sys; sys.exit(0 if sys.version_info >= (3, 11, 4) else 'allogrid needs Python >= 3.11.4 (tarfile extraction filters); $(PYTHON) is ' + sys.version.split()[0] + ': run make PYTHON=python3.12 (or another >= 3.11.4)')"
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet torch==2.13.0
