@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 CORES  ?= 2
 PROFILE ?=
 
-.PHONY: reproduce test lint env scenes dvc-repro readme-figures
+.PHONY: reproduce test lint env scenes dvc-repro readme-figures gpu-wheels
 
 env: $(STAMP)
 
@@ -54,3 +54,12 @@ readme-figures:
 	mkdir -p docs/figures
 	cp results/plots/fig3.png results/figures/fig4_allo_0.png docs/figures/
 	cp $$(ls results/grids/fig2_*.png | head -1) docs/figures/fig2.png
+
+# The packages benchmarks/gpu_check.sh needs beyond a CUDA image's PyTorch, NumPy and PyYAML
+# (the params schema's validator), as Python 3.12 x86-64 wheels for a machine without
+# internet; versions from the lock.
+GPU_WHEELS := $(shell grep -iE '^(jsonschema|jsonschema-specifications|referencing|rpds-py)==' requirements/lock.txt)
+gpu-wheels: $(STAMP)
+	$(BIN)/pip download --quiet --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
+	  --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 \
+	  -d .whl $(GPU_WHEELS)

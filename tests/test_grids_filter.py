@@ -5,6 +5,7 @@ removal on slopes; whole-cell shifts keep the map; resampling is proportional.""
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +14,11 @@ import torch
 
 from allogrid.grids import ground, particles, toy
 from allogrid.grids.config import default_grids_config
-from allogrid.grids.dogm import DynamicGridFilter
+from allogrid.grids.dogm import DynamicGridFilter, StepInfo
 
 DT = 0.1
+# the crossing-scene checks run where this says (benchmarks/gpu_check.sh sets cuda)
+DEVICE = torch.device(os.environ.get("ALLOGRID_TEST_DEVICE", "cpu"))
 DEFAULTS = default_grids_config(Path(__file__).parents[1] / "params.yaml")
 
 
@@ -33,9 +36,14 @@ def crossing():
     world = toy.crossing_scene()
     world.moving[0] = toy.Box((25.0, -10.0), 4.5, 1.9, yaw_rad=math.pi / 2, velocity_mps=(0.0, 6.0))
     frames = list(world.frames((0.0, 0.0), (2.0, 0.0), 0.0, 25, DT))
-    filt = DynamicGridFilter(DEFAULTS, frames[0].ego_xy_m)
+    filt = DynamicGridFilter(DEFAULTS, frames[0].ego_xy_m, device=DEVICE)
     for fr in frames:
         info = filt.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, DT)
+    # the checks read the state on the host, wherever the filter ran
+    for name in ("static", "dynamic", "free", "velocity", "velocity_mass"):
+        setattr(filt, name, getattr(filt, name).cpu())
+    filt.device, filt._offsets = torch.device("cpu"), None
+    info = StepInfo(hits=info.hits.cpu(), m_occ=info.m_occ.cpu(), m_free=info.m_free.cpu())
     return filt, info, frames[-1]
 
 
