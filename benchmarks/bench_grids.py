@@ -99,6 +99,22 @@ def stage_shares(profile: str, device: torch.device, frames: list, warmup: int) 
     return out
 
 
+def copy_bandwidth_gbs(device: torch.device, mib: int = 200) -> float:
+    """Read + write rate of a large tensor copy: the ceiling of a memory-bound filter step."""
+    x = torch.rand(mib * 2**20 // 4, device=device)
+    y = torch.empty_like(x)
+    times = []
+    for _ in range(7):
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        y.copy_(x)
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - t0)
+    return 2 * x.numel() * 4 / statistics.median(times) / 1e9
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
@@ -112,6 +128,7 @@ def main() -> None:
     device = torch.device(args.device)
     name = torch.cuda.get_device_name(0) if device.type == "cuda" else platform.processor() or platform.machine()
     print(f"device: {device} ({name}); torch {torch.__version__}; threads {torch.get_num_threads()}")
+    print(f"memory: a 200 MiB tensor copy moves {copy_bandwidth_gbs(device):.1f} GB/s (read + write)")
     world = toy.street_scene()
     frames = list(world.frames((0.0, 0.0), (8.0, 0.0), 0.0, args.frames + args.warmup))
     print(f"input: {len(frames)} sweeps, median {int(np.median([len(f.points_ego) for f in frames]))} points each")
