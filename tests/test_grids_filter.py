@@ -94,8 +94,11 @@ def test_crossing_car_is_dynamic_and_heads_the_right_way(crossing):
     assert 3.0 < np.linalg.norm(v) < 9.0, f"speed {np.linalg.norm(v):.1f} m/s, truth 6"
 
 
-def test_ground_removal_holds_on_slopes():
-    world = toy.crossing_scene(slope=(0.12, 0.06))
+@pytest.mark.parametrize("slope, waves", [((0.12, 0.06), (0.0, 20.0)),  # a 12 %/6 % plane
+                                          ((0.08, 0.03), (0.4, 30.0))],  # rolling: up to ~16 % locally
+                         ids=["sloped", "uneven"])
+def test_ground_removal_holds_on_slopes(slope, waves):
+    world = toy.crossing_scene(slope=slope, waves=waves)
     pts = world.scan(np.array([30.0, 0.0]), 0.0, 0.0)
     xyz = torch.as_tensor(pts)
     sensor = torch.tensor(world.sensor_xyz_ego_m, dtype=torch.float32)
@@ -110,7 +113,29 @@ def test_ground_removal_holds_on_slopes():
     high = (pts[:, 2] - plane_z > 0.5) & (pts[:, 2] - plane_z < 2.5) & in_range
     assert obstacle.numpy()[high].mean() > 0.95
     # a fixed height threshold does not hold there (why the envelope exists)
-    assert ((pts[:, 2] > 0.3) & truly_ground & in_range).sum() / (truly_ground & in_range).sum() > 0.2
+    assert ((np.abs(pts[:, 2]) > 0.3) & truly_ground & in_range).sum() / (truly_ground & in_range).sum() > 0.2
+
+
+def test_uneven_road_is_mapped_free():
+    """The whole filter on rolling ground: the road between the walls ends up free, not
+    occupied (a fixed threshold would wall in the ego at every crest)."""
+    world = toy.crossing_scene(slope=(0.08, 0.03), waves=(0.4, 30.0))
+    world.moving = []
+    frames = list(world.frames((0.0, 0.0), (2.0, 0.0), 0.0, 8, DT))
+    filt = DynamicGridFilter(DEFAULTS, frames[0].ego_xy_m)
+    for fr in frames:
+        filt.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, DT)
+    cx, cy = filt._cell_centres()
+    gx = cx.numpy() + filt.reference_xy_m[0]
+    gy = cy.numpy() + filt.reference_xy_m[1]
+    road = (gx > 4.0) & (gx < 38.0) & (np.abs(gy) < 10.5)
+    for box in world.static:  # the parked car and the short wall stand on the road
+        road &= ~((np.abs(gx - box.centre_xy_m[0]) < box.length_m / 2 + 1.0)
+                  & (np.abs(gy - box.centre_xy_m[1]) < box.width_m / 2 + 1.0))
+    seen = road & (filt.unknown.numpy() < 0.5)
+    assert seen.sum() > 0.5 * road.sum(), "most of the road should have been observed"
+    occupied = (filt.static + filt.dynamic).numpy()[seen] > 0.3
+    assert occupied.mean() < 0.01, f"{occupied.mean():.1%} of the observed road is mapped occupied"
 
 
 def test_whole_cell_shift_keeps_the_world_fixed():

@@ -1,4 +1,5 @@
-"""A small ray-cast world for the filter's tests and benchmark: ground (flat or sloped),
+"""A small ray-cast world for the filter's tests and benchmark: ground (flat, sloped, or
+rolling: a slope plus waves whose local gradient changes along and across the road),
 box obstacles (walls, parked cars, moving cars) and a spinning 32-ring lidar.
 
 It exists so that the filter can be exercised, and measured, without a dataroot; the
@@ -45,13 +46,55 @@ class ToyWorld:
     static: list[Box]
     moving: list[Box]
     ground_slope_xy: tuple[float, float] = (0.0, 0.0)  # dz/dx, dz/dy of the ground plane
+    # rolling ground on top of the plane: amplitude [m] and wavelength [m] of
+    # A sin(2 pi x / L) cos(2 pi y / L); 0 keeps the plane
+    ground_waves: tuple[float, float] = (0.0, 20.0)
     rings_deg: np.ndarray = field(default_factory=lambda: np.linspace(-30.0, 10.0, 32))
     azimuth_steps: int = 1080
     sensor_xyz_ego_m: tuple[float, float, float] = (0.94, 0.0, 1.84)
     max_range_m: float = 70.0
 
     def ground_z(self, x, y):
-        return self.ground_slope_xy[0] * np.asarray(x) + self.ground_slope_xy[1] * np.asarray(y)
+        x, y = np.asarray(x), np.asarray(y)
+        z = self.ground_slope_xy[0] * x + self.ground_slope_xy[1] * y
+        amp, wave = self.ground_waves
+        if amp:
+            z = z + amp * np.sin(2 * np.pi * x / wave) * np.cos(2 * np.pi * y / wave)
+        return z
+
+    def _ground_hit(self, origin: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Range along each ray ``d`` (M, 3) to its first crossing of the ground (inf if none)."""
+        a, b = self.ground_slope_xy
+        if not self.ground_waves[0]:  # a plane: closed form
+            denom = d[:, 2] - a * d[:, 0] - b * d[:, 1]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_hit = (a * origin[0] + b * origin[1] - origin[2]) / denom
+            return np.where(t_hit > 0, t_hit, np.inf)
+
+        t_hit = np.full(len(d), np.inf)
+        steps = np.arange(0.0, self.max_range_m + 0.25, 0.25)
+        for start in range(0, len(d), 4096):  # chunks of rays keep the (rays, steps) arrays small
+            t_hit[start:start + 4096] = self._march(origin, d[start:start + 4096], steps)
+        return t_hit
+
+    def _march(self, origin: np.ndarray, d: np.ndarray, steps: np.ndarray) -> np.ndarray:
+        def above(t):  # ray height above the ground at ranges t: (K,) shared or (M, 1) per ray
+            tb = t[None, None, :] if t.ndim == 1 else t[:, None, :]
+            p = origin[None, :, None] + d[:, :, None] * tb
+            return p[:, 2] - self.ground_z(p[:, 0], p[:, 1])
+
+        # the first step that ends below ground, then bisection inside it
+        below = above(steps) < 0
+        first = below.argmax(1)
+        hit = below.any(1) & (first > 0)
+        lo = steps[np.maximum(first - 1, 0)][:, None]
+        hi = steps[first][:, None]
+        for _ in range(12):  # 0.25 m / 2^12: well under a millimetre
+            mid = 0.5 * (lo + hi)
+            under = above(mid) < 0
+            hi = np.where(under, mid, hi)
+            lo = np.where(under, lo, mid)
+        return np.where(hit, hi[:, 0], np.inf)
 
     def scan(self, ego_xy_m, ego_yaw_rad: float, t_s: float) -> np.ndarray:
         """Lidar returns at time ``t_s`` in the ego frame, (N, 4) float32."""
@@ -63,11 +106,7 @@ class ToyWorld:
         el = np.deg2rad(self.rings_deg)
         az, el = np.meshgrid(az, el)
         d = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1).reshape(-1, 3)
-        a, b = self.ground_slope_xy
-        denom = d[:, 2] - a * d[:, 0] - b * d[:, 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_hit = (a * origin[0] + b * origin[1] - origin[2]) / denom
-        t_hit = np.where(t_hit > 0, t_hit, np.inf)
+        t_hit = self._ground_hit(origin, d)
         for box in self.static + [m.at(t_s) for m in self.moving]:
             t_hit = np.minimum(t_hit, self._box_hit(box, origin, d))
         keep = t_hit < self.max_range_m
@@ -103,14 +142,14 @@ class ToyWorld:
                            [m.at(t) for m in self.moving])
 
 
-def crossing_scene(slope: tuple[float, float] = (0.0, 0.0)) -> ToyWorld:
+def crossing_scene(slope: tuple[float, float] = (0.0, 0.0), waves: tuple[float, float] = (0.0, 20.0)) -> ToyWorld:
     """A street: walls on both sides, a parked car, and a car crossing ahead, right to left."""
     walls = [Box((20.0, 12.0), 40.0, 0.6, height_m=3.0),
              Box((20.0, -12.0), 40.0, 0.6, height_m=3.0),
              Box((30.0, -5.0), 6.0, 0.6, height_m=2.5),  # a wall a car can hide behind
              Box((12.0, 8.0), 4.5, 1.8)]  # parked car
     movers = [Box((25.0, -9.0), 4.5, 1.9, yaw_rad=np.pi / 2, velocity_mps=(0.0, 6.0))]
-    return ToyWorld(walls, movers, ground_slope_xy=slope)
+    return ToyWorld(walls, movers, ground_slope_xy=slope, ground_waves=waves)
 
 
 def truth_boxes(boxes: list[Box]):
