@@ -17,6 +17,7 @@ float in [0, 1]; ``quantise`` turns them into the stored uint8.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -75,10 +76,25 @@ def world_to_view(spec: ViewSpec, pose_xyyaw, xy_m: np.ndarray) -> tuple[np.ndar
     return c * dx + s * dy, -s * dx + c * dy
 
 
+@functools.lru_cache(maxsize=16)
+def _axes(spec: ViewSpec, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """A view's (H, 1) forward and (1, W) left pixel offsets on ``device``, uploaded once."""
+    fwd = torch.as_tensor(spec.forward_m(), dtype=torch.float32, device=device)
+    left = torch.as_tensor(spec.left_m(), dtype=torch.float32, device=device)
+    return fwd[:, None], left[None, :]
+
+
 def render(filt, spec: ViewSpec, pose_xyyaw, mode: str = "bilinear") -> torch.Tensor:
     """(3, H, W) float image (R unknown, G dynamic, B static) of the filter's state."""
-    xy_local = pixel_world_xy(spec, pose_xyyaw) - filt.reference_xy_m
-    grid = filt.geom.normalised(torch.as_tensor(xy_local, dtype=torch.float32, device=filt.device))
+    # pixel centres in the filter's local frame, built where the state lives: the pose
+    # enters as host scalars (relative to the scene's reference, so float32 keeps mm)
+    x0, y0, yaw = (float(v) for v in pose_xyyaw)
+    x0 -= float(filt.reference_xy_m[0])
+    y0 -= float(filt.reference_xy_m[1])
+    c, s = math.cos(yaw), math.sin(yaw)
+    fwd, left = _axes(spec, filt.device)
+    xy_local = torch.stack(torch.broadcast_tensors(x0 + c * fwd - s * left, y0 + s * fwd + c * left), dim=-1)
+    grid = filt.geom.normalised(xy_local)
     ones = torch.ones_like(filt.static)
     stack = torch.stack([filt.unknown, filt.dynamic, filt.static, ones])[None]
     out = F.grid_sample(stack, grid[None], mode=mode, padding_mode="zeros", align_corners=False)[0]
