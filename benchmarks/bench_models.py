@@ -176,6 +176,10 @@ def main() -> None:
     layouts = ["nchw", "nhwc"] if args.layout == "both" else [args.layout]
     print(f"{'net':8} {'config':8} {'px':>4} {'prec':5} {'layout':6} {'batch':>5} {'Mparams':>8} {'train seq/s':>11} "
           f"{'s/seq':>7} {'infer seq/s':>11} {'peak MiB':>9}")
+    # the children find this checkout's package first, and whatever the caller's path held
+    # (benchmarks/gpu_check.sh puts carried wheels there)
+    child_env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (str(REPO / "src"), os.environ.get("PYTHONPATH")) if p)}
     for config in configs:
         for net in args.nets:
             for amp, layout in [(a, lay) for a in amps for lay in layouts]:
@@ -183,7 +187,7 @@ def main() -> None:
                        "--repeats", str(args.repeats), "--threads", str(args.threads)]
                 if args.batch:
                     cmd += ["--batch", str(args.batch)]
-                res = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(REPO / "src")})
+                res = subprocess.run(cmd, capture_output=True, text=True, env=child_env)
                 if res.returncode:
                     print(f"{net:8} {config:8} failed: {res.stderr.strip().splitlines()[-1]}")
                     continue
