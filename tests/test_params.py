@@ -37,6 +37,20 @@ def test_wrong_type_is_named():
         params.validate(p)
 
 
+@pytest.mark.parametrize("path", [("grids", "filter", "survival"), ("grids", "seed"), ("sequence", "window_stride")],
+                         ids=".".join)
+def test_missing_key_is_named(path):
+    """The grid filter's dataclasses have no defaults: the schema must catch a missing key
+    (with its name) before the code would fail on it."""
+    p = default()
+    node = p
+    for key in path[:-1]:
+        node = node[key]
+    del node[path[-1]]
+    with pytest.raises(AllogridError, match=path[-1]):
+        params.validate(p)
+
+
 def test_missing_file_is_named(tmp_path):
     with pytest.raises(AllogridError, match="not found"):
         params.load(tmp_path / "nope.yaml")

@@ -93,7 +93,7 @@ properties:
   grids:
     type: object
     additionalProperties: false
-    required: [size_m, resolution_m, allo_behind_m, allo_ahead_m]
+    required: [size_m, resolution_m, allo_behind_m, allo_ahead_m, filter_size_m, device, seed, ground, sensor, filter, accuracy]
     properties:
       size_m: {$ref: "#/$defs/posnum"}
       resolution_m: {$ref: "#/$defs/posnum"}
@@ -105,6 +105,8 @@ properties:
       ground:
         type: object
         additionalProperties: false
+        # every key: the filter's dataclasses have no defaults of their own (params.yaml is the one source)
+        required: [sector_deg, bin_m, max_slope, obstacle_min_m, obstacle_max_m, ego_ground_z_m, ego_box_m]
         properties:
           sector_deg: {type: number, exclusiveMinimum: 0, maximum: 90}
           bin_m: {$ref: "#/$defs/posnum"}
@@ -116,6 +118,8 @@ properties:
       sensor:
         type: object
         additionalProperties: false
+        # every key: the filter's dataclasses have no defaults of their own (params.yaml is the one source)
+        required: [max_range_m, azimuth_bins, occ_mass, free_mass, hit_guard_cells]
         properties:
           max_range_m: {$ref: "#/$defs/posnum"}
           azimuth_bins: {type: integer, minimum: 8}
@@ -125,6 +129,8 @@ properties:
       filter:
         type: object
         additionalProperties: false
+        # every key: the filter's dataclasses have no defaults of their own (params.yaml is the one source)
+        required: [particles, birth_particles, survival, birth_prior, birth_from_unknown, birth_from_free, static_keep, free_keep, max_dynamic, position_noise_m, velocity_noise_mps, birth_speed_mps, max_speed_mps, evidence_min_mass, velocity_min_age, streak_bonus, motion_transfer, motion_min_speed_mps, motion_min_mass, motion_mahalanobis]
         properties:
           particles: {$ref: "#/$defs/posint"}
           birth_particles: {type: number, minimum: 0, maximum: 1}
@@ -149,6 +155,8 @@ properties:
       accuracy:
         type: object
         additionalProperties: false
+        # every key: the filter's dataclasses have no defaults of their own (params.yaml is the one source)
+        required: [moving_speed_mps, seen_for_s, persistence_min_seen_s]
         properties:
           moving_speed_mps: {type: number, minimum: 0}
           seen_for_s: {type: number, minimum: 0}
