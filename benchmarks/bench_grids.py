@@ -32,6 +32,7 @@ from allogrid.grids.config import default_grids_config
 from allogrid.grids.dogm import DynamicGridFilter
 
 PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"  # every other filter parameter
+COPY_MIB = 200  # well beyond any cache
 STAGES = ("grids.measure", "grids.predict", "grids.update", "grids.motion", "grids.resample",
           "grids.velocity")
 
@@ -99,7 +100,7 @@ def stage_shares(profile: str, device: torch.device, frames: list, warmup: int) 
     return out
 
 
-def copy_bandwidth_gbs(device: torch.device, mib: int = 200) -> float:
+def copy_bandwidth_gbs(device: torch.device, mib: int = COPY_MIB) -> float:
     """Read + write rate of a large tensor copy: the ceiling of a memory-bound filter step."""
     x = torch.rand(mib * 2**20 // 4, device=device)
     y = torch.empty_like(x)
@@ -128,7 +129,7 @@ def main() -> None:
     device = torch.device(args.device)
     name = torch.cuda.get_device_name(0) if device.type == "cuda" else platform.processor() or platform.machine()
     print(f"device: {device} ({name}); torch {torch.__version__}; threads {torch.get_num_threads()}")
-    print(f"memory: a 200 MiB tensor copy moves {copy_bandwidth_gbs(device):.1f} GB/s (read + write)")
+    print(f"memory: a {COPY_MIB} MiB tensor copy moves {copy_bandwidth_gbs(device):.1f} GB/s (read + write)")
     world = toy.street_scene()
     frames = list(world.frames((0.0, 0.0), (8.0, 0.0), 0.0, args.frames + args.warmup))
     print(f"input: {len(frames)} sweeps, median {int(np.median([len(f.points_ego) for f in frames]))} points each")

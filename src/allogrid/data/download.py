@@ -166,15 +166,21 @@ def _http_attempt(url: str, part: _Partial, size: int | None, timeout_s: float,
             unit_divisor=1024, desc=desc,
         ) as bar:
             # read1: whatever has arrived, so a stall loses nothing already received
-            while chunk := response.read1(CHUNK_BYTES):
-                fh.write(chunk)
-                part.hasher.update(chunk)
-                part.nbytes += len(chunk)
-                bar.update(len(chunk))
+            _stream(response.read1, fh, part, bar)
     if expected is not None and part.nbytes < expected:
         # the server closed the connection early: http.client reports that as end of data
         raise ConnectionError(f"connection closed after {part.nbytes} of {expected} bytes")
     return True, total
+
+
+def _stream(read, out, part: _Partial, bar) -> None:
+    """Copy chunks from ``read`` to ``out`` until it returns nothing, hashing and counting
+    them into ``part`` (so an interrupted copy knows where to resume)."""
+    while chunk := read(CHUNK_BYTES):
+        out.write(chunk)
+        part.hasher.update(chunk)
+        part.nbytes += len(chunk)
+        bar.update(len(chunk))
 
 
 def _fetch_http(url: str, part: _Partial, size: int | None, retries: int, timeout_s: float,
@@ -215,11 +221,7 @@ def _copy_local(src: Path, part: _Partial, desc: str) -> None:
     with open(src, "rb") as fin, open(part.path, "wb") as fout, progress(
         total=src.stat().st_size, unit="B", unit_scale=True, unit_divisor=1024, desc=desc,
     ) as bar:
-        while chunk := fin.read(CHUNK_BYTES):
-            fout.write(chunk)
-            part.hasher.update(chunk)
-            part.nbytes += len(chunk)
-            bar.update(len(chunk))
+        _stream(fin.read, fout, part, bar)
 
 
 def fetch(url_or_path: str | os.PathLike, dest: str | os.PathLike, sha256: str | None = None,

@@ -1,0 +1,111 @@
+"""The grid filter's kernel choices against their alternatives, at the paper's 0.1 m.
+
+    python benchmarks/bench_grid_kernels.py [--threads 2] [--repeats 10]
+
+- hit guard: the exact shifted-OR dilation of ``sensor_model._dilate`` against a float
+  ``max_pool2d`` over the same 3 x 3 window (1200 x 1200 cells, 2 % occupied);
+- systematic resampling: ``searchsorted`` on the cumulative weights (what
+  ``particles.systematic_indices`` does) against counting draws per particle and
+  ``repeat_interleave`` (1.1 M weights, 1 M draws);
+- rendering a view: pixel centres built on the filter's device (``views.render``) against
+  building them on the host in numpy and uploading them (the previous code).
+
+Checks that each pair gives the same result, prints medians, asserts nothing else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from allogrid.grids import sensor_model, toy, views
+from allogrid.grids.config import default_grids_config
+from allogrid.grids.dogm import DynamicGridFilter
+
+PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
+
+
+def median_ms(fn, repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e3
+
+
+def render_on_host(filt, spec, pose):
+    """The previous ``views.render``: pixel centres in float64 numpy, then uploaded."""
+    xy_local = views.pixel_world_xy(spec, pose) - filt.reference_xy_m
+    grid = filt.geom.normalised(torch.as_tensor(xy_local, dtype=torch.float32, device=filt.device))
+    stack = torch.stack([filt.unknown, filt.dynamic, filt.static, torch.ones_like(filt.static)])[None]
+    out = F.grid_sample(stack, grid[None], mode="bilinear", padding_mode="zeros", align_corners=False)[0]
+    image = out[:3].clone()
+    image[views.UNKNOWN] += 1.0 - out[3]
+    return image.clamp_(0.0, 1.0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=10)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    gen = torch.Generator().manual_seed(0)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats}")
+
+    occupied = torch.rand((1200, 1200), generator=gen) < 0.02
+    pooled = F.max_pool2d(occupied[None, None].float(), 3, stride=1, padding=1)[0, 0] > 0
+    assert torch.equal(pooled, sensor_model._dilate(occupied, 1))
+    t_or = median_ms(lambda: sensor_model._dilate(occupied, 1), args.repeats)
+    t_pool = median_ms(lambda: F.max_pool2d(occupied[None, None].float(), 3, stride=1, padding=1)[0, 0] > 0,
+                       args.repeats)
+    print(f"hit guard 3x3, 1200x1200: shifted-OR {t_or:6.2f} ms, max_pool2d {t_pool:6.2f} ms")
+
+    n, k = 1_100_000, 1_000_000
+    w = torch.rand(n, generator=gen) * (torch.rand(n, generator=gen) < 0.3)
+    cum = torch.cumsum(w.double(), 0)
+    r = torch.rand((), dtype=torch.float64, generator=gen)
+
+    def by_search():
+        u = (r + torch.arange(k, dtype=torch.float64)) * (cum[-1] / k)
+        return torch.searchsorted(cum, u, right=True).clamp_(max=n - 1)
+
+    def by_counts():
+        reached = torch.ceil(cum / (cum[-1] / k) - r).clamp_(0, k).long()
+        reached[-1] = k
+        counts = torch.diff(reached, prepend=torch.zeros(1, dtype=torch.long))
+        return torch.repeat_interleave(torch.arange(n), counts, output_size=k)
+
+    same = int((by_search() != by_counts()).sum())
+    print(f"systematic resampling, {n:,} weights, {k:,} draws: searchsorted "
+          f"{median_ms(by_search, args.repeats):6.2f} ms, counts + repeat_interleave "
+          f"{median_ms(by_counts, args.repeats):6.2f} ms ({same} indices differ)")
+
+    base = default_grids_config(PARAMS)
+    cfg = replace(base, resolution_m=0.1, filter=replace(base.filter, particles=200_000),
+                  sensor=replace(base.sensor, azimuth_bins=2160))
+    world = toy.street_scene()
+    filt = DynamicGridFilter(cfg, (0.0, 0.0))
+    for fr in world.frames((0.0, 0.0), (8.0, 0.0), 0.0, 5):
+        filt.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, 0.1)
+    spec = views.allo_spec(cfg.size_m, cfg.resolution_m, cfg.allo_ahead_m)
+    pose = np.array([3.3, 1.2, 0.3])
+    differ = int((views.quantise(views.render(filt, spec, pose))
+                  != views.quantise(render_on_host(filt, spec, pose))).sum())
+    print(f"render a {spec.cells}x{spec.cells} view: on the device "
+          f"{median_ms(lambda: views.render(filt, spec, pose), args.repeats):6.2f} ms, host numpy + upload "
+          f"{median_ms(lambda: render_on_host(filt, spec, pose), args.repeats):6.2f} ms "
+          f"({differ} uint8 values differ)")
+
+
+if __name__ == "__main__":
+    main()
