@@ -120,3 +120,49 @@ def test_unknown_network_key_is_rejected():
 
     with pytest.raises(AllogridError, match="models.predrnn: unexpected network keys"):
         registry.create("predrnn", hiden=3)
+
+
+@pytest.mark.parametrize("name", registry.names(trainable=True))
+def test_residual_head_starts_as_persistence(name):
+    # difference learning: the untrained change is zero, so the first prediction is exactly
+    # the last input and every later one the frame fed back, i.e. persistence
+    torch.manual_seed(0)
+    net = registry.create(name, frames_in=3, frames_out=4, residual=True, **TINY_CONFIGS[name])
+    x = _frames(n=2, t=3, size=32, seed=1)
+    y = net(x)
+    assert torch.allclose(y, x[:, -1:].expand_as(y), atol=1e-6)
+    # and without it, the same network is not persistence (the test can fail)
+    plain = registry.create(name, frames_in=3, frames_out=4, residual=False, **TINY_CONFIGS[name])
+    assert not torch.allclose(plain(x), x[:, -1:].expand_as(y), atol=1e-3)
+
+
+@pytest.mark.parametrize("name", registry.names(trainable=True))
+def test_residual_head_learns(name):
+    # the zero-initialised head still receives gradients, so the change it predicts moves
+    torch.manual_seed(0)
+    net = registry.create(name, frames_in=3, frames_out=3, residual=True, **TINY_CONFIGS[name])
+    method = create_method(name, net, 3, 3, 20, alpha=0.2, beta=0.8)
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    x = _frames(n=2, t=6, size=32, seed=3)
+    gen = torch.Generator().manual_seed(0)
+    for s in range(20):
+        method.train_step(x, s, opt, gen)
+    assert not torch.allclose(net(x[:, :3]), x[:, 2:3].expand(-1, 3, -1, -1, -1), atol=1e-4)
+
+
+def test_dynamic_weight_scales_only_the_g_term():
+    from allogrid.training.losses import channel_weighted
+
+    pred = torch.zeros(1, 2, 3, 4, 4)
+    target = torch.zeros(1, 2, 3, 4, 4)
+    target[:, :, 1] = 1.0  # error in G only
+    assert channel_weighted("l2", pred, target, 0.2, 0.8, dynamic_weight=5.0) == pytest.approx(4.0)
+    target[:, :, 1] = 0.0
+    target[:, :, 2] = 1.0  # error in B only: unchanged
+    assert channel_weighted("l2", pred, target, 0.2, 0.8, dynamic_weight=5.0) == pytest.approx(0.8)
+
+
+def test_prednet_one_step_then_extrapolation():
+    net = registry.create("prednet", frames_in=3, frames_out=3, **TINY_CONFIGS["prednet"])
+    method = create_method("prednet", net, 3, 3, 10, alpha=0.2, beta=0.8, one_step_frac=0.4)
+    assert [method.extrapolates_at(s) for s in range(10)] == [False] * 4 + [True] * 6

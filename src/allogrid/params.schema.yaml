@@ -180,7 +180,10 @@ properties:
           alpha: {type: number, minimum: 0}
           beta: {type: number, minimum: 0}
           extrapolate: {type: boolean}
+          one_step_frac: {$ref: "#/$defs/prob"}
           output: {enum: [linear, sigmoid, satlu]}
+          residual: {type: boolean}
+          dynamic_weight: {$ref: "#/$defs/posnum"}
       predrnn:
         type: object
         additionalProperties: false
@@ -202,6 +205,8 @@ properties:
           rss_start: {$ref: "#/$defs/prob"}
           rss_end: {$ref: "#/$defs/prob"}
           rss_exp: {$ref: "#/$defs/posnum"}
+          residual: {type: boolean}
+          dynamic_weight: {$ref: "#/$defs/posnum"}
       lmc:
         type: object
         additionalProperties: false
@@ -222,6 +227,8 @@ properties:
           warmup: {$ref: "#/$defs/prob"}
           warmup_out_len: {$ref: "#/$defs/posint"}
           l1_weight: {type: number, minimum: 0}
+          residual: {type: boolean}
+          dynamic_weight: {$ref: "#/$defs/posnum"}
     additionalProperties:
       type: object
       required: [input_size, lr, batch_size, alpha, beta]

@@ -73,9 +73,11 @@ class MotionMemory(nn.Module):
 @register("lmc")
 class LMCMemory(Network):
     def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 128,
-                 encoder_width: int = 64, motion_width: int = 64, slots: int = 100, channels: int = 3):
+                 encoder_width: int = 64, motion_width: int = 64, slots: int = 100, residual: bool = False,
+                 channels: int = 3):
         super().__init__()
         self.frames_in, self.frames_out = frames_in, frames_out
+        self.residual = residual
         w = encoder_width
         self.encoder = nn.Sequential(
             nn.Conv2d(channels, w, 3, stride=2, padding=1), nn.ELU(),
@@ -98,6 +100,11 @@ class LMCMemory(Network):
         )
         # linear output, as the official MovingMNIST model (its KTH model adds a sigmoid, which
         # saturates on sparse grids whose cells are mostly exactly 0; docs/models.md)
+        if residual:
+            # difference learning: the decoder outputs the change from the frame it was fed,
+            # starting at zero, so the untrained network is persistence (docs/models.md)
+            nn.init.zeros_(self.decoder[-1].weight)
+            nn.init.zeros_(self.decoder[-1].bias)
 
     def predict(self, short: torch.Tensor, context_clip: torch.Tensor, out_len: int, phase: int) -> torch.Tensor:
         """short (B, Tin, C, H, W) inputs; context_clip: the long clip (phase 1) or the inputs."""
@@ -107,12 +114,14 @@ class LMCMemory(Network):
         state = [cell.zero_state(feature, h_size, w_size) for cell in self.cells]
         outs: list[torch.Tensor] = []
         for t in range(tin + out_len - 1):
-            x = self.encoder(short[:, t] if t < tin else outs[-1].clamp(0.0, 1.0))
+            fed = short[:, t] if t < tin else outs[-1].clamp(0.0, 1.0)
+            x = self.encoder(fed)
             for i, cell in enumerate(self.cells):
                 state[i] = cell(x if i == 0 else state[i - 1][0], *state[i])
             if t >= tin - 1:
                 att = self.attention(torch.cat([state[-1][1], feature], dim=1))[:, :, None, None]
-                outs.append(self.decoder(torch.cat([state[-1][0], feature * att], dim=1)))
+                out = self.decoder(torch.cat([state[-1][0], feature * att], dim=1))
+                outs.append(fed + out if self.residual else out)
         return torch.stack(outs, dim=1)
 
     def infer(self, inputs: torch.Tensor) -> torch.Tensor:

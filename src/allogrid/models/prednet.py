@@ -22,11 +22,15 @@ from allogrid.models.registry import register
 @register("prednet")
 class PredNet(Network):
     def __init__(self, frames_in: int, frames_out: int, channels: tuple[int, ...] | list[int] = (48, 96, 192),
-                 kernel: int = 3, output: str = "linear", image_channels: int = 3):
+                 kernel: int = 3, output: str = "linear", residual: bool = False, image_channels: int = 3):
         super().__init__()
         if output not in ("linear", "sigmoid", "satlu"):
             raise ValueError(f"PredNet output must be linear, sigmoid or satlu, got {output!r}")
+        if residual and output != "linear":
+            # a change added to the last frame is signed: a SatLU or sigmoid of it makes no sense
+            raise ValueError(f"PredNet residual output needs output: linear, got {output!r}")
         self.output = output
+        self.residual = residual
         self.frames_in, self.frames_out = frames_in, frames_out
         stack = [image_channels, *channels]  # A_l and R_l widths, equal as in the original
         self.stack = stack
@@ -37,6 +41,11 @@ class PredNet(Network):
         )
         self.ahat = nn.ModuleList(nn.Conv2d(stack[i], stack[i], kernel, padding=pad) for i in range(n))
         self.a_conv = nn.ModuleList(nn.Conv2d(2 * stack[i - 1], stack[i], kernel, padding=pad) for i in range(1, n))
+        if residual:
+            # difference learning: Ahat_0 is the last frame fed plus a change that starts at
+            # zero, so the untrained network is persistence (docs/models.md)
+            nn.init.zeros_(self.ahat[0].weight)
+            nn.init.zeros_(self.ahat[0].bias)
 
     def _pixels(self, x: torch.Tensor) -> torch.Tensor:
         if self.output == "satlu":
@@ -63,6 +72,7 @@ class PredNet(Network):
         c = [frames.new_zeros(b, self.stack[i], *sizes[i]) for i in range(n)]
         e = [frames.new_zeros(b, 2 * self.stack[i], *sizes[i]) for i in range(n)]
         preds = []
+        fed = frames.new_zeros(b, self.stack[0], height, width)  # the frame A_0 of step t - 1
         for t in range(total):
             for i in reversed(range(n)):
                 parts = [e[i]]
@@ -72,9 +82,10 @@ class PredNet(Network):
             for i in range(n):
                 ahat = self.ahat[i](r[i])
                 if i == 0:
-                    ahat = self._pixels(ahat)
+                    ahat = fed + ahat if self.residual else self._pixels(ahat)
                     preds.append(ahat)
                     a = frames[:, t] if t < min(extrap_start, frames.shape[1]) else ahat.clamp(0.0, 1.0)
+                    fed = a
                 else:
                     ahat = F.relu(ahat)
                 e[i] = torch.cat([F.relu(a - ahat), F.relu(ahat - a)], dim=1)

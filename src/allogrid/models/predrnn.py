@@ -60,15 +60,21 @@ class STLSTMCell(nn.Module):
 @register("predrnn")
 class PredRNN(Network):
     def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 64,
-                 patch: int = 4, kernel: int = 5, layer_norm: bool = False, channels: int = 3):
+                 patch: int = 4, kernel: int = 5, layer_norm: bool = False, residual: bool = False,
+                 channels: int = 3):
         super().__init__()
         self.frames_in, self.frames_out = frames_in, frames_out
         self.patch = patch
+        self.residual = residual
         patch_channels = channels * patch * patch
         self.cells = nn.ModuleList(
             STLSTMCell(patch_channels if i == 0 else hidden, hidden, kernel, layer_norm) for i in range(layers)
         )
         self.conv_last = nn.Conv2d(hidden, patch_channels, 1, bias=False)
+        if residual:
+            # difference learning: the head predicts the change from the frame it was fed, and
+            # starts at zero, so the untrained network is persistence (docs/models.md)
+            nn.init.zeros_(self.conv_last.weight)
         # shared 1x1 projection before the decoupling cosine (TPAMI 2022, Eq. 8)
         self.adapter = nn.Conv2d(hidden, hidden, 1, bias=False)
 
@@ -105,6 +111,8 @@ class PredRNN(Network):
                 dm = F.normalize(self.adapter(dm).flatten(2), dim=2)
                 decouple.append(torch.cosine_similarity(dc, dm, dim=2).abs().mean())
             x_gen = self.conv_last(h[-1])
+            if self.residual:
+                x_gen = net + x_gen
             preds.append(x_gen)
         out = torch.stack(preds, dim=1)  # (B, total-1, C p^2, h, w)
         out = F.pixel_shuffle(out.flatten(0, 1), self.patch).unflatten(0, (b, -1))

@@ -30,7 +30,7 @@ class Method:
     common_keys = ("input_size", "lr", "batch_size")
 
     def __init__(self, net: nn.Module, frames_in: int, frames_out: int, total_steps: int,
-                 alpha: float, beta: float, **extra):
+                 alpha: float, beta: float, dynamic_weight: float = 1.0, **extra):
         self.net, self.frames_in, self.frames_out = net, frames_in, frames_out
         # evaluation bypasses DDP: it runs on rank 0 only and must not wait for the others
         self.module = getattr(net, "module", net)
@@ -39,9 +39,14 @@ class Method:
         self.rank, self.world = 0, 1
         self.total_steps = max(int(total_steps), 1)
         self.alpha, self.beta = alpha, beta
+        self.dynamic_weight = dynamic_weight
         unknown = set(extra) - set(self.common_keys)
         if unknown:
             raise AllogridError(f"unexpected keys {sorted(unknown)} for the {type(self).__name__} method")
+
+    def weighted(self, kind: str, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """The training loss term of Eq. 1 (with the profile's dynamic-channel weight)."""
+        return channel_weighted(kind, pred, target, self.alpha, self.beta, self.dynamic_weight)
 
     def optimize(self, loss: torch.Tensor, optimizer: torch.optim.Optimizer) -> None:
         optimizer.zero_grad(set_to_none=True)
@@ -83,7 +88,7 @@ class PredRNNMethod(Method):
     def loss(self, frames, step, generator):
         mask = self.mask(frames.shape[0] * self.world, step, generator)[self.rank::self.world].to(frames.device)
         pred, decouple = self.net(frames, entry="rollout", mask=mask)
-        l2 = channel_weighted("l2", pred, frames[:, 1:], self.alpha, self.beta)
+        l2 = self.weighted("l2", pred, frames[:, 1:])
         return l2 + self.decouple_beta * decouple, {"l2": float(l2.detach()), "decouple": float(decouple.detach())}
 
     def train_step(self, frames, step, optimizer, generator):
@@ -94,15 +99,25 @@ class PredRNNMethod(Method):
 
 @method_for("prednet")
 class PredNetMethod(Method):
-    def __init__(self, net, frames_in, frames_out, total_steps, alpha, beta, extrapolate: bool = True, **extra):
+    def __init__(self, net, frames_in, frames_out, total_steps, alpha, beta, extrapolate: bool = True,
+                 one_step_frac: float = 0.0, **extra):
         super().__init__(net, frames_in, frames_out, total_steps, alpha, beta, **extra)
         self.extrapolate = extrapolate
+        if not 0.0 <= one_step_frac <= 1.0:
+            raise AllogridError(f"models.prednet.one_step_frac must be in [0, 1], got {one_step_frac}")
+        self.one_step_frac = one_step_frac
+
+    def extrapolates_at(self, step: int) -> bool:
+        # the original trains the t+1 model first and fine-tunes it for extrapolation
+        # (Lotter et al., kitti_extrap_finetune): the first one_step_frac of the steps see
+        # the true frame at every step, the rest their own predictions past the inputs
+        return self.extrapolate and step >= self.one_step_frac * self.total_steps
 
     def train_step(self, frames, step, optimizer, generator):
-        start = self.frames_in if self.extrapolate else frames.shape[1]
+        start = self.frames_in if self.extrapolates_at(step) else frames.shape[1]
         pred = self.net(frames, entry="rollout", extrap_start=start)
         # layer-0 error only, time weight 0 at t = 0 where nothing can be predicted (Sec. 3)
-        loss = channel_weighted("l1", pred[:, 1:], frames[:, 1:], self.alpha, self.beta)
+        loss = self.weighted("l1", pred[:, 1:], frames[:, 1:])
         self.optimize(loss, optimizer)
         return {"loss": float(loss.detach())}
 
@@ -121,8 +136,7 @@ class LMCMethod(Method):
         self.warmup, self.warmup_out_len = warmup, min(warmup_out_len, frames_out)
 
     def _loss(self, pred, target):
-        return (self.l1_weight * channel_weighted("l1", pred, target, self.alpha, self.beta)
-                + channel_weighted("l2", pred, target, self.alpha, self.beta))
+        return self.l1_weight * self.weighted("l1", pred, target) + self.weighted("l2", pred, target)
 
     def train_step(self, frames, step, optimizer, generator):
         total = frames.shape[1]

@@ -119,19 +119,65 @@ def write_dvclive(dvclive_dir: Path, history: list[dict[str, float]]) -> None:
             live.next_step()
 
 
-def run(job: Job) -> dict[str, Any]:
-    params, train = job.params, job.train
-    seq = params["sequence"]
-    fin, fout = seq["frames_in"], seq["frames_out"]
+@dataclass
+class Session:
+    """Everything one training run holds: data, network, optimiser, schedule, method, place."""
+
+    job: Job
+    arr: np.ndarray
+    train_rows: np.ndarray
+    val_rows: np.ndarray
+    global_batch: int
+    steps_per_epoch: int
+    epochs: int
+    frames: int
+    model: torch.nn.Module
+    wrapped: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.LRScheduler
+    method: Any
+    generator: torch.Generator
+    device: torch.device
+    world: Any
+    use_amp: bool
+    config: dict[str, Any]
+    net_cfg: dict[str, Any]
+    seed: int
+
+    @property
+    def ckpt_path(self) -> Path:
+        return self.job.out_dir / "checkpoint.pt"
+
+    @property
+    def total_steps(self) -> int:
+        return self.epochs * self.steps_per_epoch
+
+
+def fresh_state() -> dict[str, Any]:
+    return {"epoch": 0, "step_in_epoch": 0, "step": 0, "history": [], "elapsed_s": 0.0, "loss_sum": 0.0}
+
+
+def network_block(job: Job) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """models.<net> split three ways: trainer keys, network constructor keys, method keys."""
+    params = job.params
     if not registry.is_trainable(job.net):
         raise AllogridError(f"{job.net} is a baseline: it needs no training (evaluate it directly)")
     if job.net not in params["models"]:
         raise AllogridError(f"params: models.{job.net} missing (the block of the network to train)")
     block = dict(params["models"][job.net])
-    size, lr, batch_size = block["input_size"], block["lr"], block["batch_size"]
-    epochs = block.get("epochs", train["epochs"])
+    trainer = {"input_size": block["input_size"], "lr": block["lr"], "batch_size": block["batch_size"],
+               "epochs": block.get("epochs", job.train["epochs"])}
     rest = {k: v for k, v in block.items() if k not in TRAINER_KEYS}
     net_cfg, method_cfg = registry.split_config(job.net, rest)
+    return trainer, net_cfg, method_cfg
+
+
+def set_up(job: Job) -> Session:
+    """Data, device, processes, network, optimiser, schedule and method of one run."""
+    train, seq = job.train, job.params["sequence"]
+    fin, fout = seq["frames_in"], seq["frames_out"]
+    keys, net_cfg, method_cfg = network_block(job)
+    size, batch_size = keys["input_size"], keys["batch_size"]
 
     set_threads(train.get("threads", 0))
     torch.use_deterministic_algorithms(True, warn_only=True)
@@ -144,128 +190,169 @@ def run(job: Job) -> dict[str, Any]:
         raise AllogridError(f"models.{job.net}.batch_size = {batch_size} must be divisible by the {world.size} processes")
     use_amp = amp_enabled(train.get("amp", "auto"), device)
 
-    arr = load_windows(job.data_dir / job.frame / f"train_{size}.npy", fin + fout, size)
+    data_path = job.data_dir / job.frame / f"train_{size}.npy"
+    arr = load_windows(data_path, fin + fout, size)
     train_rows, val_rows = split_rows(arr.shape[0], train.get("val_fraction", 0.1), train.get("max_train_sequences", 0))
     global_batch = min(batch_size, len(train_rows))
     global_batch -= global_batch % world.size
     if global_batch < 1:
         raise AllogridError(f"{len(train_rows)} training windows cannot be shared by {world.size} processes")
     steps_per_epoch = len(train_rows) // global_batch
-    total_steps = epochs * steps_per_epoch
+    total_steps = keys["epochs"] * steps_per_epoch
     seed = train["seed"]
 
     torch.manual_seed(seed)
     model = registry.create(job.net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
     wrapped = distributed.wrap(model, world, device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    optimizer = torch.optim.Adam(model.parameters(), lr=keys["lr"])
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lr_lambda(train.get("lr_schedule", "constant"), total_steps, train.get("warmup_frac", 0.0)))
     method = create_method(job.net, wrapped, fin, fout, total_steps, **method_cfg)
     method.rank, method.world = world.rank, world.size
-    generator = torch.Generator().manual_seed(seed + 1)
-
     config = {
         "net": job.net, "frame": job.frame, "frames_in": fin, "frames_out": fout, "input_size": size,
-        "lr": lr, "batch_size": global_batch, "epochs": epochs, "net_config": net_cfg, "method_config": method_cfg,
+        "lr": keys["lr"], "batch_size": global_batch, "epochs": keys["epochs"], "net_config": net_cfg,
+        "method_config": method_cfg,
         "train": {k: train.get(k) for k in ("seed", "amp", "lr_schedule", "warmup_frac", "val_fraction",
                                             "max_train_sequences")},
         "amp": use_amp, "data_shape": list(arr.shape), "n_train": len(train_rows), "n_val": len(val_rows),
         # new grids of the same shape must not resume an old run's checkpoint
-        "data_sha256": file_sha256(job.data_dir / job.frame / f"train_{size}.npy"),
+        "data_sha256": file_sha256(data_path),
     }
-    tag = fingerprint(config)
-    ckpt_path = job.out_dir / "checkpoint.pt"
-    state = {"epoch": 0, "step_in_epoch": 0, "step": 0, "history": [], "elapsed_s": 0.0, "loss_sum": 0.0}
-    if ckpt_path.is_file():
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        if ckpt.get("format") == CHECKPOINT_FORMAT and ckpt.get("fingerprint") == tag:
-            model.load_state_dict(ckpt["model"])
-            optimizer.load_state_dict(ckpt["optimizer"])
-            scheduler.load_state_dict(ckpt["scheduler"])
-            generator.set_state(ckpt["generator"])
-            torch.set_rng_state(ckpt["torch_rng"])
-            state = ckpt["state"]
-            log.info("resuming %s_%s from %s (epoch %d, step %d)", job.net, job.frame, ckpt_path,
-                     state["epoch"], state["step"])
-        else:
-            log.warning("%s belongs to another configuration; starting afresh", ckpt_path)
+    return Session(job=job, arr=arr, train_rows=train_rows, val_rows=val_rows, global_batch=global_batch,
+                   steps_per_epoch=steps_per_epoch, epochs=keys["epochs"], frames=fin + fout, model=model,
+                   wrapped=wrapped, optimizer=optimizer, scheduler=scheduler, method=method,
+                   generator=torch.Generator().manual_seed(seed + 1), device=device, world=world,
+                   use_amp=use_amp, config=config, net_cfg=net_cfg, seed=seed)
 
-    def save_checkpoint() -> None:
-        if not world.is_main:
-            return
-        blob = {"format": CHECKPOINT_FORMAT, "fingerprint": tag, "model": model.state_dict(),
-                "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-                "generator": generator.get_state(), "torch_rng": torch.get_rng_state(), "state": state}
-        with atomic_path(ckpt_path) as tmp:
-            torch.save(blob, tmp)
 
+def resume(run_: Session) -> dict[str, Any]:
+    """The state of an interrupted run of this very configuration, loaded into ``run_``; else a fresh one."""
+    path, tag = run_.ckpt_path, fingerprint(run_.config)
+    if not path.is_file():
+        return fresh_state()
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    if ckpt.get("format") != CHECKPOINT_FORMAT or ckpt.get("fingerprint") != tag:
+        log.warning("%s belongs to another configuration; starting afresh", path)
+        return fresh_state()
+    run_.model.load_state_dict(ckpt["model"])
+    run_.optimizer.load_state_dict(ckpt["optimizer"])
+    run_.scheduler.load_state_dict(ckpt["scheduler"])
+    run_.generator.set_state(ckpt["generator"])
+    torch.set_rng_state(ckpt["torch_rng"])
+    state = ckpt["state"]
+    log.info("resuming %s_%s from %s (epoch %d, step %d)", run_.job.net, run_.job.frame, path,
+             state["epoch"], state["step"])
+    return state
+
+
+def save_checkpoint(run_: Session, state: dict[str, Any]) -> None:
+    if not run_.world.is_main:
+        return
+    blob = {"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint(run_.config), "model": run_.model.state_dict(),
+            "optimizer": run_.optimizer.state_dict(), "scheduler": run_.scheduler.state_dict(),
+            "generator": run_.generator.get_state(), "torch_rng": torch.get_rng_state(), "state": state}
+    with atomic_path(run_.ckpt_path) as tmp:
+        torch.save(blob, tmp)
+
+
+def epoch_order(run_: Session, epoch: int) -> np.ndarray:
+    """The epoch's permutation of the training windows: a function of the seed and the epoch only."""
+    gen = torch.Generator().manual_seed(run_.seed * 100_003 + epoch)
+    return run_.train_rows[torch.randperm(len(run_.train_rows), generator=gen).numpy()]
+
+
+def train_epoch(run_: Session, state: dict[str, Any], bar, started: float) -> None:
+    """The rest of the current epoch's steps, from ``state['step_in_epoch']`` on."""
+    job, world, gb = run_.job, run_.world, run_.global_batch
+    perm = epoch_order(run_, state["epoch"])
+    ckpt_every = job.train.get("checkpoint_steps", 0)
+    run_.wrapped.train()
+    for s in range(state["step_in_epoch"], run_.steps_per_epoch):
+        rows = perm[s * gb:(s + 1) * gb][world.rank::world.size]
+        frames = _batch(run_.arr, rows, run_.frames, run_.device)
+        with autocast(run_.device, run_.use_amp):
+            logs = run_.method.train_step(frames, state["step"], run_.optimizer, run_.generator)
+        run_.scheduler.step()
+        if not math.isfinite(logs["loss"]):
+            raise AllogridError(f"{job.net}_{job.frame}: loss became {logs['loss']} at step {state['step']}; "
+                                f"lower models.{job.net}.lr")
+        state["loss_sum"] += logs["loss"]
+        state["step"] += 1
+        state["step_in_epoch"] = s + 1
+        state["elapsed_s"] = time.perf_counter() - started
+        bar.update(1)
+        bar.set_postfix(loss=f"{logs['loss']:.4f}")
+        if ckpt_every and state["step"] % ckpt_every == 0 and s + 1 < run_.steps_per_epoch:
+            save_checkpoint(run_, state)
+
+
+def validate(run_: Session) -> dict[str, float]:
+    """Loss, MSE and persistence's MSE on the held-out windows (the task itself: 10 in, 25 out)."""
+    run_.wrapped.eval()
+    vals = []
+    for start in range(0, len(run_.val_rows), run_.global_batch):
+        rows = run_.val_rows[start:start + run_.global_batch]
+        with autocast(run_.device, run_.use_amp):
+            vals.append((run_.method.evaluate(_batch(run_.arr, rows, run_.frames, run_.device)), len(rows)))
+    return {f"val/{key}": sum(v[key] * n for v, n in vals) / len(run_.val_rows)
+            for key in ("loss", "mse", "mse_persistence")}
+
+
+def save_model(run_: Session, state: dict[str, Any]) -> dict[str, Any]:
+    """model.pt, train.json and the DVCLive logs; the checkpoint goes (a finished run is not resumed)."""
+    job = run_.job
+    summary = {"config": run_.config, "device": str(run_.device), "processes": run_.world.size,
+               "threads": torch.get_num_threads(), "torch": torch.__version__,
+               "wall_time_s": state["elapsed_s"], "steps": state["step"], "history": state["history"],
+               "final": state["history"][-1] if state["history"] else {}}
+    if not run_.world.is_main:
+        return summary
+    cfg = run_.config
+    blob = {"format": MODEL_FORMAT, "net": job.net, "frame": job.frame, "frames_in": cfg["frames_in"],
+            "frames_out": cfg["frames_out"], "input_size": cfg["input_size"], "net_config": run_.net_cfg,
+            "state_dict": {k: v.detach().float().cpu() for k, v in run_.model.state_dict().items()}}
+    with atomic_path(job.out_dir / "model.pt") as tmp:
+        torch.save(blob, tmp)
+    write_text_atomic(job.out_dir / "train.json", json.dumps(summary, indent=2) + "\n")
+    # also when a finished run is resumed from its last checkpoint and trains no epoch
+    write_dvclive(job.out_dir / "dvclive", state["history"])
+    run_.ckpt_path.unlink(missing_ok=True)
+    log.info("wrote %s (%.1f s)", job.out_dir / "model.pt", state["elapsed_s"])
+    return summary
+
+
+def run(job: Job) -> dict[str, Any]:
+    """Train one network on one frame kind, resuming an interrupted run of the same configuration."""
+    run_ = set_up(job)
+    state = resume(run_)
+    world = run_.world
     job.out_dir.mkdir(parents=True, exist_ok=True)
-    ckpt_every = train.get("checkpoint_steps", 0)
     log.info("training %s on %s frames: %d train / %d val windows of %d px, %d epochs x %d steps, batch %d, "
-             "device %s%s, %d process(es)", job.net, job.frame, len(train_rows), len(val_rows), size, epochs,
-             steps_per_epoch, global_batch, device, " bf16" if use_amp else "", world.size)
-    bar = progress(total=total_steps, initial=state["step"], desc=f"{job.net}_{job.frame}", unit="step",
+             "device %s%s, %d process(es)", job.net, job.frame, len(run_.train_rows), len(run_.val_rows),
+             run_.config["input_size"], run_.epochs, run_.steps_per_epoch, run_.global_batch, run_.device,
+             " bf16" if run_.use_amp else "", world.size)
+    bar = progress(total=run_.total_steps, initial=state["step"], desc=f"{job.net}_{job.frame}", unit="step",
                    disable=None if world.is_main else True)
     started = time.perf_counter() - state["elapsed_s"]
-    while state["epoch"] < epochs:
+    while state["epoch"] < run_.epochs:
         epoch = state["epoch"]
-        perm = train_rows[torch.randperm(len(train_rows), generator=torch.Generator().manual_seed(seed * 100_003 + epoch)).numpy()]
-        wrapped.train()
-        for s in range(state["step_in_epoch"], steps_per_epoch):
-            rows = perm[s * global_batch:(s + 1) * global_batch][world.rank::world.size]
-            frames = _batch(arr, rows, fin + fout, device)
-            with autocast(device, use_amp):
-                logs = method.train_step(frames, state["step"], optimizer, generator)
-            scheduler.step()
-            if not math.isfinite(logs["loss"]):
-                raise AllogridError(f"{job.net}_{job.frame}: loss became {logs['loss']} at step {state['step']}; "
-                                    f"lower models.{job.net}.lr")
-            state["loss_sum"] += logs["loss"]
-            state["step"] += 1
-            state["step_in_epoch"] = s + 1
-            state["elapsed_s"] = time.perf_counter() - started
-            bar.update(1)
-            bar.set_postfix(loss=f"{logs['loss']:.4f}")
-            if ckpt_every and state["step"] % ckpt_every == 0 and s + 1 < steps_per_epoch:
-                save_checkpoint()
-        row = {"epoch": epoch + 1, "step": state["step"], "train/loss": state["loss_sum"] / steps_per_epoch,
-               "lr": scheduler.get_last_lr()[0]}
-        if world.is_main and len(val_rows):
-            wrapped.eval()
-            vals = []
-            for start in range(0, len(val_rows), global_batch):
-                with autocast(device, use_amp):
-                    vals.append((method.evaluate(_batch(arr, val_rows[start:start + global_batch], fin + fout, device)),
-                                 len(val_rows[start:start + global_batch])))
-            for key in ("loss", "mse", "mse_persistence"):
-                row[f"val/{key}"] = sum(v[key] * n for v, n in vals) / len(val_rows)
+        train_epoch(run_, state, bar, started)
+        row = {"epoch": epoch + 1, "step": state["step"], "train/loss": state["loss_sum"] / run_.steps_per_epoch,
+               "lr": run_.scheduler.get_last_lr()[0]}
+        if world.is_main and len(run_.val_rows):
+            row.update(validate(run_))
         state["elapsed_s"] = time.perf_counter() - started
         row["elapsed_s"] = state["elapsed_s"]
         state["history"].append(row)
         state.update(epoch=epoch + 1, step_in_epoch=0, loss_sum=0.0)
-        save_checkpoint()
+        save_checkpoint(run_, state)
         if world.is_main:
-            log.info("%s_%s epoch %d/%d: %s", job.net, job.frame, epoch + 1, epochs,
+            log.info("%s_%s epoch %d/%d: %s", job.net, job.frame, epoch + 1, run_.epochs,
                      ", ".join(f"{k}={v:.5g}" for k, v in row.items() if "/" in k))
             write_dvclive(job.out_dir / "dvclive", state["history"])
     bar.close()
-
-    summary = {"config": config, "device": str(device), "processes": world.size,
-               "threads": torch.get_num_threads(), "torch": torch.__version__,
-               "wall_time_s": state["elapsed_s"], "steps": state["step"], "history": state["history"],
-               "final": state["history"][-1] if state["history"] else {}}
-    if world.is_main:
-        blob = {"format": MODEL_FORMAT, "net": job.net, "frame": job.frame, "frames_in": fin, "frames_out": fout,
-                "input_size": size, "net_config": net_cfg,
-                "state_dict": {k: v.detach().float().cpu() for k, v in model.state_dict().items()}}
-        with atomic_path(job.out_dir / "model.pt") as tmp:
-            torch.save(blob, tmp)
-        write_text_atomic(job.out_dir / "train.json", json.dumps(summary, indent=2) + "\n")
-        # also when a finished run is resumed from its last checkpoint and trains no epoch
-        write_dvclive(job.out_dir / "dvclive", state["history"])
-        # the checkpoint only serves an interrupted run; a finished one must not be resumed
-        ckpt_path.unlink(missing_ok=True)
-        log.info("wrote %s (%.1f s)", job.out_dir / "model.pt", state["elapsed_s"])
+    summary = save_model(run_, state)
     distributed.barrier(world)
     distributed.shutdown(world)
     return summary
