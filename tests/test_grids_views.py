@@ -148,6 +148,8 @@ def _arrays(s=2, t=4, h=6):
     return {
         "ego": rng.integers(0, 255, (s, t, 3, h, h), dtype=np.uint8),
         "allo": rng.integers(0, 255, (s, t, 3, h, h), dtype=np.uint8),
+        "ego_velocity": rng.normal(0, 5, (s, t, 2, h, h)).astype(np.float16),
+        "allo_velocity": rng.normal(0, 5, (s, t, 2, h, h)).astype(np.float16),
         "common_ego": rng.random((s, t, h, h)) > 0.5,
         "common_allo": rng.random((s, t, h, h)) > 0.5,
         "window_start": np.array([20, 55][:s]),
@@ -182,6 +184,11 @@ def test_grid_file_errors(tmp_path):
     np.savez(partial, ego=np.zeros((1, 1, 3, 2, 2), np.uint8))
     with pytest.raises(AllogridError, match="lacks arrays"):
         storage.read(partial)
+    # a file of the format before the velocity arrays names what it lacks
+    old = {k: v for k, v in _arrays().items() if not k.endswith("_velocity")}
+    np.savez(tmp_path / "v1.npz", meta=np.array('{"format_version": 1}'), **old)
+    with pytest.raises(AllogridError, match="lacks arrays.*'ego_velocity', 'allo_velocity'"):
+        storage.read(tmp_path / "v1.npz")
 
 
 def test_accuracy_scorer_counts_what_it_should():

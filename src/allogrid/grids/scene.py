@@ -4,7 +4,8 @@ Windows: T = ``frames_in + frames_out`` frames; the first starts after ``warmup_
 filter needs a few frames before its evidence means anything), the next ones every
 ``window_stride`` frames, as long as they fit in the scene. Each frame's ego view is
 rendered once; its allo view once per window it belongs to (windows overlap when the
-stride is shorter than T, and each window has its own anchor).
+stride is shorter than T, and each window has its own anchor). Each view comes with the
+filter's per-cell velocity in that view's image axes (``allogrid.grids.velocity``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from allogrid.grids import common_region, views
+from allogrid.grids import common_region, velocity, views
 from allogrid.grids.accuracy import AccuracyScorer
 from allogrid.grids.config import GridsConfig, WindowConfig
 from allogrid.grids.dogm import DynamicGridFilter
@@ -31,6 +32,8 @@ class _Window:
     start: int
     ego: np.ndarray
     allo: np.ndarray
+    ego_velocity: np.ndarray
+    allo_velocity: np.ndarray
     pose: np.ndarray
     stamp: np.ndarray
     filled: int = 0
@@ -93,15 +96,19 @@ def run_scene(
         if k >= first and (k - first) % wcfg.window_stride == 0:
             open_windows.append(_Window(
                 k, np.zeros((T, 3, h, h), np.uint8), np.zeros((T, 3, h, h), np.uint8),
+                np.zeros((T, 2, h, h), velocity.DTYPE), np.zeros((T, 2, h, h), velocity.DTYPE),
                 np.zeros((T, 3)), np.zeros(T, np.int64)))
         if not open_windows:
             continue
         ego_img = views.quantise(views.render(filt, ego_spec, pose))
+        ego_vel = velocity.encode(velocity.render_velocity(filt, ego_spec, pose))
         for win in open_windows:
             i = win.filled
             win.ego[i] = ego_img
+            win.ego_velocity[i] = ego_vel
             anchor = win.pose[0] if i > 0 else pose
             win.allo[i] = views.quantise(views.render(filt, allo_spec, anchor))
+            win.allo_velocity[i] = velocity.encode(velocity.render_velocity(filt, allo_spec, anchor))
             win.pose[i] = pose
             win.stamp[i] = frame.timestamp_us
             win.filled += 1
@@ -120,6 +127,10 @@ def _stack(done: list[_Window], allo_spec, ego_spec, T: int, h: int) -> dict[str
     arrays = {
         "ego": np.stack([w.ego for w in done]) if s else np.zeros((0, T, 3, h, h), np.uint8),
         "allo": np.stack([w.allo for w in done]) if s else np.zeros((0, T, 3, h, h), np.uint8),
+        "ego_velocity": (np.stack([w.ego_velocity for w in done]) if s
+                         else np.zeros((0, T, 2, h, h), velocity.DTYPE)),
+        "allo_velocity": (np.stack([w.allo_velocity for w in done]) if s
+                          else np.zeros((0, T, 2, h, h), velocity.DTYPE)),
         "window_start": np.array([w.start for w in done], dtype=np.int32),
         "ego_pose": np.stack([w.pose for w in done]) if s else np.zeros((0, T, 3)),
         "timestamp_us": np.stack([w.stamp for w in done]) if s else np.zeros((0, T), np.int64),

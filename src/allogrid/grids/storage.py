@@ -8,6 +8,10 @@ name               dtype    shape           meaning
 ``ego``            uint8    (S, T, 3, H, W)  ego view; R, G, B = P(unknown), P(dynamic),
                                              P(static), x255 rounded
 ``allo``           uint8    (S, T, 3, H, W)  allo view of the window's anchor, same channels
+``ego_velocity``   float16  (S, T, 2, H, W)  the filter's per-cell velocity in the ego view's
+                                             image axes (v_col right, v_row down), m/s over
+                                             the ground; 0 where no particle voted
+``allo_velocity``  float16  (S, T, 2, H, W)  the same in the allo view's image axes
 ``common_ego``     bool     (S, T, H, W)     common region in ego pixels
 ``common_allo``    bool     (S, T, H, W)     common region in allo pixels
 ``window_start``   int32    (S,)             first frame of each window (10 Hz frame index)
@@ -31,9 +35,11 @@ import numpy as np
 from allogrid.atomic import atomic_path
 from allogrid.errors import AllogridError
 
-FORMAT_VERSION = 1
+# 2: the per-view velocity arrays (a version-1 file lacks them: rerun `allogrid grids`)
+FORMAT_VERSION = 2
 REQUIRED = {
-    "ego": np.uint8, "allo": np.uint8, "common_ego": np.bool_, "common_allo": np.bool_,
+    "ego": np.uint8, "allo": np.uint8, "ego_velocity": np.float16, "allo_velocity": np.float16,
+    "common_ego": np.bool_, "common_allo": np.bool_,
     "window_start": np.int32, "ego_pose": np.float64, "anchor_pose": np.float64,
     "timestamp_us": np.int64,
 }
@@ -66,9 +72,10 @@ def read(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
     meta = json.loads(str(arrays.pop("meta")))
     if meta.get("format_version") != FORMAT_VERSION:
         raise AllogridError(
-            f"{path} has grid format version {meta.get('format_version')}, expected {FORMAT_VERSION}")
+            f"{path} has grid format version {meta.get('format_version')}, expected {FORMAT_VERSION} "
+            "(rerun `allogrid grids` for it)")
     s, t = arrays["ego"].shape[:2]
-    for name in ("allo", "common_ego", "common_allo", "ego_pose", "timestamp_us"):
+    for name in ("allo", "ego_velocity", "allo_velocity", "common_ego", "common_allo", "ego_pose", "timestamp_us"):
         if arrays[name].shape[:2] != (s, t):
             raise AllogridError(f"{path}: array {name} has shape {arrays[name].shape}, expected ({s}, {t}, ...)")
     return arrays, meta

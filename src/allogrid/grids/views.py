@@ -84,8 +84,8 @@ def _axes(spec: ViewSpec, device: torch.device) -> tuple[torch.Tensor, torch.Ten
     return fwd[:, None], left[None, :]
 
 
-def render(filt, spec: ViewSpec, pose_xyyaw, mode: str = "bilinear") -> torch.Tensor:
-    """(3, H, W) float image (R unknown, G dynamic, B static) of the filter's state."""
+def sample_grid(filt, spec: ViewSpec, pose_xyyaw) -> torch.Tensor:
+    """(1, H, W, 2) ``grid_sample`` coordinates of a view's pixel centres in the filter grid."""
     # pixel centres in the filter's local frame, built where the state lives: the pose
     # enters as host scalars (relative to the scene's reference, so float32 keeps mm)
     x0, y0, yaw = (float(v) for v in pose_xyyaw)
@@ -94,10 +94,15 @@ def render(filt, spec: ViewSpec, pose_xyyaw, mode: str = "bilinear") -> torch.Te
     c, s = math.cos(yaw), math.sin(yaw)
     fwd, left = _axes(spec, filt.device)
     xy_local = torch.stack(torch.broadcast_tensors(x0 + c * fwd - s * left, y0 + s * fwd + c * left), dim=-1)
-    grid = filt.geom.normalised(xy_local)
+    return filt.geom.normalised(xy_local)[None]
+
+
+def render(filt, spec: ViewSpec, pose_xyyaw, mode: str = "bilinear") -> torch.Tensor:
+    """(3, H, W) float image (R unknown, G dynamic, B static) of the filter's state."""
+    grid = sample_grid(filt, spec, pose_xyyaw)
     ones = torch.ones_like(filt.static)
     stack = torch.stack([filt.unknown, filt.dynamic, filt.static, ones])[None]
-    out = F.grid_sample(stack, grid[None], mode=mode, padding_mode="zeros", align_corners=False)[0]
+    out = F.grid_sample(stack, grid, mode=mode, padding_mode="zeros", align_corners=False)[0]
     covered = out[3]
     image = out[:3].clone()
     image[UNKNOWN] += 1.0 - covered
