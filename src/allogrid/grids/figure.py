@@ -1,6 +1,7 @@
 """The paper's Fig. 2 from a grid file: allo and ego views of one window at a few instants,
-side by side, the common region outlined in yellow and the ego marked in pink; and the
-same window as an animation.
+side by side, the common region outlined in yellow and the ego marked in pink, the
+filter's velocity estimate drawn as arrows on the dynamic cells; and the same window as
+an animation.
 """
 
 from __future__ import annotations
@@ -14,6 +15,11 @@ from allogrid.atomic import atomic_path
 from allogrid.grids.views import allo_spec, ego_spec, world_to_view
 
 EGO_LENGTH_M, EGO_WIDTH_M = 4.1, 1.75
+# arrows on a lattice of about 30 x 30 pixels (denser ones hide the cells), on mostly
+# dynamic cells whose estimate is above the noise of agents standing still
+ARROW_LATTICE = 30
+ARROW_MIN_DYNAMIC = 0.3
+ARROW_MIN_SPEED_MPS = 0.5
 
 
 def _image(frame_u8: np.ndarray) -> np.ndarray:
@@ -32,8 +38,26 @@ def _ego_outline(spec, anchor, pose) -> np.ndarray:
     return np.stack([col, row], -1)
 
 
-def _draw(ax, img, mask, outline, title):
+def _arrows(ax, img, vel, res_m):
+    """The velocity of the dynamic cells as arrows to where each would be 1 s later."""
+    h, w = img.shape[-2:]
+    step = max(1, h // ARROW_LATTICE)
+    v = vel.astype(np.float32)
+    speed = np.hypot(v[0], v[1])
+    show = (img[1] >= ARROW_MIN_DYNAMIC * 255) & (speed >= ARROW_MIN_SPEED_MPS)
+    lattice = np.zeros_like(show)
+    lattice[step // 2::step, step // 2::step] = True
+    rows, cols = np.nonzero(show & lattice)
+    if rows.size:
+        # image axes: v_col to the right, v_row down, as the inverted y axis draws them
+        ax.quiver(cols, rows, v[0, rows, cols] / res_m, v[1, rows, cols] / res_m, angles="xy",
+                  scale_units="xy", scale=1.0, color="white", width=0.006, headwidth=3.5)
+
+
+def _draw(ax, img, mask, outline, title, vel=None, res_m=None):
     ax.imshow(_image(img), interpolation="nearest")
+    if vel is not None:
+        _arrows(ax, img, vel, res_m)
     if mask.any():
         # pad with a ring of False so that the outline also runs along the image border
         padded = np.pad(mask.astype(float), 1)
@@ -64,11 +88,13 @@ def draw(arrays: dict, meta: dict, out_png: str | Path, window: int = 0,
     for j, k in enumerate(frames):
         t = k * meta["dt_s"]
         _draw(axes[0, j], arrays["allo"][window, k], arrays["common_allo"][window, k],
-              _ego_outline(allo_v, anchor, poses[k]), f"allo-centric, t = {t:.1f} s")
+              _ego_outline(allo_v, anchor, poses[k]), f"allo-centric, t = {t:.1f} s",
+              arrays["allo_velocity"][window, k], res)
         _draw(axes[1, j], arrays["ego"][window, k], arrays["common_ego"][window, k],
-              _ego_outline(ego_v, poses[k], poses[k]), f"ego-centric, t = {t:.1f} s")
+              _ego_outline(ego_v, poses[k], poses[k]), f"ego-centric, t = {t:.1f} s",
+              arrays["ego_velocity"][window, k], res)
     fig.suptitle(f"{meta['scene']}, window {window}: R unknown, G dynamic, B static; "
-                 "yellow: common region", fontsize=9)
+                 "yellow: common region; arrows: estimated velocity (1 s)", fontsize=9)
     fig.tight_layout(h_pad=1.5)
     with atomic_path(out_png) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
@@ -88,9 +114,11 @@ def _animate(arrays, meta, gif, window, ego_v, allo_v) -> None:
         for ax in axes:
             ax.clear()
         _draw(axes[0], arrays["allo"][window, k], arrays["common_allo"][window, k],
-              _ego_outline(allo_v, anchor, poses[k]), f"allo, t = {k * meta['dt_s']:.1f} s")
+              _ego_outline(allo_v, anchor, poses[k]), f"allo, t = {k * meta['dt_s']:.1f} s",
+              arrays["allo_velocity"][window, k], meta["resolution_m"])
         _draw(axes[1], arrays["ego"][window, k], arrays["common_ego"][window, k],
-              _ego_outline(ego_v, poses[k], poses[k]), f"ego, t = {k * meta['dt_s']:.1f} s")
+              _ego_outline(ego_v, poses[k], poses[k]), f"ego, t = {k * meta['dt_s']:.1f} s",
+              arrays["ego_velocity"][window, k], meta["resolution_m"])
 
     anim = FuncAnimation(fig, frame, frames=poses.shape[0])
     with atomic_path(gif) as tmp:
