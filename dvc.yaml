@@ -23,7 +23,8 @@ stages:
     deps:
       - src/allogrid/metrics
     params:
-      - evaluate
+      - evaluate.lpips_url
+      - evaluate.lpips_sha256
     outs:
       - resources/lpips/alex_lpips_v0.1.pt
 
@@ -36,8 +37,18 @@ stages:
         - src/allogrid/grids
       params:
         - dataset
-        - grids
         - sequence
+        # every grids key but grids.device (where the filter runs, not what it gives)
+        - grids.size_m
+        - grids.resolution_m
+        - grids.allo_behind_m
+        - grids.allo_ahead_m
+        - grids.filter_size_m
+        - grids.seed
+        - grids.ground
+        - grids.sensor
+        - grids.filter
+        - grids.accuracy
       outs:
         - resources/grids/${item}.npz
         - resources/grids/${item}.accuracy.json:
@@ -60,9 +71,11 @@ stages:
       - resources/grids
       - src/allogrid/grids
     params:
-      - dataset
-      - synth
-      - grids
+      # the test scenes it scores (allogrid.scenes); their grids are its inputs
+      - dataset.source
+      - dataset.version
+      - dataset.test_version
+      - synth.scenes_test
     metrics:
       - results/grid_accuracy.json:
           cache: false
@@ -76,7 +89,8 @@ stages:
         - src/allogrid/sequences.py
       params:
         - sequence
-        - train.nets
+        # one line per block of `models` (a new network adds its line here; Snakemake
+        # derives the list, tests/test_workflow_agree.py checks the two agree)
         - models.prednet.input_size
         - models.predrnn.input_size
         - models.lmc.input_size
@@ -99,9 +113,17 @@ stages:
       - src/allogrid/models
       - src/allogrid/training
     params:
+      # not train.threads, train.device, train.checkpoint_steps: see allogrid.workflow
       - models.${item.net}
-      - train
-      - sequence
+      - train.epochs
+      - train.seed
+      - train.amp
+      - train.max_train_sequences
+      - train.val_fraction
+      - train.lr_schedule
+      - train.warmup_frac
+      - sequence.frames_in
+      - sequence.frames_out
     outs:
       - results/models/${item.net}_${item.frame}/model.pt
       - results/models/${item.net}_${item.frame}/train.json:
@@ -117,16 +139,23 @@ stages:
     matrix:
       net: ${train.nets}
       frame: ${train.frames}
-    cmd: allogrid evaluate --params params.yaml --net ${item.net} --frame ${item.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out results/metrics/${item.net}_${item.frame}.json
+    cmd: allogrid evaluate --params params.yaml --net ${item.net} --frame ${item.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out results/metrics/${item.net}_${item.frame}.json --per-frame results/metrics/${item.net}_${item.frame}_per_frame.csv --predictions results/predictions/${item.net}_${item.frame}.npz
     deps:
       - resources/sequences/${item.frame}
       - resources/lpips/alex_lpips_v0.1.pt
       - results/models/${item.net}_${item.frame}/model.pt
       - src/allogrid/metrics
     params:
-      - evaluate
-      - sequence
-      - models.${item.net}
+      # the network's own parameters reach it through model.pt
+      - evaluate.bootstrap_samples
+      - evaluate.seed
+      - evaluate.batch_size
+      - evaluate.mse_over
+      - evaluate.static_threshold
+      - evaluate.qualitative_sequences
+      - sequence.frames_in
+      - sequence.frames_out
+      - sequence.dt_s
     outs:
       - results/metrics/${item.net}_${item.frame}_per_frame.csv:
           cache: false
@@ -139,14 +168,22 @@ stages:
     matrix:
       baseline: ${evaluate.baselines}
       frame: ${train.frames}
-    cmd: allogrid evaluate --params params.yaml --net ${item.baseline} --frame ${item.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out results/metrics/${item.baseline}_${item.frame}.json
+    cmd: allogrid evaluate --params params.yaml --net ${item.baseline} --frame ${item.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out results/metrics/${item.baseline}_${item.frame}.json --per-frame results/metrics/${item.baseline}_${item.frame}_per_frame.csv --predictions results/predictions/${item.baseline}_${item.frame}.npz
     deps:
       - resources/sequences/${item.frame}
       - resources/lpips/alex_lpips_v0.1.pt
       - src/allogrid/metrics
     params:
-      - evaluate
-      - sequence
+      - evaluate.bootstrap_samples
+      - evaluate.seed
+      - evaluate.batch_size
+      - evaluate.mse_over
+      - evaluate.static_threshold
+      - evaluate.qualitative_sequences
+      - evaluate.baseline_input_size
+      - sequence.frames_in
+      - sequence.frames_out
+      - sequence.dt_s
     outs:
       - results/metrics/${item.baseline}_${item.frame}_per_frame.csv:
           cache: false

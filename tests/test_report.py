@@ -59,6 +59,7 @@ def run_dir(tmp_path_factory):
             rc = cli.main(["evaluate", "--params", str(root / "params.yaml"), "--net", net, "--frame", frame,
                            "--data", str(root / "sequences"), "--models", str(root / "models"),
                            "--lpips", str(root / "lpips.pt"), "--out", str(root / "metrics" / f"{net}_{frame}.json"),
+                           "--per-frame", str(root / "metrics" / f"{net}_{frame}_per_frame.csv"),
                            "--predictions", str(root / "predictions" / f"{net}_{frame}.npz")])
             assert rc == 0
     rc = cli.main(["report", "--params", str(root / "params.yaml"), "--metrics", str(root / "metrics"),
@@ -135,7 +136,8 @@ def test_report_without_any_result(tmp_path, run_dir):
 def test_evaluate_names_a_missing_input_size(run_dir, capsys):
     rc = cli.main(["evaluate", "--params", str(run_dir / "params.yaml"), "--net", "persistence", "--frame", "allo",
                    "--data", str(run_dir / "nowhere"), "--lpips", str(run_dir / "lpips.pt"),
-                   "--out", str(run_dir / "x.json")])
+                   "--out", str(run_dir / "x.json"), "--per-frame", str(run_dir / "x.csv"),
+                   "--predictions", str(run_dir / "x.npz")])
     assert rc == 2 and "nowhere" in capsys.readouterr().err
 
 
@@ -156,6 +158,7 @@ def test_evaluate_a_network_checkpoint(run_dir, tmp_path):
     rc = cli.main(["evaluate", "--params", str(run_dir / "params.yaml"), "--net", "predrnn", "--frame", "ego",
                    "--data", str(run_dir / "sequences"), "--models", str(tmp_path / "models"),
                    "--lpips", str(run_dir / "lpips.pt"), "--out", str(out),
+                   "--per-frame", str(tmp_path / "metrics" / "predrnn_ego_per_frame.csv"),
                    "--predictions", str(tmp_path / "predictions" / "predrnn_ego.npz")])
     assert rc == 0
     result = json.loads(out.read_text())

@@ -195,6 +195,9 @@ def build_sequences(
 
 
 def input_sizes(params: dict) -> list[int]:
-    """Every input size a network of this run asks for (one array per size is written)."""
-    models = params["models"]
-    return sorted({int(models[net]["input_size"]) for net in params["train"]["nets"] if net in models})
+    """Every input size a network block of ``models`` asks for (one array per size is written).
+
+    All blocks, not only ``train.nets``: which networks a run trains, and in what order,
+    then changes nothing in the sequences (the workflow declares ``models.<net>.input_size``).
+    """
+    return sorted({int(block["input_size"]) for block in params["models"].values()})

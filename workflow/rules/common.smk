@@ -1,10 +1,9 @@
 # Helpers shared by the rules: the params file, validation, and the lists that expand
 # into per-scene and per-model jobs. No rule logic lives here beyond naming files.
-import json
-
 from snakemake.utils import validate
 
 from allogrid.scenes import scene_names
+from allogrid.workflow import declared_values, input_size_keys
 
 validate(config, "../schemas/params.schema.yaml")
 
@@ -36,38 +35,15 @@ wildcard_constraints:
     frame="allo|ego",
 
 
-def _lookup(dotted):
-    value = config
-    for part in dotted.split("."):
-        value = value[part]
-    return value
-
-
-def _expand_star(dotted):
-    """`models.*.input_size` -> one key per network block of params.yaml."""
-    if ".*." not in dotted:
-        return [dotted]
-    head, tail = dotted.split(".*.", 1)
-    return [f"{head}.{name}.{tail}" for name in _lookup(head)]
-
-
 def declared(*keys):
-    """The params.yaml values a rule reads, as one JSON string keyed by dotted name.
+    """The params.yaml values a job depends on (Snakemake's params rerun trigger).
 
-    A change to any of them reruns the rule's jobs (Snakemake's `params` rerun trigger);
-    the names are those of the stage's `params:` list in dvc.yaml, which
-    tests/test_workflow_agree.py checks. `{net}` is filled from the job's wildcards.
+    The keys are the dotted names of the stage's `params:` list in dvc.yaml; `{net}` is
+    filled from the job's wildcards. allogrid.workflow says which keys no stage declares.
     """
-
-    def resolve(wildcards):
-        names = [
-            n
-            for key in keys
-            for n in _expand_star(key.format(**dict(wildcards.items())))
-        ]
-        return json.dumps({n: _lookup(n) for n in names}, sort_keys=True)
-
-    return resolve
+    return lambda w: declared_values(
+        config, [key.format(**dict(w.items())) for key in keys]
+    )
 
 
 def grid_files(wildcards):

@@ -25,7 +25,7 @@ rule lpips_weights:
     conda:
         "../envs/allogrid.yaml"
     params:
-        declared=declared("evaluate"),
+        declared=declared("evaluate.lpips_url", "evaluate.lpips_sha256"),
         file=PARAMS_FILE,
     shell:
         "allogrid lpips-weights --params {params.file} --out {output} > {log} 2>&1"

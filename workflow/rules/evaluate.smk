@@ -3,9 +3,9 @@
 
 rule evaluate:
     input:
-        "resources/sequences/{frame}",
-        "resources/lpips/alex_lpips_v0.1.pt",
-        "results/models/{net}_{frame}/model.pt",
+        sequences="resources/sequences/{frame}",
+        lpips="resources/lpips/alex_lpips_v0.1.pt",
+        model="results/models/{net}_{frame}/model.pt",
     output:
         metrics="results/metrics/{net}_{frame}.json",
         per_frame="results/metrics/{net}_{frame}_per_frame.csv",
@@ -16,16 +16,27 @@ rule evaluate:
         "../envs/allogrid.yaml"
     threads: 1
     params:
-        declared=declared("evaluate", "sequence", "models.{net}"),
+        # the network's own parameters reach it through model.pt
+        declared=declared(
+            "evaluate.bootstrap_samples",
+            "evaluate.seed",
+            "evaluate.batch_size",
+            "evaluate.mse_over",
+            "evaluate.static_threshold",
+            "evaluate.qualitative_sequences",
+            "sequence.frames_in",
+            "sequence.frames_out",
+            "sequence.dt_s",
+        ),
         file=PARAMS_FILE,
     shell:
-        "allogrid evaluate --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output.metrics} > {log} 2>&1"
+        "allogrid evaluate --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips {input.lpips} --out {output.metrics} --per-frame {output.per_frame} --predictions {output.predictions} > {log} 2>&1"
 
 
 rule evaluate_baseline:
     input:
-        "resources/sequences/{frame}",
-        "resources/lpips/alex_lpips_v0.1.pt",
+        sequences="resources/sequences/{frame}",
+        lpips="resources/lpips/alex_lpips_v0.1.pt",
     output:
         metrics="results/metrics/{baseline}_{frame}.json",
         per_frame="results/metrics/{baseline}_{frame}_per_frame.csv",
@@ -36,7 +47,18 @@ rule evaluate_baseline:
         "../envs/allogrid.yaml"
     threads: 1
     params:
-        declared=declared("evaluate", "sequence"),
+        declared=declared(
+            "evaluate.bootstrap_samples",
+            "evaluate.seed",
+            "evaluate.batch_size",
+            "evaluate.mse_over",
+            "evaluate.static_threshold",
+            "evaluate.qualitative_sequences",
+            "evaluate.baseline_input_size",
+            "sequence.frames_in",
+            "sequence.frames_out",
+            "sequence.dt_s",
+        ),
         file=PARAMS_FILE,
     shell:
-        "allogrid evaluate --params {params.file} --net {wildcards.baseline} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out {output.metrics} > {log} 2>&1"
+        "allogrid evaluate --params {params.file} --net {wildcards.baseline} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips {input.lpips} --out {output.metrics} --per-frame {output.per_frame} --predictions {output.predictions} > {log} 2>&1"

@@ -15,7 +15,21 @@ rule grids:
     resources:
         mem_mb=4000,
     params:
-        declared=declared("dataset", "grids", "sequence"),
+        # every grids key but grids.device (where the filter runs, not what it gives)
+        declared=declared(
+            "dataset",
+            "sequence",
+            "grids.size_m",
+            "grids.resolution_m",
+            "grids.allo_behind_m",
+            "grids.allo_ahead_m",
+            "grids.filter_size_m",
+            "grids.seed",
+            "grids.ground",
+            "grids.sensor",
+            "grids.filter",
+            "grids.accuracy",
+        ),
         file=PARAMS_FILE,
     shell:
         "allogrid grids --params {params.file} --scene {wildcards.scene} --out {output.grid} > {log} 2>&1"
@@ -31,7 +45,13 @@ rule grid_accuracy:
     conda:
         "../envs/allogrid.yaml"
     params:
-        declared=declared("dataset", "synth", "grids"),
+        # the test scenes it scores (allogrid.scenes); their grids are its inputs
+        declared=declared(
+            "dataset.source",
+            "dataset.version",
+            "dataset.test_version",
+            "synth.scenes_test",
+        ),
         file=PARAMS_FILE,
     shell:
         "allogrid grid-accuracy --params {params.file} --grids-dir resources/grids --out {output} > {log} 2>&1"

@@ -13,8 +13,7 @@ rule sequences:
     params:
         declared=declared(
             "sequence",
-            "models.*.input_size",
-            "train.nets",
+            *input_size_keys(config),
             "dataset.source",
             "dataset.version",
             "dataset.test_version",

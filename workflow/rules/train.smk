@@ -18,7 +18,19 @@ rule train:
         mem_mb=8000,
         gpu=0,
     params:
-        declared=declared("models.{net}", "train", "sequence"),
+        # not train.threads, train.device, train.checkpoint_steps: see allogrid.workflow
+        declared=declared(
+            "models.{net}",
+            "train.epochs",
+            "train.seed",
+            "train.amp",
+            "train.max_train_sequences",
+            "train.val_fraction",
+            "train.lr_schedule",
+            "train.warmup_frac",
+            "sequence.frames_in",
+            "sequence.frames_out",
+        ),
         file=PARAMS_FILE,
     shell:
         "allogrid train --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --out results/models/{wildcards.net}_{wildcards.frame} > {log} 2>&1"

@@ -4,7 +4,7 @@ Reads ``<data>/<frame>/test_<size>.npy``, ``test_mask_<size>.npy`` and ``test_eg
 (the sequences stage), predicts every test sequence with ``allogrid.models.predict``, and
 writes MSE, SSIM, LPIPS and the beyond-paper measures per predicted frame, their averages
 over the horizon and 95% bootstrap intervals (``--out``, JSON), the per-frame values
-(``<out stem>_per_frame.csv``) and the predictions of the qualitative sequences
+(``--per-frame``, CSV) and the predictions of the qualitative sequences
 (``--predictions``, npz) for the report.
 """
 
@@ -27,10 +27,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--models", default="results/models", help="trained models folder")
     parser.add_argument("--lpips", default="resources/lpips/alex_lpips_v0.1.pt", help="converted LPIPS weights")
     parser.add_argument("--out", required=True, help="metrics JSON, e.g. results/metrics/NET_FRAME.json")
-    parser.add_argument("--per-frame", default=None,
-                        help="per-frame CSV (default: <out without .json>_per_frame.csv)")
-    parser.add_argument("--predictions", default=None,
-                        help="qualitative predictions npz (default: results/predictions/NET_FRAME.npz)")
+    parser.add_argument("--per-frame", required=True,
+                        help="per-frame CSV, e.g. results/metrics/NET_FRAME_per_frame.csv")
+    parser.add_argument("--predictions", required=True,
+                        help="qualitative predictions npz, e.g. results/predictions/NET_FRAME.npz")
 
 
 def resolve_device(name: str):
@@ -152,8 +152,7 @@ def run(args: argparse.Namespace) -> int:
         "metrics": summarise(terms, dt_s, ev["bootstrap_samples"], ev["seed"]),
     }
     out = Path(args.out)
-    per_frame = Path(args.per_frame) if args.per_frame else out.with_name(out.stem + "_per_frame.csv")
-    pred_path = Path(args.predictions) if args.predictions else Path("results/predictions") / f"{args.net}_{args.frame}.npz"
+    per_frame, pred_path = Path(args.per_frame), Path(args.predictions)
 
     header, rows = per_frame_table(terms, dt_s)
     with atomic_path(per_frame) as tmp:
