@@ -153,25 +153,29 @@ models:
     l1_weight: 0.1         # paper: 1 (L1 + L2); at tiny widths full L1 pins occupancy at 0 (docs/models.md)
 
 train:
-  nets: [prednet, predrnn, lmc]
+  nets: [prednet, predrnn, lmc]   # which networks run; the order is only the report's row order
   frames: [allo, ego]
   epochs: 3                # paper: 30; 3 is where PredRNN first beat persistence on moving boxes (docs/models.md)
   seed: 0
-  device: auto             # auto | cpu | cuda | mps (auto: CUDA, then MPS, then CPU)
-  amp: auto                # auto: bf16 autocast on CUDA only | bf16: also on CPU | off
-  threads: 0               # torch threads per process; 0 = torch's default (all cores)
+  device: auto             # auto | cpu | cuda | mps (auto: CUDA, then MPS, then CPU); where it runs: reruns nothing
+  amp: auto                # auto: bf16 autocast on CUDA (and AMX CPUs) | bf16: also on CPU | off. Changes results
+                           # (bf16 and fp32 give different weights), so a change retrains
+  threads: 0               # torch threads per process; 0 = torch's default (all cores); speed only: reruns nothing
   max_train_sequences: 0   # cap on training windows (0 = all); the first windows are kept
   val_fraction: 0.1        # last windows held out for the validation curve (0 = none)
-  checkpoint_steps: 0      # extra checkpoints every N steps inside an epoch (0 = per epoch only)
+  checkpoint_steps: 0      # extra checkpoints every N steps inside an epoch (0 = per epoch only); resume is
+                           # exact, so it only sets how much a kill loses: reruns nothing
   lr_schedule: cosine      # cosine | constant (the paper trains at a constant rate for 30 epochs)
   warmup_frac: 0.05        # linear LR warm-up over this fraction of the steps
 
 evaluate:
-  baselines: [persistence, cv]   # registered baselines (allogrid.models): last frame held; constant shift
+  baselines: [persistence, cv]   # registered baselines (allogrid.models): last frame held; constant shift. A change
+                                 # reruns only those baselines and the report
   bootstrap_samples: 1000  # percentile CIs: 1000 replicates keep the 2.5/97.5% bounds stable to ~0.5% of their width
   seed: 0                  # of the bootstrap resampling
-  batch_size: 8            # sequences per batch (x 25 frames through LPIPS); fits 2 CPU cores and any GPU
-  device: auto             # auto | cpu | cuda | mps (auto: cuda when available)
+  batch_size: 8            # sequences per batch (x 25 frames through LPIPS); fits 2 CPU cores and any GPU. Declared:
+                           # batched float32 convolutions may differ in the last digits between batch sizes
+  device: auto             # auto | cpu | cuda | mps (auto: cuda when available); where it runs: reruns nothing
   mse_over: mask           # mask: mean over cells of the common region (paper: "per cell"); frame: over all cells
   static_threshold: 0.5    # B above this counts as static structure (P(static) > P(not static))
   baseline_input_size: null  # px for baselines; null: the largest test_<size>.npy of the frame
