@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from allogrid.errors import AllogridError
-from allogrid.sequences import build_sequences, resize_frames, resize_masks
+from allogrid.sequences import build_sequences, resize_frames, resize_masks, resize_velocity
 
 T = 7  # frames per window in these tests
 
@@ -19,11 +19,15 @@ def write_grid_file(path, starts, h=40, seed=0):
     common = np.zeros((s, T, h, h), dtype=bool)
     common[:, :, h // 4 :, : h // 2] = True
     pose = rng.normal(size=(s, T, 3))
+    velocity = rng.normal(0, 5, size=(s, T, 2, h, h)).astype(np.float16)
+    velocity[:, :, :, : h // 2] = 0  # no estimate on the left half
     np.savez_compressed(
         path, ego=ego, allo=allo, common_ego=common, common_allo=common,
+        ego_velocity=velocity, allo_velocity=velocity,
         window_start=np.asarray(starts, dtype=np.int32), ego_pose=pose,
+        meta=np.array(json.dumps({"size_m": 60.0, "dt_s": 0.1})),
     )
-    return dict(ego=ego, allo=allo, common=common, pose=pose)
+    return dict(ego=ego, allo=allo, common=common, pose=pose, velocity=velocity)
 
 
 def test_split_windows_masks_and_sizes(tmp_path):
@@ -51,6 +55,16 @@ def test_split_windows_masks_and_sizes(tmp_path):
     assert test20.shape == (2, T, 3, 20, 20) and mask20.shape == (2, T, 20, 20)
     assert not test20.transpose(0, 1, 3, 4, 2)[~mask20].any(), "nothing may survive outside the mask"
 
+    # the velocities beside the images: native size unchanged, test set masked like the frames
+    np.testing.assert_array_equal(np.load(out / "train_velocity_40.npy"), a["velocity"])
+    np.testing.assert_array_equal(np.load(out / "test_velocity_40.npy"),
+                                  b["velocity"][rows] * b["common"][rows][:, :, None])
+    vel20 = np.load(out / "test_velocity_20.npy")
+    assert vel20.dtype == np.float16 and vel20.shape == (2, T, 2, 20, 20)
+    assert not vel20.transpose(0, 1, 3, 4, 2)[~mask20].any()
+    saved = json.loads((out / "meta.json").read_text())
+    assert saved["size_m"] == 60.0 and saved["dt_s"] == 0.1 and saved["velocity"]["unit"] == "m/s"
+
 
 def test_per_scene_cap_and_missing_file(tmp_path):
     write_grid_file(tmp_path / "t.npz", [0, 7, 14])
@@ -71,3 +85,23 @@ def test_resize_area_keeps_mean_and_mask_threshold():
     m[..., :2, :] = True
     m[..., 2, 0] = True
     np.testing.assert_array_equal(resize_masks(m, 2)[0, 0], [[True, True], [False, False]])
+
+
+def test_resize_velocity_keeps_m_per_s_of_the_dynamic_mass():
+    """A car moving at (3, -4) m/s whose edge cells have dynamic mass but no estimate, next
+    to free cells: shrunk 4x, its velocity stays (3, -4) m/s instead of being averaged
+    towards zero with the cells that have no estimate."""
+    frames = np.zeros((1, 1, 3, 8, 8), np.uint8)
+    frames[..., 1, 2:6, 0:4] = 200
+    v = np.zeros((1, 1, 2, 8, 8), np.float16)
+    v[..., 0, 2:6, 1:3] = 3.0
+    v[..., 1, 2:6, 1:3] = -4.0
+    out = resize_velocity(v, frames, 2)
+    assert out.dtype == np.float16
+    np.testing.assert_allclose(out[0, 0, :, :, 0], [[3.0, 3.0], [-4.0, -4.0]])
+    assert not out[0, 0, :, :, 1].any()  # no estimate there: zero, not a guess
+    # weighted by the dynamic occupancy: a faint cell counts for less
+    frames[..., 1, 2:4, 1] = 20
+    v[..., 0, 2:4, 1] = 13.0
+    weighted = resize_velocity(v, frames, 2)[0, 0, 0, 0, 0]
+    assert weighted == pytest.approx((2 * 20 * 13.0 + 2 * 200 * 3.0) / (2 * 20 + 2 * 200), abs=0.01)

@@ -11,8 +11,13 @@ Outputs (one folder per frame kind, see docs/architecture.md):
 - ``train_<size>.npy``  uint8 (N, T, 3, size, size), all windows of the training scenes
 - ``test_<size>.npy``   uint8 (N, T, 3, size, size), the disjoint test windows, masked
 - ``test_mask_<size>.npy`` bool (N, T, size, size), the common region at that size
+- ``train_velocity_<size>.npy``, ``test_velocity_<size>.npy`` float16 (N, T, 2, size, size):
+  the filter's per-cell velocity (v_col, v_row) [m/s] in the view's image axes, resized
+  with the images (magnitudes stay m/s: a pixel's displacement per frame is
+  ``v * dt_s / (size_m / size)``) and, in the test set, zero outside the common region
 - ``test_ego_pose.npy`` float64 (N, T, 3), ego x, y [m] and yaw [rad] in the global frame
-- ``meta.json``         which scene and window every row came from, sizes, counts
+- ``meta.json``         which scene and window every row came from, sizes, counts, the
+  views' side ``size_m`` and ``dt_s`` (to turn the velocities into pixels per frame)
 """
 
 from __future__ import annotations
@@ -50,7 +55,8 @@ def _open_grid_file(path: Path):
         data = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
         raise AllogridError(f"grid file {path} is unreadable or corrupt: {exc}") from exc
-    for key in ("ego", "allo", "common_ego", "common_allo", "window_start", "ego_pose"):
+    for key in ("ego", "allo", "ego_velocity", "allo_velocity", "common_ego", "common_allo", "window_start",
+                "ego_pose"):
         if key not in data.files:
             raise AllogridError(f"grid file {path} lacks the array '{key}' (has {sorted(data.files)})")
     return data
@@ -108,6 +114,41 @@ def resize_masks(masks: np.ndarray, size: int) -> np.ndarray:
     return frac >= 128
 
 
+def resize_velocity(velocity: np.ndarray, frames_u8: np.ndarray, size: int) -> np.ndarray:
+    """(N, T, 2, H, W) velocity [m/s] -> (N, T, 2, size, size) float16, resized like the images.
+
+    A resized cell's velocity is the mean over the cells it covers that carry an estimate,
+    weighted by their dynamic occupancy (``frames_u8``' G channel): the mean velocity of
+    the dynamic mass there, as the filter defines it per cell. A plain area average would
+    count the cells without an estimate (stored as zero) as standing still and shrink the
+    speed of every agent towards its edges. Magnitudes stay in m/s.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    n, t, c, h, w = velocity.shape
+    if (h, w) == (size, size):
+        return np.ascontiguousarray(velocity, dtype=np.float16)
+    v = torch.from_numpy(np.ascontiguousarray(velocity, dtype=np.float32)).reshape(n * t, c, h, w)
+    has = (v.abs().sum(1, keepdim=True) > 0).float()
+    weight = torch.from_numpy(np.ascontiguousarray(frames_u8[:, :, 1])).reshape(n * t, 1, h, w).float() * has
+    mode = "area" if size <= min(h, w) else "bilinear"
+    kwargs = {} if mode == "area" else {"align_corners": False}
+    num = F.interpolate(v * weight, size=(size, size), mode=mode, **kwargs)
+    den = F.interpolate(weight, size=(size, size), mode=mode, **kwargs)
+    out = torch.where(den > 0, num / den.clamp_min(1e-6), torch.zeros_like(num))
+    return out.to(torch.float16).reshape(n, t, c, size, size).numpy()
+
+
+def view_geometry(path: Path) -> dict:
+    """``size_m`` (the views' side) and ``dt_s`` (the frame period) of a grid file, from its meta."""
+    data = _open_grid_file(path)
+    if "meta" not in data.files:
+        raise AllogridError(f"grid file {path} lacks its 'meta' (expected the output of `allogrid grids`)")
+    meta = json.loads(str(data["meta"]))
+    return {"size_m": float(meta["size_m"]), "dt_s": float(meta["dt_s"])}
+
+
 def _load_windows(refs: Sequence[WindowRef], frame: str, with_mask: bool):
     """Yield one file's windows at a time, each compressed file decompressed once.
 
@@ -119,7 +160,8 @@ def _load_windows(refs: Sequence[WindowRef], frame: str, with_mask: bool):
     for path, rows in by_path.items():
         data = _open_grid_file(path)
         mask = np.asarray(data[f"common_{frame}"])[rows].astype(bool) if with_mask else None
-        yield path, np.asarray(data[frame])[rows], mask, np.asarray(data["ego_pose"])[rows]
+        yield (path, np.asarray(data[frame])[rows], np.asarray(data[f"{frame}_velocity"])[rows], mask,
+               np.asarray(data["ego_pose"])[rows])
 
 
 def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out_dir: Path, split: str, masked: bool) -> dict:
@@ -139,23 +181,28 @@ def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out
 
     frames_out = {s: memmap(f"{split}_{s}.npy", np.uint8, (n, t, c, s, s)) for s in sizes}
     masks_out = {s: memmap(f"{split}_mask_{s}.npy", bool, (n, t, s, s)) for s in sizes} if masked else {}
+    velocity_out = {s: memmap(f"{split}_velocity_{s}.npy", np.float16, (n, t, 2, s, s)) for s in sizes}
     poses = np.zeros((n, t, 3), dtype=np.float64)
     row = 0
-    for _path, x, mask, pose in _load_windows(refs, frame, with_mask=masked):
+    for _path, x, v, mask, pose in _load_windows(refs, frame, with_mask=masked):
         k = x.shape[0]
         if masked:
             x = x * mask[:, :, None]
+            v = v * mask[:, :, None]
         for s in sizes:
             xs = resize_frames(x, s)
+            vs = resize_velocity(v, x, s)
             if masked:
                 ms = resize_masks(mask, s)
                 # re-applied at the target size so nothing outside the region survives resampling
                 xs = xs * ms[:, :, None]
+                vs = vs * ms[:, :, None]
                 masks_out[s][row : row + k] = ms
             frames_out[s][row : row + k] = xs
+            velocity_out[s][row : row + k] = vs
         poses[row : row + k] = pose
         row += k
-    for arr in [*frames_out.values(), *masks_out.values()]:
+    for arr in [*frames_out.values(), *masks_out.values(), *velocity_out.values()]:
         arr.flush()
     np.save(out_dir / f"{split}_ego_pose.npy", poses)
     return {
@@ -182,12 +229,19 @@ def build_sequences(
     with atomic_path(out_dir, directory=True) as tmp_dir:
         train_refs = list_windows([Path(p) for p in train_paths], window_len, disjoint_only=False, per_scene=None)
         test_refs = list_windows([Path(p) for p in test_paths], window_len, disjoint_only=True, per_scene=test_per_scene)
+        train = build_split(train_refs, frame, sizes, tmp_dir, "train", masked=False)
+        test = build_split(test_refs, frame, sizes, tmp_dir, "test", masked=True)
         meta = {
             "frame": frame,
             "sizes": sizes,
             "channels": ["unknown", "dynamic", "static"],
-            "train": build_split(train_refs, frame, sizes, tmp_dir, "train", masked=False),
-            "test": build_split(test_refs, frame, sizes, tmp_dir, "test", masked=True),
+            # the views' side and frame period turn the velocities into pixels per frame
+            **view_geometry(test_refs[0].path),
+            "velocity": {"channels": ["v_col", "v_row"], "dtype": "float16", "unit": "m/s",
+                         "axes": "image axes: v_col along increasing column (right), v_row along increasing "
+                                 "row (down); over the ground; 0 where the filter has no estimate"},
+            "train": train,
+            "test": test,
         }
         (tmp_dir / "meta.json").write_text(json.dumps(meta, indent=1))
     log.info("%s: %d train and %d test windows at sizes %s", frame, meta["train"]["count"], meta["test"]["count"], sizes)
