@@ -169,7 +169,8 @@ train:
   warmup_frac: 0.05        # linear LR warm-up over this fraction of the steps
 
 evaluate:
-  baselines: [persistence, cv]   # registered baselines (allogrid.models): last frame held; constant shift. A change
+  baselines: [persistence, cv, extrapolation]  # registered baselines (allogrid.models): last frame held; one
+                                 # global shift; each cell moved along the filter's velocity. A change
                                  # reruns only those baselines and the report
   bootstrap_samples: 1000  # percentile CIs: 1000 replicates keep the 2.5/97.5% bounds stable to ~0.5% of their width
   seed: 0                  # of the bootstrap resampling

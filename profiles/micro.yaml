@@ -165,6 +165,7 @@ train:
 evaluate:
   baselines:
   - persistence
+  - extrapolation
   bootstrap_samples: 50
   seed: 0
   batch_size: 8

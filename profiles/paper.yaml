@@ -167,6 +167,7 @@ evaluate:
   baselines:
   - persistence
   - cv
+  - extrapolation
   bootstrap_samples: 1000
   seed: 0
   batch_size: 8

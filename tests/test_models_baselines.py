@@ -8,7 +8,7 @@ import torch
 
 from allogrid.errors import AllogridError
 from allogrid.models import registry
-from allogrid.models.baselines import phase_correlation_shift, translate
+from allogrid.models.baselines import phase_correlation_shift, splat, translate
 from allogrid.models.predict import load_predictor
 from allogrid.models.toy import moving_boxes
 
@@ -45,8 +45,69 @@ def test_constant_velocity_follows_a_single_moving_box():
     assert ((y - target) ** 2).mean() < ((persistence - target) ** 2).mean()
 
 
+def _blob_scene(v_col: float, v_row: float):
+    """A 4 x 3 px agent in G at rows 10-12, columns 8-11, moving at (v_col, v_row) px per
+    frame (its velocity on its own cells only), beside a static block and an unknown band."""
+    x = np.zeros((1, 10, 3, 32, 32), np.uint8)
+    x[:, :, 0, :, -4:] = 200           # unknown band on the right
+    x[:, :, 2, 25:30, 2:7] = 255       # static block
+    x[:, -1, 1, 10:13, 8:12] = 255
+    v = np.zeros((1, 2, 32, 32), np.float32)
+    v[:, 0, 10:13, 8:12] = v_col
+    v[:, 1, 10:13, 8:12] = v_row
+    return x, v
+
+
+def _centroid(g: torch.Tensor) -> np.ndarray:
+    rows, cols = np.mgrid[: g.shape[-2], : g.shape[-1]]
+    g = g.numpy()
+    return np.array([(g * cols).sum(), (g * rows).sum()]) / g.sum()
+
+
+def test_filter_extrapolation_moves_an_agent_along_its_velocity():
+    x, v = _blob_scene(1.5, -0.5)
+    p = load_predictor("extrapolation", "allo", frames_in=10, frames_out=6)
+    assert p.needs_velocity
+    y = p.predict(x, velocity=v)
+    assert y.shape == (1, 6, 3, 32, 32)
+    start = _centroid(torch.from_numpy(x[0, -1, 1]).float())
+    for k in range(6):
+        # k + 1 frames ahead: 1.5 px right and 0.5 px up per frame
+        np.testing.assert_allclose(_centroid(y[0, k, 1]) - start, [1.5 * (k + 1), -0.5 * (k + 1)], atol=1e-4)
+        # static and unknown are held as persistence holds them
+        assert torch.equal(y[0, k, 0::2], torch.from_numpy(x[0, -1, 0::2]).float() / 255)
+    # whole pixels land exactly: after 2 frames the agent sits 3 px right and 1 px up
+    np.testing.assert_allclose(y[0, 1, 1, 9:12, 11:15].numpy(), 1.0, atol=1e-6)
+    # the cells it left are now free, not dynamic (persistence would keep them)
+    assert y[0, 5, 1, 10:13, 8:10].max() == 0
+
+
+def test_splat_conserves_mass_inside_the_frame():
+    rng = np.random.default_rng(0)
+    g = torch.from_numpy(rng.random((3, 20, 20)).astype(np.float32))
+    g[:, :4] = g[:, -4:] = g[:, :, :4] = g[:, :, -4:] = 0  # nothing within 4 px of the border
+    flow = torch.from_numpy(rng.uniform(-3, 3, (3, 2, 20, 20)).astype(np.float32))
+    out = splat(g, flow)
+    torch.testing.assert_close(out.sum((1, 2)), g.sum((1, 2)), rtol=1e-5, atol=1e-5)
+    # what moves out of the frame leaves it: a uniform shift of 2.5 px right keeps the
+    # columns that land inside (the last 2.5 columns' worth of mass is gone)
+    full = torch.ones((1, 20, 20))
+    right = torch.zeros((1, 2, 20, 20))
+    right[:, 0] = 2.5
+    assert float(splat(full, right).sum()) == pytest.approx(20 * 17.5, rel=1e-6)
+
+
+def test_filter_extrapolation_needs_the_velocity():
+    x, v = _blob_scene(1.0, 0.0)
+    p = load_predictor("extrapolation", "allo", frames_in=10, frames_out=2)
+    with pytest.raises(AllogridError, match="velocity of the last input frame"):
+        p.predict(x)
+    with pytest.raises(AllogridError, match="velocity must be"):
+        p.predict(x, velocity=v[:, :, :16])
+
+
 def test_baselines_registered_as_untrainable():
-    assert {"persistence", "cv"} <= set(registry.names(trainable=False))
+    assert {"persistence", "cv", "extrapolation"} <= set(registry.names(trainable=False))
     with pytest.raises(AllogridError, match="unknown network"):
         registry.create("nope")
 

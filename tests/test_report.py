@@ -35,11 +35,16 @@ def write_sequences(root: Path, frame: str, seed: int) -> None:
     frames *= mask[:, :, None]
     pose = np.zeros((N, T, 3))
     pose[2, :, 2] = np.linspace(0, 1.0, T)   # sequence 2 turns
+    # the filter's velocity on the agent: 1/3 px per frame to the right = 1/3 * 0.5 m / 0.1 s
+    velocity = np.zeros((N, T, 2, SIZE, SIZE), np.float16)
+    velocity[:, :, 0] = (frames[:, :, 1] > 0) * (0.5 / 3 / 0.1)
+    np.save(d / f"test_velocity_{SIZE}.npy", velocity)
     np.save(d / f"test_{SIZE}.npy", frames)
     np.save(d / f"test_mask_{SIZE}.npy", mask)
     np.save(d / "test_ego_pose.npy", pose)
     windows = [{"scene": f"scene-{i // 2:04d}", "start_frame": 35 * (i % 2)} for i in range(N)]
-    (d / "meta.json").write_text(json.dumps({"frame": frame, "test": {"count": N, "windows": windows}}))
+    (d / "meta.json").write_text(json.dumps({"frame": frame, "size_m": SIZE * 0.5, "dt_s": 0.1,
+                                             "test": {"count": N, "windows": windows}}))
 
 
 @pytest.fixture(scope="module")
@@ -86,14 +91,22 @@ def test_evaluate_outputs(run_dir):
     assert not z["predictions"][..., -2:].any()          # masked like the targets
 
 
+def test_filter_extrapolation_follows_the_agent(run_dir):
+    """Moving the agent along the filter's velocity beats holding it where it was."""
+    mse = {net: json.loads((run_dir / "metrics" / f"{net}_allo.json").read_text())["metrics"]["mse"]["mean"]
+           for net in ("persistence", "extrapolation")}
+    assert mse["extrapolation"] < 0.5 * mse["persistence"], mse
+
+
 def test_table_has_every_row_and_na_for_missing_models(run_dir):
     md = (run_dir / "results" / "table.md").read_text()
     assert "profile: default" in md and "commit:" in md and "synth" in md
     assert md.count("| PredRNN |") == 2 and "n/a" in md and "Persistence (baseline)" in md
+    assert md.count("| Filter extrapolation (baseline) |") == 2
     assert "| 0.882 |" in md  # the paper's allo PredRNN MSE stands beside ours
     with open(run_dir / "results" / "table.csv") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 2 * 5
+    assert len(rows) == 2 * 6  # 3 networks + 3 baselines per frame
     lmc = next(r for r in rows if r["net"] == "lmc" and r["frame"] == "ego")
     assert lmc["mse_x100"] == "n/a" and float(lmc["mse_x100_paper"]) == 1.302
     pers = next(r for r in rows if r["net"] == "persistence" and r["frame"] == "allo")
@@ -104,12 +117,13 @@ def test_table_has_every_row_and_na_for_missing_models(run_dir):
 
 def test_dvc_files(run_dir):
     summary = json.loads((run_dir / "results" / "metrics.json").read_text())
-    assert set(summary) == {"persistence_allo", "persistence_ego", "cv_allo", "cv_ego"}
+    assert set(summary) == {f"{net}_{frame}" for net in ("persistence", "cv", "extrapolation")
+                            for frame in ("allo", "ego")}
     assert {"mse_x100", "ssim", "lpips", "dyn_survival", "static_iou"} <= set(summary["cv_ego"])
     with open(run_dir / "results" / "plots" / "horizon.csv") as f:
         rows = list(csv.DictReader(f))
     assert rows[0].keys() >= {"horizon_s", "model", "frame", "mse", "ssim", "lpips"}
-    assert len(rows) == 4 * 25
+    assert len(rows) == 6 * 25
     assert (run_dir / "results" / "plots" / "horizon" / "cv_allo.csv").is_file()
 
 

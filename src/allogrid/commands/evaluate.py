@@ -1,7 +1,8 @@
 """Score one model (network or baseline) on the test sequences of one frame kind.
 
 Reads ``<data>/<frame>/test_<size>.npy``, ``test_mask_<size>.npy`` and ``test_ego_pose.npy``
-(the sequences stage), predicts every test sequence with ``allogrid.models.predict``, and
+(the sequences stage; for baselines that move cells along the filter's velocity also
+``test_velocity_<size>.npy`` and ``meta.json``), predicts every test sequence with ``allogrid.models.predict``, and
 writes MSE, SSIM, LPIPS and the beyond-paper measures per predicted frame, their averages
 over the horizon and 95% bootstrap intervals (``--out``, JSON), the per-frame values
 (``--per-frame``, CSV) and the predictions of the qualitative sequences
@@ -80,6 +81,29 @@ def load_test_set(frame_dir: Path, size: int):
     return frames, masks, pose
 
 
+def load_test_velocity(frame_dir: Path, size: int, frames_in: int, frames_shape) -> "np.ndarray":
+    """The filter's velocity at the last input frame of every test sequence, (N, 2, size, size)
+    float32 pixels per frame, for the baselines that move cells along it."""
+    import numpy as np
+
+    from allogrid.errors import AllogridError
+    from allogrid.sequences import velocity_pixels_per_frame
+
+    path, meta_path = frame_dir / f"test_velocity_{size}.npy", frame_dir / "meta.json"
+    if not path.is_file():
+        raise AllogridError(f"missing {path}: the sequences stage writes it from grid files of format 2 "
+                            "(rerun `allogrid grids` and `allogrid sequences` if yours predate it)")
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    if not isinstance(meta.get("size_m"), int | float) or not isinstance(meta.get("dt_s"), int | float):
+        raise AllogridError(f"{meta_path}: needs the views' size_m and dt_s to turn {path.name} into pixels per frame "
+                            "(written by `allogrid sequences`)")
+    velocity = np.load(path, mmap_mode="r")
+    want = (frames_shape[0], frames_shape[1], 2, size, size)
+    if velocity.dtype != np.float16 or velocity.shape != want:
+        raise AllogridError(f"{path}: expected float16 {want}, got {velocity.dtype} {velocity.shape}")
+    return velocity_pixels_per_frame(velocity[:, frames_in - 1], meta["size_m"], meta["dt_s"], size)
+
+
 def json_default(obj):
     import numpy as np
 
@@ -123,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
         size = sizes[-1]
     frames, masks, pose = load_test_set(frame_dir, int(size))
     keep = qualitative_indices(len(frames), ev["qualitative_sequences"], pose)
+    velocity = (load_test_velocity(frame_dir, int(size), frames_in, frames.shape)
+                if predictor.needs_velocity else None)
     lpips_net = load_lpips(args.lpips, device)
     torch.manual_seed(ev["seed"])
     # cuDNN's default TF32 convolutions keep 10 mantissa bits; scores must not depend on
@@ -130,14 +156,14 @@ def run(args: argparse.Namespace) -> int:
     torch.backends.cudnn.allow_tf32 = False
     torch.backends.cuda.matmul.allow_tf32 = False
 
-    def predict(x):
-        return predictor.predict(x, batch_size=ev["batch_size"])
+    def predict(x, velocity=None):
+        return predictor.predict(x, batch_size=ev["batch_size"], velocity=velocity)
 
     log.info("%s/%s: %d test sequences at %d px on %s", args.net, args.frame, len(frames), size, device)
     t0 = time.perf_counter()
     terms = evaluate_sequences(predict, frames, masks, frames_in, frames_out, lpips_net=lpips_net,
                                batch_size=ev["batch_size"], device=device, mse_over=ev["mse_over"],
-                               static_threshold=ev["static_threshold"], keep=keep)
+                               static_threshold=ev["static_threshold"], keep=keep, velocity=velocity)
     elapsed = time.perf_counter() - t0
     # timings go to the log, not into the metrics file: they change on every run and would
     # be noise in `dvc metrics diff`

@@ -1,7 +1,9 @@
 """Scoring a predictor on the test sequences: every metric, every predicted frame, batched.
 
 The predictor is any callable from (B, frames_in, 3, H, W) float in [0, 1] to
-(B, frames_out, 3, H, W); the command wraps ``allogrid.models.predict``. Per sequence and
+(B, frames_out, 3, H, W); the command wraps ``allogrid.models.predict``. Given ``velocity``
+(the filter's, at the last input frame), it is called with the batch's velocity as a
+second argument. Per sequence and
 predicted frame each metric is kept as a numerator and a denominator (see
 ``bootstrap.py``), so that the per-horizon values, the 2.5 s averages of Table I and their
 bootstrap intervals all come from one array per metric.
@@ -71,10 +73,13 @@ def score_batch(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, lp
 def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarray, frames_in: int,
                        frames_out: int, *, lpips_net: LPIPS | None, batch_size: int = 8,
                        device: str | torch.device = "cpu", mse_over: str = "mask",
-                       static_threshold: float = 0.5, keep: Sequence[int] = ()) -> Terms:
+                       static_threshold: float = 0.5, keep: Sequence[int] = (),
+                       velocity: np.ndarray | None = None) -> Terms:
     """Score ``predict`` on test sequences ``frames_u8`` (N, T, 3, H, W) uint8 and ``masks`` (N, T, H, W).
 
     ``keep``: sequence indices whose (masked) predictions are returned, for the figures.
+    ``velocity``: (N, 2, H, W) pixels per frame at the last input frame, for predictors that
+    read the filter's velocity (``predict(inputs, velocity)``).
     """
     n, t = frames_u8.shape[:2]
     if t < frames_in + frames_out:
@@ -82,6 +87,8 @@ def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarra
                             f"= {frames_in + frames_out}")
     if masks.shape != (n, t, *frames_u8.shape[-2:]):
         raise AllogridError(f"test masks {masks.shape} do not match the test frames {frames_u8.shape}")
+    if velocity is not None and velocity.shape != (n, 2, *frames_u8.shape[-2:]):
+        raise AllogridError(f"test velocities {velocity.shape} do not match the test frames {frames_u8.shape}")
     device = torch.device(device)
     if lpips_net is not None:
         lpips_net = lpips_net.to(device)
@@ -97,7 +104,8 @@ def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarra
         target = chunk[:, target_slice].to(device).float() / 255.0
         mask = torch.from_numpy(np.array(masks[start:stop, target_slice])).to(device)
         with torch.inference_mode():
-            pred = predict(inputs).to(device).float().clamp(0.0, 1.0)
+            extra = () if velocity is None else (torch.from_numpy(np.array(velocity[start:stop], np.float32)).to(device),)
+            pred = predict(inputs, *extra).to(device).float().clamp(0.0, 1.0)
             if pred.shape != target.shape:
                 raise AllogridError(f"the predictor returned {tuple(pred.shape)}, expected {tuple(target.shape)} "
                                     "(was it trained with other sequence.frames_out?)")

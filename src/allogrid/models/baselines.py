@@ -6,6 +6,15 @@
   allo-centric frame the static channel does not move, so this extrapolates the dominant
   motion of the dynamic channel; in the ego-centric frame it also carries the scene along the
   ego motion (translation only: rotation is not modelled).
+* ``extrapolation``: the grid filter's own prediction (the way a CMCDOT-style grid is
+  projected forward for collision-risk estimation). The dynamic channel of the last frame
+  moves cell by cell along the filter's velocity estimate of that frame (the sequences
+  stage's ``test_velocity_<size>.npy``), each agent on its own at constant velocity; static
+  and unknown are held, as persistence holds them. Velocities are over the ground, so in
+  the ego-centric frame the ego's own motion is not modelled (as persistence does not).
+
+Baselines that read the velocity set ``needs_velocity``; ``forward`` then takes it as a
+second argument, (B, 2, H, W) pixels per frame (v_col, v_row) at the last input frame.
 """
 
 from __future__ import annotations
@@ -17,6 +26,8 @@ from allogrid.models.registry import register
 
 
 class _Baseline(nn.Module):
+    needs_velocity = False
+
     def __init__(self, frames_in: int, frames_out: int):
         super().__init__()
         self.frames_in = frames_in
@@ -83,3 +94,52 @@ class ConstantVelocity(_Baseline):
         # unknown cells that the motion uncovers are not known to be free: keep R as it was
         out[:, :, 0] = inputs[:, -1, 0]
         return out.transpose(0, 1).contiguous()
+
+
+def splat(images: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
+    """Forward bilinear splatting: each pixel's value of (N, H, W) ``images`` moves by its own
+    (N, 2, H, W) ``flow`` = (d_col, d_row) pixels and is shared among the four pixels around
+    where it lands, in proportion to its overlap with them.
+
+    Forward rather than backward: the velocity is known where the mass is now, not where it
+    goes, and every source pixel hands out weights summing to one, so the mass is conserved
+    (what lands outside the frame leaves it). Backward warping would sample the source at
+    ``x - v(x)``, with the velocity of the destination, where there is none yet: an agent
+    would stay behind, and two agents crossing one cell could both be drawn twice.
+    """
+    n, h, w = images.shape
+    rows = torch.arange(h, device=images.device, dtype=flow.dtype)[None, :, None]
+    cols = torch.arange(w, device=images.device, dtype=flow.dtype)[None, None, :]
+    x = cols + flow[:, 0]
+    y = rows + flow[:, 1]
+    x0, y0 = torch.floor(x), torch.floor(y)
+    fx, fy = x - x0, y - y0
+    out = torch.zeros(n * h * w, device=images.device, dtype=images.dtype)
+    base = (torch.arange(n, device=images.device) * (h * w))[:, None, None]
+    for dx, dy, wgt in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)),
+                        (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
+        xi, yi = (x0 + dx).long(), (y0 + dy).long()
+        inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+        index = base + yi.clamp(0, h - 1) * w + xi.clamp(0, w - 1)
+        out.index_add_(0, index.reshape(-1), (images * wgt * inside).reshape(-1).to(images.dtype))
+    return out.view(n, h, w)
+
+
+@register("extrapolation", trainable=False)
+class FilterExtrapolation(_Baseline):
+    needs_velocity = True
+
+    def forward(self, inputs: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
+        b, _, c, h, w = inputs.shape
+        if velocity.shape != (b, 2, h, w):
+            raise ValueError(f"velocity must be (B, 2, H, W) = {(b, 2, h, w)}, got {tuple(velocity.shape)}")
+        last = inputs[:, -1]
+        k = torch.arange(1, self.frames_out + 1, device=inputs.device, dtype=velocity.dtype)
+        # every horizon at once: step k moves each cell by k times its per-frame displacement
+        flows = (k[None, :, None, None, None] * velocity[:, None]).reshape(b * self.frames_out, 2, h, w)
+        dynamic = last[:, None, 1].expand(-1, self.frames_out, -1, -1).reshape(b * self.frames_out, h, w)
+        moved = splat(dynamic.float(), flows.float()).view(b, self.frames_out, h, w)
+        out = last[:, None].expand(-1, self.frames_out, -1, -1, -1).clone()
+        # agents converging on one cell may sum past one; a probability cannot
+        out[:, :, 1] = moved.clamp(max=1.0).to(out.dtype)
+        return out

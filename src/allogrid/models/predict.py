@@ -5,7 +5,9 @@
 
 ``inputs`` may be a torch tensor or a numpy array, uint8 (x255, as stored by the sequences
 stage) or float in [0, 1]; predictions are float32 CPU tensors in [0, 1]. Baselines need no
-checkpoint; their ``input_size`` is ``None`` (any size) unless one is passed.
+checkpoint; their ``input_size`` is ``None`` (any size) unless one is passed. A predictor whose
+module ``needs_velocity`` (the ``extrapolation`` baseline) also takes ``velocity``: the filter's
+velocity at the last input frame, (B, 2, H, W) pixels per frame (v_col, v_row).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ class Predictor:
         self.frames_in = frames_in
         self.frames_out = frames_out
         self.device = device
+        self.needs_velocity = bool(getattr(module, "needs_velocity", False))
 
     def _as_float(self, inputs) -> torch.Tensor:
         x = torch.from_numpy(np.ascontiguousarray(inputs)) if isinstance(inputs, np.ndarray) else inputs
@@ -49,16 +52,31 @@ class Predictor:
         return x[:, -self.frames_in:]
 
     @torch.inference_mode()
-    def predict(self, inputs, batch_size: int = 8) -> torch.Tensor:
+    def predict(self, inputs, batch_size: int = 8, velocity=None) -> torch.Tensor:
         x = self._as_float(inputs)
         if x.shape[1] < self.frames_in:
             raise AllogridError(f"{self.name}: needs {self.frames_in} input frames, got {x.shape[1]}")
+        extra = self._velocity(velocity, x)
         outs = []
         for start in range(0, x.shape[0], batch_size):
+            batch = slice(start, start + batch_size)
             with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.device.type == "cuda"):
-                y = self.module(x[start:start + batch_size])
+                y = self.module(x[batch], *(v[batch] for v in extra))
             outs.append(y.float().clamp_(0.0, 1.0).cpu())
         return torch.cat(outs, dim=0)
+
+    def _velocity(self, velocity, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The module's extra input: the velocity as float32 on the device, or nothing."""
+        if not self.needs_velocity:
+            return ()
+        if velocity is None:
+            raise AllogridError(f"{self.name}: needs the filter's velocity of the last input frame "
+                                "(test_velocity_<size>.npy of the sequences stage)")
+        v = torch.from_numpy(np.ascontiguousarray(velocity)) if isinstance(velocity, np.ndarray) else velocity
+        want = (x.shape[0], 2, *x.shape[-2:])
+        if tuple(v.shape) != want:
+            raise AllogridError(f"{self.name}: velocity must be (B, 2, H, W) = {want}, got {tuple(v.shape)}")
+        return (v.to(self.device).float(),)
 
 
 def model_dir(net: str, frame: str, models_dir: str | Path = "results/models") -> Path:

@@ -18,6 +18,7 @@ DISPLAY = {
     "prednet": "PredNet",
     "persistence": "Persistence",
     "cv": "Constant velocity",
+    "extrapolation": "Filter extrapolation",
 }
 
 FRAME_NAMES = {"allo": "Allo-centric grid", "ego": "Ego-centric grid"}
