@@ -25,13 +25,14 @@ $(STAMP): requirements/lock.txt pyproject.toml
 	touch $(STAMP)
 
 # `make reproduce PROFILE=paper` makes profiles/paper.yaml the params.yaml of this checkout
-# (both Snakemake and DVC read params.yaml), then runs the study.
+# (both Snakemake and DVC read params.yaml), then runs the study: `snakemake --cores N`
+# through `allogrid reproduce`, so that after an interruption the same command continues.
 reproduce: $(STAMP)
 ifneq ($(PROFILE),)
 	cp profiles/$(PROFILE).yaml params.yaml
 endif
 	$(BIN)/allogrid scenes --write workflow/scenes.yaml
-	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/snakemake --cores $(CORES)
+	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/allogrid reproduce --cores $(CORES)
 
 # DVC's per-scene stages iterate over workflow/scenes.yaml: regenerate it after changing the
 # dataset or the number of scenes in params.yaml.

@@ -21,6 +21,13 @@ include: "workflow/rules/report.smk"
 report: "workflow/report/workflow.rst"
 
 
+# A complete run of the whole DAG on params.yaml is recorded in dvc.lock, so that DVC sees
+# the same state (allogrid.workflow.record_in_dvc).
+onsuccess:
+    if whole_dag(workflow.dag_settings, PARAMS_FILE):
+        record_in_dvc()
+
+
 rule all:
     default_target: True
     input:

@@ -29,6 +29,7 @@ COMMANDS: dict[str, str] = {
     "lpips-weights": "lpips_weights",
     "evaluate": "evaluate",
     "report": "report",
+    "reproduce": "reproduce",
 }
 
 log = logging.getLogger("allogrid")

@@ -53,3 +53,110 @@ def leaf_keys(params: dict[str, Any], prefix: str = "") -> list[str]:
         else:
             keys.append(dotted)
     return keys
+
+
+# --- `allogrid reproduce`: a run that the same command continues after any interruption ---
+#
+# Snakemake leaves its lock (.snakemake/locks) behind when it is killed, and refuses the next
+# run until `snakemake --unlock`, because it cannot tell a dead run from a live one. This run
+# can: it holds an flock on RUN_LOCK for as long as it lives (the kernel drops it when the
+# process dies, SIGKILL included) and leaves RUN_MARKER while its Snakemake runs. So when a
+# later run gets the flock and finds the marker, the Snakemake that wrote the lock is dead,
+# and the lock is removed with Snakemake's own `--unlock`. A lock without the marker belongs
+# to a Snakemake started some other way, live or dead: that is left to the user.
+# Jobs the kill interrupted are rerun by `rerun-incomplete` in workflow/profiles/default.
+
+RUN_LOCK = ".snakemake/allogrid-run.lock"
+RUN_MARKER = ".snakemake/allogrid-run.running"
+
+
+def reproduce(snakemake_args: list[str], workdir: str = ".", snakemake: str = "snakemake") -> int:
+    """Run ``snakemake *snakemake_args`` in ``workdir``, first clearing the lock of a killed run."""
+    import fcntl
+    import logging
+    import os
+    import subprocess
+    from pathlib import Path
+
+    from allogrid.errors import AllogridError
+
+    log = logging.getLogger(__name__)
+    root = Path(workdir)
+    (root / ".snakemake").mkdir(exist_ok=True)
+    marker = root / RUN_MARKER
+    with open(root / RUN_LOCK, "a+") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise AllogridError(f"another `allogrid reproduce` (make reproduce) is running in {root.resolve()}; "
+                                "wait for it to end") from None
+        if marker.exists():
+            log.warning("the previous run (pid %s) was interrupted: removing its Snakemake lock",
+                        marker.read_text().strip() or "?")
+            subprocess.run([snakemake, "--unlock"], cwd=root, check=True, stdout=subprocess.DEVNULL)
+        marker.write_text(f"{os.getpid()}\n")
+        code = subprocess.run([snakemake, *snakemake_args], cwd=root).returncode
+        if code >= 0:  # Snakemake ended by itself and removed its lock; killed, it did not
+            marker.unlink()
+        return code
+
+
+# --- one state for both tools: record a complete Snakemake run in DVC's dvc.lock ----------
+
+def whole_dag(dag_settings, params_file: str) -> bool:
+    """Whether a Snakemake run built the whole DAG (default target) on params.yaml."""
+    targets = set(dag_settings.targets) - {"all"}
+    return not targets and not dag_settings.until and not dag_settings.omit_from and params_file == "params.yaml"
+
+
+def record_in_dvc(workdir: str = ".", dvc: str = "dvc") -> bool:
+    """`dvc commit` every stage, so that `dvc status` sees what Snakemake made as up to date.
+
+    Called by the Snakefile's onsuccess handler only after a run of the whole DAG on
+    params.yaml (the file dvc.yaml reads): every output then exists and is current with
+    its inputs, parameters and code, which is exactly what `dvc commit` records. Nothing is
+    recomputed; DVC hashes the outputs and caches those it caches. Returns whether it did.
+    """
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(workdir)
+    if not (root / ".dvc").is_dir() or shutil.which(dvc) is None:
+        return False
+    check = subprocess.run(["allogrid", "scenes", "--check", "workflow/scenes.yaml"], cwd=root,
+                           capture_output=True, text=True)
+    if check.returncode != 0:
+        print(f"dvc.lock not updated: {check.stderr.strip()}", file=sys.stderr)
+        return False
+    # DVC replaces each cached output by a copy (or link) of its cache entry: same bytes,
+    # new mtime, which would look to Snakemake like updated inputs. Keep the old times.
+    times = _mtimes(root)
+    subprocess.run([dvc, "commit", "--force", "--quiet"], cwd=root, check=True)
+    for path, (atime, mtime) in times.items():
+        try:
+            if path.stat().st_mtime_ns != mtime:
+                os.utime(path, ns=(atime, mtime), follow_symlinks=False)
+        except FileNotFoundError:
+            pass
+    print("recorded this run's outputs in dvc.lock (dvc commit): `dvc status` sees them as up to date",
+          file=sys.stderr)
+    return True
+
+
+def _mtimes(root) -> dict:
+    """(atime, mtime) in ns of every file and folder under the workspace, but tool state."""
+    import os
+    from pathlib import Path
+
+    skip = {".git", ".dvc", ".snakemake"}
+    times = {}
+    for folder, dirs, files in os.walk(root):
+        dirs[:] = [d for d in dirs if d not in skip]
+        for name in [*dirs, *files, "."]:
+            path = Path(folder) / name
+            st = path.stat(follow_symlinks=False)
+            times[path] = (st.st_atime_ns, st.st_mtime_ns)
+    return times

@@ -3,7 +3,7 @@
 from snakemake.utils import validate
 
 from allogrid.scenes import scene_names
-from allogrid.workflow import declared_values, input_size_keys
+from allogrid.workflow import declared_values, input_size_keys, record_in_dvc, whole_dag
 
 validate(config, "../schemas/params.schema.yaml")
 

@@ -1,0 +1,7 @@
+# Snakemake reads this workflow profile on every plain `snakemake` run in this folder
+# (another one replaces it: --workflow-profile workflow/profiles/slurm repeats the setting).
+#
+# A job that was killed is rerun: every allogrid command writes its outputs atomically
+# (allogrid.atomic), so an output that exists is complete, and rerunning the job whose end
+# Snakemake did not see is always correct (a killed training resumes from its checkpoint).
+rerun-incomplete: true
