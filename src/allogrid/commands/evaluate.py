@@ -129,6 +129,11 @@ def run(args: argparse.Namespace) -> int:
     ev, seq = params["evaluate"], params["sequence"]
     frames_in, frames_out, dt_s = seq["frames_in"], seq["frames_out"], seq["dt_s"]
     device = resolve_device(ev["device"])
+    if device.type == "cpu":
+        # one thread: float32 reductions split across threads round differently, so scores
+        # moved in the 7th digit with the core count (Snakemake runs a job with
+        # OMP_NUM_THREADS=1, DVC with all cores); single-threaded, both write the same bytes
+        torch.set_num_threads(1)
     frame_dir = Path(args.data) / args.frame
     if not frame_dir.is_dir():
         raise AllogridError(f"no sequences for frame {args.frame!r}: {frame_dir} does not exist")
