@@ -5,10 +5,9 @@ from snakemake.utils import validate
 from allogrid.scenes import scene_names
 from allogrid.workflow import declared_values, input_size_keys, record_in_dvc, whole_dag
 
-validate(config, "../schemas/params.schema.yaml")
-
 # The command line reads the same file Snakemake read, so both see one set of values.
-# `--config key=value` overrides would not reach it, so they are refused.
+# `--config key=value` overrides would not reach it, so they are refused, before the schema
+# check (an override of a section replaces all of it, which the schema would report first).
 PARAMS_FILE = (
     workflow.overwrite_configfiles[-1]
     if workflow.overwrite_configfiles
@@ -19,6 +18,8 @@ if workflow.config_settings.config:
         "allogrid takes its parameters from a params file only: put the change in "
         f"{PARAMS_FILE} (or a copy passed with --configfile) instead of --config"
     )
+
+validate(config, "../schemas/params.schema.yaml")
 
 SCENES = scene_names(config, "all")
 # the scene of the Fig. 2 picture: the first test scene
