@@ -39,8 +39,11 @@ endif
 scenes: $(STAMP)
 	$(BIN)/allogrid scenes --write workflow/scenes.yaml
 
+# `dvc repro`, then the same state for Snakemake: `snakemake --touch` records what DVC made
+# (Snakemake's parameter records would otherwise still be those of its own last run).
 dvc-repro: scenes
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/dvc repro
+	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/snakemake --touch --cores 1 --quiet
 
 test: $(STAMP)
 	PATH=$(CURDIR)/$(BIN):$$PATH ALLOGRID_NO_PROGRESS=1 $(BIN)/python -m pytest $(PYTEST_ARGS)

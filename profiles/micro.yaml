@@ -121,7 +121,7 @@ models:
     kernel: 5
     layer_norm: false
     lr: 0.001
-    batch_size: 4
+    batch_size: 1  # 3 steps per epoch: tests/test_workflow_e2e.py kills a training mid-epoch
     alpha: 0.2
     beta: 0.8
     decouple_beta: 0.1

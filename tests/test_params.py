@@ -77,3 +77,19 @@ def test_profiles_have_the_default_keys(profile):
     ours = _dotted_keys(yaml.safe_load(profile.read_text()))
     expected = _dotted_keys(default())
     assert ours == expected, f"{profile.name}: missing {sorted(expected - ours)}, extra {sorted(ours - expected)}"
+
+
+def test_paper_smoke_differs_from_paper_only_in_counts():
+    """profiles/paper-smoke.yaml is the paper profile with fewer scenes, windows, epochs and
+    training windows, on synthetic data (its header says why each key may differ)."""
+    from allogrid.workflow import leaf_keys, lookup
+
+    paper = yaml.safe_load((ROOT / "profiles/paper.yaml").read_text())
+    smoke = yaml.safe_load((ROOT / "profiles/paper-smoke.yaml").read_text())
+    allowed = {"dataset.source", "dataset.version", "dataset.root", "dataset.test_version",
+               "synth.scenes_train", "synth.scenes_test", "synth.duration_s", "sequence.per_scene",
+               "train.epochs", "train.max_train_sequences", "report.profile"}
+    assert leaf_keys(smoke) == leaf_keys(paper)
+    differ = {k for k in leaf_keys(paper) if lookup(paper, k) != lookup(smoke, k)}
+    assert differ - allowed == set()
+    assert smoke["dataset"]["source"] == "synth"

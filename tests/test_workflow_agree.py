@@ -63,3 +63,23 @@ def test_snakefmt_and_lint():
     subprocess.run(["snakefmt", "--check", "Snakefile", "workflow/rules"], cwd=ROOT, check=True, capture_output=True)
     lint = subprocess.run(["snakemake", "--lint"], cwd=ROOT, capture_output=True, text=True)
     assert lint.returncode == 0, lint.stdout + lint.stderr
+
+
+def test_every_key_is_declared_or_run_only(steps):
+    """A key no stage declares would change results without rerunning anything; a key in
+    RUN_ONLY must change none, so no stage declares it (tests/test_workflow_e2e.py checks
+    the table of the issue's run-only edits end to end)."""
+    import yaml
+
+    from allogrid.workflow import RUN_ONLY, leaf_keys
+
+    _, dvc = steps
+    declared = set().union(*(s.params for s in dvc))
+
+    def covered(key):
+        return any(key == d or key.startswith(d + ".") for d in declared)
+
+    leaves = leaf_keys(yaml.safe_load((ROOT / "params.yaml").read_text()))
+    assert [k for k in leaves if not covered(k) and k not in RUN_ONLY] == []
+    assert sorted(k for k in RUN_ONLY if covered(k)) == []
+    assert RUN_ONLY <= set(leaves)

@@ -58,14 +58,30 @@ def dvc_ran(output: str) -> list[str]:
     return sorted(set(re.findall(r"Running stage '([^']+)'", output)))
 
 
+def dvc_changed(project: Path) -> list[str]:
+    """Stages `dvc status` reports as changed."""
+    return sorted(json.loads(run(["dvc", "status", "--json"], project).stdout or "{}"))
+
+
+def metrics_of(project: Path) -> dict[str, dict]:
+    return {p.name: json.loads(p.read_text()) for p in sorted((project / "results/metrics").glob("*.json"))}
+
+
 @pytest.fixture(scope="module")
 def project(tmp_path_factory):
     return make_project(tmp_path_factory.mktemp("micro"))
 
 
-def test_snakemake_reproduces_everything(project):
+@pytest.fixture(scope="module")
+def reference(project):
+    """The metrics of the first, uninterrupted run (filled by the first test)."""
+    return {}
+
+
+def test_snakemake_reproduces_everything(project, reference):
     t0 = time.monotonic()
     run(["snakemake", "--cores", "2"], project)
+    reference.update(metrics_of(project))
     elapsed = time.monotonic() - t0
     print(f"micro profile, snakemake --cores 2: {elapsed:.0f} s")
     table = (project / "results/table.md").read_text()
@@ -80,6 +96,40 @@ def test_snakemake_second_run_does_nothing(project):
     out = run(["snakemake", "--cores", "2"], project)
     assert "Nothing to be done" in out.stdout + out.stderr
     assert time.monotonic() - t0 < 30
+
+
+def test_dvc_sees_the_snakemake_run_as_up_to_date(project):
+    """Snakemake's onsuccess handler recorded the run in dvc.lock (allogrid.workflow.record_in_dvc)."""
+    assert (project / "dvc.lock").is_file()
+    assert dvc_changed(project) == []
+    # and recording it changed no time stamp that Snakemake compares
+    out = run(["snakemake", "-n", "--cores", "2"], project)
+    assert "Nothing to be done" in out.stdout + out.stderr
+
+
+# The issue's table: an edit of params.yaml, and what each tool must rerun for it.
+EDITS = {
+    "train.threads 0 -> 1": ("train.threads", lambda v: 1, [], []),
+    "train.device auto -> cpu": ("train.device", lambda v: "cpu", [], []),
+    "train.checkpoint_steps 0 -> 2": ("train.checkpoint_steps", lambda v: 2, [], []),
+    # the table's rows follow train.nets: the report alone is rebuilt
+    "order of train.nets": ("train.nets", lambda v: v[::-1], ["report"], ["report"]),
+    "evaluate.baselines: []": ("evaluate.baselines", lambda v: [], ["report"], ["report"]),
+    "evaluate.device auto -> cpu": ("evaluate.device", lambda v: "cpu", [], []),
+}
+
+
+@pytest.mark.parametrize("edit", list(EDITS))
+def test_run_only_edits_rerun_what_they_change(project, edit):
+    key, change, snakemake_jobs, dvc_stages = EDITS[edit]
+    old = get_param(project, key)
+    set_param(project, key, change(old))
+    try:
+        planned, changed = snakemake_planned(project), dvc_changed(project)
+    finally:
+        set_param(project, key, old)
+    assert planned == snakemake_jobs, f"snakemake -n after {edit}"
+    assert changed == dvc_stages, f"dvc status after {edit}"
 
 
 def test_snakemake_learning_rate_change_reruns_that_network_only(project):
@@ -141,17 +191,18 @@ def test_snakemake_interrupted_training_leaves_nothing_complete(project):
 
 
 def test_dvc_one_model_alone(project):
-    """Before any `dvc repro`: one model's evaluation builds just what it needs."""
-    ran = dvc_ran(run(["dvc", "repro", "evaluate@predrnn-allo"], project).stdout)
+    """One model's evaluation builds just what it needs (a forced dry run: all is up to date)."""
+    ran = dvc_ran(run(["dvc", "repro", "--dry", "--force", "evaluate@predrnn-allo"], project).stdout)
     scenes = yaml.safe_load((project / "workflow/scenes.yaml").read_text())["scenes"]
     expected = ["data", "lpips_weights", "sequences@allo", "train@predrnn-allo", "evaluate@predrnn-allo"]
     assert ran == sorted(expected + [f"grids@{s}" for s in scenes])
 
 
-def test_dvc_repro_runs_the_same_stages(project):
-    ran = dvc_ran(run(["dvc", "repro"], project).stdout)
-    assert "report" in ran and "sequences@ego" in ran and "train@lmc-ego" in ran
-    assert "data" not in ran and "train@predrnn-allo" not in ran, "what is up to date is not rerun"
+def test_dvc_repro_after_snakemake_runs_nothing(project):
+    """The retrained lmc_allo and the whole run after it were recorded for DVC too."""
+    assert dvc_ran(run(["dvc", "repro"], project).stdout) == []
+    out = run(["snakemake", "-n", "--cores", "2"], project)
+    assert "Nothing to be done" in out.stdout + out.stderr
     run(["git", "add", "-A"], project)
     run(["git", "commit", "-qm", "dvc repro"], project)
 
@@ -170,8 +221,15 @@ def test_dvc_learning_rate_change_reruns_that_network_only(project):
     frames = get_param(project, "train.frames")
     expected = sorted([f"train@predrnn-{f}" for f in frames] + [f"evaluate@predrnn-{f}" for f in frames] + ["report"])
     assert dvc_ran(out) == expected
+    # the other direction: what DVC made is recorded for Snakemake (`make dvc-repro` runs
+    # `snakemake --touch`, which recomputes nothing), and Snakemake has nothing to do
+    assert snakemake_planned(project) != []  # without it, Snakemake's params records are stale
+    run(["snakemake", "--touch", "--cores", "1"], project)
+    assert snakemake_planned(project) == [] and dvc_changed(project) == []
     set_param(project, "models.predrnn.lr", old)
     run(["dvc", "repro"], project)  # back to the committed state (from the run cache)
+    run(["snakemake", "--touch", "--cores", "1"], project)
+    assert snakemake_planned(project) == [] and dvc_changed(project) == []
 
 
 def test_dvc_resolution_change_reruns_from_grids(project):
@@ -193,3 +251,42 @@ def test_dvc_experiments_compare_variants(project):
     run(["dvc", "exp", "run", "-n", "fast-prednet", "-S", f"models.prednet.lr={lr * 3}"], project)
     shown = run(["dvc", "exp", "show", "--json"], project).stdout
     assert "fast-prednet" in shown
+
+
+def _reproduce_until(project: Path, started, what: str) -> None:
+    """Start the documented command (`make reproduce` runs it), SIGKILL its process group
+    as soon as ``started()`` holds."""
+    proc = subprocess.Popen(["allogrid", "reproduce", "--cores", "2"], cwd=project, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "ALLOGRID_NO_PROGRESS": "1"})
+    deadline = time.monotonic() + 600
+    while not started() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.005)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL, f"the run ended before the kill during {what}"
+
+
+def test_kill_at_any_point_then_the_documented_command_continues(tmp_path_factory, reference):
+    """SIGKILL during data, grids, Fig. 2, a training (mid-epoch) and an evaluation; each time
+    the same command continues, and the end result equals the uninterrupted run's."""
+    killed = make_project(tmp_path_factory.mktemp("killed"))
+    set_param(killed, "train.checkpoint_steps", 1)  # changes no result: resume is exact
+    ckpt = killed / "results/models/predrnn_allo/checkpoint.pt"
+    points = {
+        "data": lambda: (killed / "logs/data.log").exists(),
+        "grids": lambda: any((killed / "logs/grids").glob("*.log")),
+        "grids_figure": lambda: any((killed / "logs/grids_figure").glob("*.log")),
+        "train": lambda: ckpt.exists(),  # the first of its 3 steps is done
+        "evaluate": lambda: any((killed / "logs/evaluate").glob("*.log")),
+    }
+    for what, started in points.items():
+        _reproduce_until(killed, started, what)
+    out = run(["allogrid", "reproduce", "--cores", "2"], killed)
+    assert "LockException" not in out.stdout + out.stderr
+    resumed = re.search(r"resuming predrnn_allo from .* \(epoch 0, step (\d+)\)",
+                        (killed / "logs/train/predrnn_allo.log").read_text())
+    assert resumed and 0 < int(resumed.group(1)) < 3, "training resumed mid-epoch"
+    assert metrics_of(killed) == reference
+    out = run(["snakemake", "-n", "--cores", "2"], killed)
+    assert "Nothing to be done" in out.stdout + out.stderr
