@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from allogrid.errors import AllogridError
+from allogrid.grids.storage import FORMAT_VERSION
 from allogrid.sequences import build_sequences, resize_frames, resize_masks, resize_velocity
 
 T = 7  # frames per window in these tests
@@ -25,7 +26,8 @@ def write_grid_file(path, starts, h=40, seed=0):
         path, ego=ego, allo=allo, common_ego=common, common_allo=common,
         ego_velocity=velocity, allo_velocity=velocity,
         window_start=np.asarray(starts, dtype=np.int32), ego_pose=pose,
-        meta=np.array(json.dumps({"size_m": 60.0, "dt_s": 0.1})),
+        meta=np.array(json.dumps({"format_version": FORMAT_VERSION, "scene": path.name.removesuffix(".npz"),
+                                  "size_m": 60.0, "dt_s": 0.1, "frames_in": 3, "frames_out": T - 3})),
     )
     return dict(ego=ego, allo=allo, common=common, pose=pose, velocity=velocity)
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from allogrid.atomic import atomic_path
 from allogrid.errors import AllogridError
+from allogrid.grids import storage
 
 log = logging.getLogger(__name__)
 
@@ -48,18 +49,68 @@ class WindowRef:
     start_frame: int  # first frame's index among the scene's 10 Hz frames
 
 
-def _open_grid_file(path: Path):
-    if not path.is_file():
-        raise AllogridError(f"grid file not found: {path} (expected the output of `allogrid grids`)")
-    try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise AllogridError(f"grid file {path} is unreadable or corrupt: {exc}") from exc
-    for key in ("ego", "allo", "ego_velocity", "allo_velocity", "common_ego", "common_allo", "window_start",
-                "ego_pose"):
-        if key not in data.files:
-            raise AllogridError(f"grid file {path} lacks the array '{key}' (has {sorted(data.files)})")
-    return data
+def _open_grid_file(path: Path) -> storage.GridFile:
+    return storage.GridFile(path, required=("ego", "allo", "ego_velocity", "allo_velocity", "common_ego",
+                                            "common_allo", "window_start", "ego_pose"))
+
+
+def check_made_alike(paths: Sequence[Path], window_len: int, expect: dict[str, tuple[str, object]] | None = None) -> dict:
+    """The meta the grid files share, after checking that they can be combined.
+
+    Windows of scenes filtered at different resolutions or frame periods would stack into
+    one array without complaint and train a network on a mixture, so every file's meta must
+    equal the first's except for the keys that describe its own scene
+    (``storage.PER_SCENE``); each must describe the scene its name says; its windows must
+    have the length the networks are given; and ``expect`` (meta key -> (parameter, value))
+    names values the parameters of this run fix.
+    """
+    shared, first = None, None
+    for path in paths:
+        with storage.GridFile(path) as grid:
+            meta = grid.meta
+        if meta.get("scene") != scene_of(path):
+            raise AllogridError(f"{path} holds the grids of scene {meta.get('scene')!r}, expected {scene_of(path)!r} "
+                                "(its file name): a renamed or misplaced grid file")
+        frames = meta.get("frames_in", 0) + meta.get("frames_out", 0)
+        if frames != window_len:
+            raise AllogridError(f"{path}: its windows hold frames_in + frames_out = {frames} frames, expected "
+                                f"{window_len} (sequence.frames_in + sequence.frames_out): rerun `allogrid grids`")
+        for key, (param, value) in (expect or {}).items():
+            if meta.get(key) != value:
+                raise AllogridError(f"{path} was made with {key} = {meta.get(key)!r}, but {param} is {value!r}: "
+                                    "rerun `allogrid grids` for it")
+        made_with = {k: v for k, v in meta.items() if k not in storage.PER_SCENE}
+        if shared is None:
+            shared, first = made_with, path
+            continue
+        differ = sorted(k for k in shared.keys() | made_with.keys() if shared.get(k) != made_with.get(k))
+        if differ:
+            key = differ[0]
+            raise AllogridError(
+                f"{path} and {first} were made with different parameters ({', '.join(differ[:5])}; "
+                f"{key}: {made_with.get(key)!r} against {shared.get(key)!r}): the sequences stage combines "
+                "grid files of one run only; rerun `allogrid grids` for the older ones"
+            )
+    return shared or {}
+
+
+def _check_arrays(path: Path, frame: str, x: np.ndarray, v: np.ndarray, mask: np.ndarray | None,
+                  pose: np.ndarray, window_len: int) -> None:
+    """What the writer below relies on in one file's windows: shapes that stack, finite values."""
+    if x.dtype != np.uint8 or x.ndim != 5 or x.shape[1:3] != (window_len, 3):
+        raise AllogridError(f"{path}: array {frame!r} is {x.dtype} {x.shape}, expected uint8 (S, {window_len}, 3, H, W)")
+    s, t, _, h, w = x.shape
+    if v.shape != (s, t, 2, h, w):
+        raise AllogridError(f"{path}: array '{frame}_velocity' has shape {v.shape}, expected {(s, t, 2, h, w)}")
+    if mask is not None and mask.shape != (s, t, h, w):
+        raise AllogridError(f"{path}: array 'common_{frame}' has shape {mask.shape}, expected {(s, t, h, w)}")
+    if pose.shape != (s, t, 3):
+        raise AllogridError(f"{path}: array 'ego_pose' has shape {pose.shape}, expected {(s, t, 3)}")
+    for name, arr in ((f"{frame}_velocity", v), ("ego_pose", pose)):
+        finite = np.isfinite(arr).reshape(s, -1).all(axis=1)
+        if not finite.all():
+            raise AllogridError(f"{path}: array {name!r} holds NaN or infinite values in windows "
+                                f"{np.flatnonzero(~finite)[:5].tolist()} (expected finite values)")
 
 
 def scene_of(path: Path) -> str:
@@ -76,6 +127,11 @@ def list_windows(paths: Sequence[Path], window_len: int, disjoint_only: bool, pe
     refs: list[WindowRef] = []
     for path in paths:
         starts = np.asarray(_open_grid_file(path)["window_start"]).astype(int)
+        # windows in time order, each a distinct stretch of the scene: the test set's
+        # disjointness test and meta.json's start frames rely on it
+        if starts.ndim != 1 or (starts.size and (starts[0] < 0 or (np.diff(starts) <= 0).any())):
+            raise AllogridError(f"{path}: window_start {starts[:8].tolist()} is not an increasing list of "
+                                "frame indices >= 0 (expected a file of `allogrid grids`)")
         if starts.size == 0:
             log.warning("%s holds no window (scene too short for one sequence?)", path)
             continue
@@ -147,11 +203,12 @@ def velocity_pixels_per_frame(velocity_mps: np.ndarray, size_m: float, dt_s: flo
 
 def view_geometry(path: Path) -> dict:
     """``size_m`` (the views' side) and ``dt_s`` (the frame period) of a grid file, from its meta."""
-    data = _open_grid_file(path)
-    if "meta" not in data.files:
-        raise AllogridError(f"grid file {path} lacks its 'meta' (expected the output of `allogrid grids`)")
-    meta = json.loads(str(data["meta"]))
-    return {"size_m": float(meta["size_m"]), "dt_s": float(meta["dt_s"])}
+    with storage.GridFile(path) as grid:
+        meta = grid.meta
+    try:
+        return {"size_m": float(meta["size_m"]), "dt_s": float(meta["dt_s"])}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise AllogridError(f"{path}: its meta lacks a numeric size_m or dt_s (expected a file of `allogrid grids`)") from exc
 
 
 def _load_windows(refs: Sequence[WindowRef], frame: str, with_mask: bool):
@@ -163,10 +220,12 @@ def _load_windows(refs: Sequence[WindowRef], frame: str, with_mask: bool):
     for ref in refs:
         by_path.setdefault(ref.path, []).append(ref.index)
     for path, rows in by_path.items():
-        data = _open_grid_file(path)
-        mask = np.asarray(data[f"common_{frame}"])[rows].astype(bool) if with_mask else None
-        yield (path, np.asarray(data[frame])[rows], np.asarray(data[f"{frame}_velocity"])[rows], mask,
-               np.asarray(data["ego_pose"])[rows])
+        with _open_grid_file(path) as data:
+            mask = np.asarray(data[f"common_{frame}"]) if with_mask else None
+            x, v, pose = np.asarray(data[frame]), np.asarray(data[f"{frame}_velocity"]), np.asarray(data["ego_pose"])
+            window_len = data.meta.get("frames_in", 0) + data.meta.get("frames_out", 0)
+        _check_arrays(path, frame, x, v, mask, pose, window_len)
+        yield path, x[rows], v[rows], (mask[rows].astype(bool) if with_mask else None), pose[rows]
 
 
 def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out_dir: Path, split: str, masked: bool) -> dict:
@@ -225,12 +284,18 @@ def build_sequences(
     window_len: int,
     test_per_scene: int,
     out_dir: Path,
+    expect: dict[str, tuple[str, object]] | None = None,
 ) -> dict:
-    """Write the train and test sets of one frame kind into ``out_dir`` (atomically)."""
+    """Write the train and test sets of one frame kind into ``out_dir`` (atomically).
+
+    ``expect``: grid meta values this run's parameters fix (see ``check_made_alike``).
+    """
     if frame not in FRAME_KINDS:
         raise AllogridError(f"unknown frame kind {frame!r}: expected one of {FRAME_KINDS}")
     sizes = sorted({int(s) for s in sizes})
     out_dir = Path(out_dir)
+    # before the output folder exists: a mismatch is found in seconds and leaves nothing
+    made_with = check_made_alike([Path(p) for p in [*train_paths, *test_paths]], window_len, expect)
     with atomic_path(out_dir, directory=True) as tmp_dir:
         train_refs = list_windows([Path(p) for p in train_paths], window_len, disjoint_only=False, per_scene=None)
         test_refs = list_windows([Path(p) for p in test_paths], window_len, disjoint_only=True, per_scene=test_per_scene)
@@ -247,9 +312,27 @@ def build_sequences(
                                  "row (down); over the ground; 0 where the filter has no estimate"},
             "train": train,
             "test": test,
+            # what every grid file was made with (storage.PER_SCENE keys aside), for the
+            # stages downstream to compare against
+            "grids": made_with,
         }
         (tmp_dir / "meta.json").write_text(json.dumps(meta, indent=1))
     log.info("%s: %d train and %d test windows at sizes %s", frame, meta["train"]["count"], meta["test"]["count"], sizes)
+    return meta
+
+
+def read_meta(folder: Path, frame: str) -> dict:
+    """The ``meta.json`` of a sequences folder, checked to describe ``frame`` sequences."""
+    path = Path(folder) / "meta.json"
+    if not path.is_file():
+        raise AllogridError(f"{path} is missing (written by `allogrid sequences` with the arrays beside it)")
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise AllogridError(f"{path} is not valid JSON ({exc}); expected the record of `allogrid sequences`") from exc
+    if not isinstance(meta, dict) or meta.get("frame") != frame:
+        found = meta.get("frame") if isinstance(meta, dict) else None
+        raise AllogridError(f"{path} describes {found!r} sequences, expected {frame!r} (a folder of another frame kind?)")
     return meta
 
 

@@ -41,9 +41,11 @@ def run(args) -> int:
     from allogrid.data.reader import SceneReader
     from allogrid.errors import AllogridError
     from allogrid.scenes import scene_names
+    from allogrid.writable import check_outputs
 
     params = P.load(args.params)
     dataset = params["dataset"]
+    check_outputs(files=[args.out], folders=[dataset["root"]])
     if dataset["source"] == "synth":
         argv = ["synth", "--params", str(args.params), "--jobs", str(args.jobs)]
     else:
@@ -63,6 +65,11 @@ def run(args) -> int:
                 f"{len(missing)} {split} scene(s) the run plans with are not in {dataset['root']}: "
                 f"{missing[:5]}{' ...' if len(missing) > 5 else ''}"
             )
+        # every record the later stages will read, checked here once, so that a broken
+        # dataroot stops the run before any grid is computed (the points are checked as
+        # each sweep is read)
+        for name in planned:
+            reader.check_scene(name)
         summary["scenes"][split] = planned
     # Later stages depend on this file, not on the (possibly huge, untracked) dataroot, so
     # it must change whenever the dataroot could: it carries the parameters and the code

@@ -21,8 +21,11 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from allogrid import params as params_mod
     from allogrid.data.nuscenes_dataroot import prepare
+    from allogrid.writable import check_outputs
 
     params = params_mod.load(args.params)
+    # an existing dataroot is only validated and may be read-only (prepare says so itself)
+    check_outputs(files=[args.out])
     summary = prepare(params["dataset"], params["download"])
     if args.out:
         import json

@@ -61,6 +61,7 @@ def load_test_set(frame_dir: Path, size: int):
     import numpy as np
 
     from allogrid.errors import AllogridError
+    from allogrid.npy import open_npy
 
     frames_path = frame_dir / f"test_{size}.npy"
     mask_path = frame_dir / f"test_mask_{size}.npy"
@@ -68,16 +69,19 @@ def load_test_set(frame_dir: Path, size: int):
         if not p.is_file():
             raise AllogridError(f"missing {p} (the sequences stage writes it for every models.<net>.input_size); "
                                 f"found sizes {available_sizes(frame_dir)}")
-    frames = np.load(frames_path, mmap_mode="r")
-    masks = np.load(mask_path, mmap_mode="r")
-    if frames.dtype != np.uint8 or frames.ndim != 5 or frames.shape[2] != 3:
+    frames = open_npy(frames_path, f"uint8 (N, T, 3, {size}, {size}), written by `allogrid sequences`")
+    masks = open_npy(mask_path, f"bool (N, T, {size}, {size}), written by `allogrid sequences`")
+    if frames.dtype != np.uint8 or frames.ndim != 5 or frames.shape[2] != 3 or frames.shape[3:] != (size, size):
         raise AllogridError(f"{frames_path}: expected uint8 (N, T, 3, {size}, {size}), got {frames.dtype} {frames.shape}")
     if masks.dtype != bool or masks.shape != (frames.shape[:2] + frames.shape[3:]):
         raise AllogridError(f"{mask_path}: expected bool {frames.shape[:2] + frames.shape[3:]}, got {masks.dtype} {masks.shape}")
     pose_path = frame_dir / "test_ego_pose.npy"
-    pose = np.load(pose_path) if pose_path.is_file() else None
-    if pose is not None and pose.shape[:2] != frames.shape[:2]:
+    pose = open_npy(pose_path, "float64 (N, T, 3), written by `allogrid sequences`", mmap=False) if pose_path.is_file() else None
+    if pose is not None and pose.shape != frames.shape[:2] + (3,):
         raise AllogridError(f"{pose_path}: expected (N, T, 3) = {frames.shape[:2] + (3,)}, got {pose.shape}")
+    if pose is not None and not np.isfinite(pose).all():
+        raise AllogridError(f"{pose_path}: ego poses of test sequences {np.flatnonzero(~np.isfinite(pose).all(axis=(1, 2)))[:5].tolist()} "
+                            "are not finite (expected x, y [m], yaw [rad] from the grid files)")
     return frames, masks, pose
 
 
@@ -124,8 +128,11 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.models.predict import load_predictor
     from allogrid.params import load
     from allogrid.report.selection import heading_change_rad, qualitative_indices
+    from allogrid.sequences import read_meta
+    from allogrid.writable import check_outputs
 
     params = load(args.params)
+    check_outputs(files=[args.out, args.per_frame, args.predictions])
     ev, seq = params["evaluate"], params["sequence"]
     frames_in, frames_out, dt_s = seq["frames_in"], seq["frames_out"], seq["dt_s"]
     device = resolve_device(ev["device"])
@@ -144,6 +151,13 @@ def run(args: argparse.Namespace) -> int:
     # network's learning rate never reruns a baseline's evaluation.
     predictor = load_predictor(args.net, args.frame, models_dir=args.models, device=device,
                                frames_in=frames_in, frames_out=frames_out)
+    # a network predicts the horizon it was trained for: scored against another split of
+    # the window, its frames would be compared with the wrong targets
+    if (predictor.frames_in, predictor.frames_out) != (frames_in, frames_out):
+        raise AllogridError(
+            f"{args.net}_{args.frame} was trained with frames_in = {predictor.frames_in}, frames_out = "
+            f"{predictor.frames_out}, but sequence.frames_in = {frames_in}, sequence.frames_out = {frames_out} "
+            f"in {args.params}: retrain it, or evaluate it with the parameters it was trained with")
     size = predictor.input_size or ev["baseline_input_size"]
     if size is None:
         sizes = available_sizes(frame_dir)
@@ -151,6 +165,12 @@ def run(args: argparse.Namespace) -> int:
             raise AllogridError(f"no test_<size>.npy in {frame_dir}")
         size = sizes[-1]
     frames, masks, pose = load_test_set(frame_dir, int(size))
+    # arrays of one sequences run: a test set copied in from another would be scored under
+    # this run's scene list
+    listed = read_meta(frame_dir, args.frame).get("test", {}).get("count")
+    if listed != len(frames):
+        raise AllogridError(f"{frame_dir / f'test_{size}.npy'} holds {len(frames)} test sequences but "
+                            f"{frame_dir / 'meta.json'} lists {listed}: the folder mixes two runs of `allogrid sequences`")
     keep = qualitative_indices(len(frames), ev["qualitative_sequences"], pose)
     velocity = (load_test_velocity(frame_dir, int(size), frames_in, frames.shape)
                 if predictor.needs_velocity else None)

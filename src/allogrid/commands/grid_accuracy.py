@@ -27,6 +27,9 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.commands.grids import accuracy_path
     from allogrid.errors import AllogridError
     from allogrid.grids.accuracy import summary
+    from allogrid.writable import check_outputs
+
+    check_outputs(files=[args.out])
 
     grids = args.grids
     if args.grids_dir:

@@ -45,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.grids.config import grids_config, resolve_device, window_config
     from allogrid.grids.scene import run_scene
     from allogrid.params import load
+    from allogrid.writable import check_outputs
 
     params = load(args.params)
     cfg = grids_config(params)
@@ -55,10 +56,14 @@ def run(args: argparse.Namespace) -> int:
             f"({cfg.allo_behind_m} + {cfg.allo_ahead_m} != {cfg.size_m})")
     if not str(args.out).endswith(".npz"):
         raise AllogridError(f"--out must name a .npz file, got {args.out}")
+    check_outputs(files=[args.out, accuracy_path(args.out)])
     torch.set_num_threads(max(1, args.threads))
     device = resolve_device(args.device or cfg.device)
     ds = params["dataset"]
     reader = SceneReader(ds["root"], ds["version"], ds.get("test_version"))
+    # the scene's own records first: an unknown or broken scene is reported as such, not as
+    # a scene without ground truth
+    reader.check_scene(args.scene)
     boxes_at = static_lookup = None
     if reader.synthetic:
         static_map = synth_truth.load_static_map(ds["root"], args.scene)

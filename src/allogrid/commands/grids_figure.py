@@ -19,7 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from allogrid.errors import AllogridError
     from allogrid.grids import figure, storage
+    from allogrid.writable import check_outputs
 
+    check_outputs(files=[args.out, args.gif])
     arrays, meta = storage.read(args.grids)
     n = arrays["ego"].shape[0]
     if not 0 <= args.window < n:

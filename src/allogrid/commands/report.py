@@ -33,10 +33,13 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.report import dvc_outputs, figures, plots, table
     from allogrid.report.provenance import describe
     from allogrid.report.results import load_entries, load_predictions
+    from allogrid.writable import check_outputs
 
     params = load(args.params)
     rp = params["report"]
     out = Path(args.out)
+    check_outputs(files=[out / name for name in ("table.md", "table.csv", "table.tex", "metrics.json")],
+                  folders=[out / "plots", out / "figures"])
     entries = load_entries(args.metrics, params)
     done = [e for e in entries if e.result is not None]
     n_seq = sorted({e.result["n_sequences"] for e in done})

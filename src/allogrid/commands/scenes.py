@@ -28,8 +28,10 @@ def run(args) -> int:
     from allogrid.atomic import write_text_atomic
     from allogrid.errors import AllogridError
     from allogrid.scenes import scene_names
+    from allogrid.writable import check_outputs
 
     params = P.load(args.params)
+    check_outputs(files=[args.write])
     names = scene_names(params, args.split)
     text = render_vars(names, scene_names(params, "test")[0])
     if args.check:

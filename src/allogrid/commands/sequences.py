@@ -20,8 +20,10 @@ def run(args) -> int:
     from allogrid import params as P
     from allogrid.scenes import scene_names
     from allogrid.sequences import build_sequences, input_sizes
+    from allogrid.writable import check_outputs
 
     params = P.load(args.params)
+    check_outputs(folders=[args.out])
     seq = params["sequence"]
     paths = {
         split: [args.grids_dir / f"{name}.npz" for name in scene_names(params, split)]
@@ -35,5 +37,7 @@ def run(args) -> int:
         window_len=seq["frames_in"] + seq["frames_out"],
         test_per_scene=seq["per_scene"],
         out_dir=args.out,
+        # the grids' own record of the quantities this stage's parameters also fix
+        expect={key: (f"sequence.{key}", seq[key]) for key in ("frames_in", "frames_out", "dt_s")},
     )
     return 0

@@ -23,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from allogrid import params as P
     from allogrid.errors import AllogridError
+    from allogrid.writable import check_outputs
 
     params = P.load(args.params)
     if params["dataset"]["source"] != "synth":
@@ -35,11 +36,13 @@ def run(args: argparse.Namespace) -> int:
     if args.preview is not None:
         from allogrid.data.synth.preview import draw_preview
 
+        check_outputs(files=[args.preview])
         draw_preview(params["synth"], args.preview, args.scene, args.sweep)
         return 0
     if args.scene is not None:
         raise AllogridError("--scene only applies with --preview")
     from allogrid.data.synth.dataroot import generate_dataroot
 
+    check_outputs(folders=[params["dataset"]["root"]])
     generate_dataroot(params, jobs=args.jobs)
     return 0

@@ -26,9 +26,12 @@ def run(args: argparse.Namespace) -> int:
     from allogrid import params as params_mod
     from allogrid.training.trainer import Job
     from allogrid.training.trainer import run as train_run
+    from allogrid.writable import check_outputs
 
     params = params_mod.load(args.params)
     out = Path(args.out) if args.out else Path("results/models") / f"{args.net}_{args.frame}"
+    # the model folder takes checkpoints from the first epoch on and model.pt at the end
+    check_outputs(folders=[out])
     train_run(Job(net=args.net, frame=args.frame, params=params, data_dir=Path(args.data), out_dir=out,
                   device=args.device))
     return 0

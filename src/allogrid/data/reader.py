@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from allogrid.data import invariants
 from allogrid.data import splits as splits_mod
 from allogrid.errors import AllogridError
 
@@ -79,13 +80,16 @@ def read_points(path: str | Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise AllogridError(f"lidar sweep file is missing: {path}")
-    raw = np.fromfile(path, dtype=np.float32)
-    if raw.size % POINT_DIMS:
+    # the size on disk, not what fromfile read: a cut inside a float is dropped by fromfile
+    size = path.stat().st_size
+    if size % (POINT_DIMS * 4):
         raise AllogridError(
-            f"lidar sweep {path} is truncated or corrupt: {raw.size * 4} bytes is not a whole "
-            f"number of {POINT_DIMS} x float32 points (x, y, z, intensity, ring)"
+            f"lidar sweep {path} is truncated or corrupt: {size} bytes is not a whole "
+            f"number of {POINT_DIMS} x float32 points (x, y, z, intensity, ring; {POINT_DIMS * 4} bytes each)"
         )
-    points = raw.reshape(-1, POINT_DIMS)
+    if size == 0:
+        raise AllogridError(f"lidar sweep {path} holds no points (expected {POINT_DIMS} x float32 per point)")
+    points = np.fromfile(path, dtype=np.float32).reshape(-1, POINT_DIMS)
     if not np.isfinite(points).all() or (np.abs(points[:, :3]) > MAX_ABS_COORD_M).any():
         raise AllogridError(
             f"lidar sweep {path} is corrupt: non-finite or implausible coordinates "
@@ -94,9 +98,13 @@ def read_points(path: str | Path) -> np.ndarray:
     return points
 
 
-def _check_tables(table_root: Path) -> None:
+def _check_tables(table_root: Path, param: str = "dataset.version") -> None:
     if not table_root.is_dir():
-        raise AllogridError(f"nuScenes version folder not found: {table_root}")
+        found = sorted(p.parent.name for p in table_root.parent.glob("*/scene.json"))
+        raise AllogridError(
+            f"nuScenes version folder not found: {table_root} ({param} is {table_root.name!r}; "
+            f"the dataroot {table_root.parent} holds {found or 'no version folder'}): set {param} to one of them"
+        )
     for table in TABLES:
         if not (table_root / f"{table}.json").is_file():
             raise AllogridError(f"nuScenes table missing: {table_root / table}.json")
@@ -114,11 +122,11 @@ def _find_broken_table(table_root: Path) -> str:
     return f"the tables under {table_root} do not fit together"
 
 
-def _load_nuscenes(dataroot: Path, version: str):
+def _load_nuscenes(dataroot: Path, version: str, param: str = "dataset.version"):
     from nuscenes.nuscenes import NuScenes
 
     table_root = dataroot / version
-    _check_tables(table_root)
+    _check_tables(table_root, param)
     try:
         return NuScenes(version=version, dataroot=str(dataroot), verbose=False)
     except (json.JSONDecodeError, UnicodeDecodeError, TypeError, AttributeError) as exc:
@@ -144,15 +152,41 @@ class SceneReader:
         self._dbs: dict[str, object] = {}
         self._scene_db: dict[str, tuple[object, dict]] = {}
         self._keyframes: dict[str, dict] = {}
+        self._sweeps: dict[str, list[dict]] = {}
         self.synthetic = splits_mod.is_synthetic(self.dataroot)
 
     def _db(self, version: str):
         if version not in self._dbs:
-            nusc = _load_nuscenes(self.dataroot, version)
+            param = "dataset.version" if version == self.version else "dataset.test_version"
+            nusc = _load_nuscenes(self.dataroot, version, param)
+            table_root = self.dataroot / version
+            # the devkit indexes tokens in a dict, so of two records with one token it keeps
+            # the last without a word; scene names are how every stage names a scene
+            for table in ("scene", "sample", "sample_data", "ego_pose", "calibrated_sensor",
+                          "sample_annotation", "instance"):
+                invariants.check_unique(table_root / f"{table}.json", [r["token"] for r in getattr(nusc, table)])
+            names = [scene["name"] for scene in nusc.scene]
+            invariants.check_unique(table_root / "scene.json", names, what="scene name")
+            clash = sorted(set(names) & set(self._scene_db))
+            if clash:
+                raise AllogridError(f"{table_root / 'scene.json'}: scene {clash[0]!r} is also in another version "
+                                    f"folder of {self.dataroot} (expected every scene name once)")
             self._dbs[version] = nusc
             for scene in nusc.scene:
                 self._scene_db[scene["name"]] = (nusc, scene)
         return self._dbs[version]
+
+    @staticmethod
+    def _get(nusc, table: str, token: str, referrer: str, by: str):
+        """``nusc.get(table, token)``, naming the record that refers to a missing token."""
+        try:
+            return nusc.get(table, token)
+        except KeyError as exc:
+            root = Path(nusc.table_root)
+            raise AllogridError(
+                f"{root / (by + '.json')}: {referrer} refers to {table} token {token!r}, which "
+                f"{root / (table + '.json')} does not hold (expected every reference to resolve)"
+            ) from exc
 
     def _versions(self) -> list[str]:
         return [self.version] + ([self.test_version] if self.test_version else [])
@@ -180,27 +214,62 @@ class SceneReader:
         return [name for name in wanted if name in present]
 
     def sweeps(self, scene_name: str) -> list[dict]:
-        """The scene's LIDAR_TOP sample_data records in time order (keyframes and sweeps)."""
+        """The scene's LIDAR_TOP sample_data records in time order (keyframes and sweeps).
+
+        Checked on the way (``allogrid.data.invariants``): every token resolves, timestamps
+        increase, the ego poses and the lidar calibration are finite and plausible.
+        """
+        if scene_name in self._sweeps:
+            return self._sweeps[scene_name]
         nusc, scene = self._scene(scene_name)
-        first = nusc.get("sample", scene["first_sample_token"])
-        last = nusc.get("sample", scene["last_sample_token"])
+        where = f"scene {scene_name!r}"
+        first = self._get(nusc, "sample", scene["first_sample_token"], f"{where} (first_sample_token)", "scene")
+        last = self._get(nusc, "sample", scene["last_sample_token"], f"{where} (last_sample_token)", "scene")
         if CHANNEL not in first["data"]:
             raise AllogridError(f"scene {scene_name!r} has no {CHANNEL} data")
         records = []
         token = first["data"][CHANNEL]
         while token:
-            try:
-                record = nusc.get("sample_data", token)
-            except KeyError as exc:
-                raise AllogridError(
-                    f"{self.dataroot / self.version / 'sample_data.json'}: the {CHANNEL} chain of "
-                    f"scene {scene_name!r} refers to missing token {token!r}"
-                ) from exc
+            record = self._get(nusc, "sample_data", token, f"the {CHANNEL} chain of {where}",
+                               "sample_data" if records else "sample")
             if record["timestamp"] > last["timestamp"]:
                 break
+            # checked here, not after the walk: a chain whose `next` leads back would loop
+            if records and record["timestamp"] <= records[-1]["timestamp"]:
+                invariants.check_increasing(Path(nusc.table_root) / "sample_data.json",
+                                            [records[-1]["token"], record["token"]],
+                                            [records[-1]["timestamp"], record["timestamp"]], f"the {CHANNEL} chain of {where}")
             records.append(record)
             token = record["next"]
+        if not records:
+            raise AllogridError(f"{Path(nusc.table_root) / 'sample_data.json'}: {where} has no {CHANNEL} sweep "
+                                "between its first and last sample (expected a sweep every 0.05 s)")
+        self._check_poses(nusc, records, where)
+        self._sweeps[scene_name] = records
         return records
+
+    def _check_poses(self, nusc, records: list[dict], where: str) -> None:
+        """Ego poses and lidar calibrations of a scene's sweeps: resolvable, finite, plausible."""
+        root = Path(nusc.table_root)
+        poses = [self._get(nusc, "ego_pose", r["ego_pose_token"], f"sweep {r['token']!r} of {where}", "sample_data")
+                 for r in records]
+        calib_tokens = list(dict.fromkeys(r["calibrated_sensor_token"] for r in records))
+        calibs = [self._get(nusc, "calibrated_sensor", t, f"a sweep of {where}", "sample_data") for t in calib_tokens]
+        pose_tokens = [p["token"] for p in poses]
+        table = root / "ego_pose.json"
+        xyz = invariants.field_array(table, poses, "translation", 3)
+        invariants.check_positions(table, pose_tokens, xyz, invariants.MAX_ABS_POSITION_M, "ego")
+        invariants.check_rotations(table, pose_tokens, invariants.field_array(table, poses, "rotation", 4), "ego")
+        invariants.check_ego_speed(table, pose_tokens, xyz[:, :2], np.array([r["timestamp"] for r in records]))
+        table = root / "calibrated_sensor.json"
+        invariants.check_positions(table, calib_tokens, invariants.field_array(table, calibs, "translation", 3),
+                                   invariants.MAX_SENSOR_OFFSET_M, "sensor")
+        invariants.check_rotations(table, calib_tokens, invariants.field_array(table, calibs, "rotation", 4), "sensor")
+
+    def check_scene(self, scene_name: str) -> None:
+        """Every record the reader would use for the scene, checked without reading its points."""
+        self.sweeps(scene_name)
+        self._scene_keyframes(scene_name)
 
     def frames(self, scene_name: str, rate_hz: float = 10.0) -> Iterator[Frame]:
         """The scene's sweeps at ``rate_hz``: for each tick of a clock starting at the first
@@ -239,11 +308,30 @@ class SceneReader:
         if scene_name in self._keyframes:
             return self._keyframes[scene_name]
         nusc, scene = self._scene(scene_name)
+        root = Path(nusc.table_root)
+        where = f"scene {scene_name!r}"
         frames = []
-        token = scene["first_sample_token"]
+        token, by = scene["first_sample_token"], "scene"
         while token:
-            sample = nusc.get("sample", token)
-            anns = [nusc.get("sample_annotation", a) for a in sample["anns"]]
+            sample = self._get(nusc, "sample", token, f"the sample chain of {where}", by)
+            by = "sample"
+            if sample["scene_token"] != scene["token"] or (frames and sample["timestamp"] <= frames[-1]["timestamp_us"]):
+                raise AllogridError(f"{root / 'sample.json'}: sample {sample['token']!r} in the chain of {where} "
+                                    "belongs to another scene or is not later than the sample before it "
+                                    "(expected the scene's keyframes in time order)")
+            anns = [self._get(nusc, "sample_annotation", a, f"sample {sample['token']!r}", "sample") for a in sample["anns"]]
+            ann_tokens = [a["token"] for a in anns]
+            table = root / "sample_annotation.json"
+            invariants.check_positions(table, ann_tokens, invariants.field_array(table, anns, "translation", 3),
+                                       invariants.MAX_ABS_POSITION_M, "box")
+            invariants.check_rotations(table, ann_tokens, invariants.field_array(table, anns, "rotation", 4), "box")
+            invariants.check_sizes(table, ann_tokens, invariants.field_array(table, anns, "size", 3))
+            try:
+                # the devkit follows each annotation's prev/next for its velocity
+                velocity = np.array([nusc.box_velocity(a["token"])[:2] for a in anns], dtype=np.float64).reshape(-1, 2)
+            except KeyError as exc:
+                raise AllogridError(f"{table}: an annotation of sample {sample['token']!r} has a prev or next "
+                                    f"token that the table does not hold ({exc})") from exc
             frames.append({
                 "timestamp_us": sample["timestamp"],
                 "instance": [a["instance_token"] for a in anns],
@@ -252,7 +340,7 @@ class SceneReader:
                 # nuScenes stores size as [width, length, height]
                 "size_lw": np.array([[a["size"][1], a["size"][0]] for a in anns], dtype=np.float64).reshape(-1, 2),
                 "yaw": np.array([quaternion_yaw(a["rotation"]) for a in anns], dtype=np.float64),
-                "velocity": np.array([nusc.box_velocity(a["token"])[:2] for a in anns], dtype=np.float64).reshape(-1, 2),
+                "velocity": velocity,
             })
             token = sample["next"]
         self._keyframes[scene_name] = {"times": np.array([f["timestamp_us"] for f in frames]), "frames": frames}

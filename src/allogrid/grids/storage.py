@@ -28,6 +28,8 @@ absent).
 from __future__ import annotations
 
 import json
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +39,12 @@ from allogrid.errors import AllogridError
 
 # 2: the per-view velocity arrays (a version-1 file lacks them: rerun `allogrid grids`)
 FORMAT_VERSION = 2
+# meta keys that describe the file's own scene; every other key records how the file was
+# made and must agree between the grid files a later stage combines
+PER_SCENE = frozenset({"scene", "scene_frames"})
+# what numpy and zipfile raise on a damaged .npz: a truncated one has no zip directory, a
+# flipped byte fails a member's CRC or its inflation
+DAMAGED = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error)
 REQUIRED = {
     "ego": np.uint8, "allo": np.uint8, "ego_velocity": np.float16, "allo_velocity": np.float16,
     "common_ego": np.bool_, "common_allo": np.bool_,
@@ -56,24 +64,70 @@ def write(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> None:
             np.savez_compressed(fh, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
 
 
+class GridFile:
+    """A grid file opened for reading, each array decompressed only when asked for.
+
+    A stage that needs one view of many scenes (the sequences stage) reads only that one.
+    Damage anywhere becomes an AllogridError naming the file and the array.
+    """
+
+    def __init__(self, path: str | Path, required=()):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise AllogridError(f"grid file not found: {self.path} (written by `allogrid grids`)")
+        try:
+            self._npz = np.load(self.path, allow_pickle=False)
+        except DAMAGED as exc:
+            raise AllogridError(f"{self.path} is not a readable .npz grid file, truncated or damaged ({type(exc).__name__}: {exc}); "
+                                "expected a complete file written by `allogrid grids`: rerun it") from exc
+        if not isinstance(self._npz, np.lib.npyio.NpzFile):
+            raise AllogridError(f"{self.path} is a single .npy array, not a readable .npz grid file "
+                                "(expected a file written by `allogrid grids`)")
+        self.names = set(self._npz.files)
+        try:
+            # missing arrays first: they say more about an old file than its version number
+            self.require([*required, "meta"])
+            try:
+                self.meta = json.loads(str(self["meta"]))
+            except json.JSONDecodeError as exc:
+                raise AllogridError(f"{self.path}: its meta record is not JSON ({exc})") from exc
+            version = self.meta.get("format_version") if isinstance(self.meta, dict) else None
+            if version != FORMAT_VERSION:
+                raise AllogridError(f"{self.path} has grid format version {version}, expected {FORMAT_VERSION} "
+                                    "(rerun `allogrid grids` for it)")
+        except AllogridError:
+            self.close()
+            raise
+        self.names.discard("meta")
+
+    def require(self, names) -> None:
+        missing = [name for name in names if name not in self.names]
+        if missing:
+            raise AllogridError(f"{self.path} lacks arrays {missing} (has {sorted(self.names)}; "
+                                "expected a file of `allogrid grids`)")
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self._npz[name]
+        except DAMAGED as exc:
+            raise AllogridError(f"{self.path}: array {name!r} is damaged ({type(exc).__name__}: {exc}); "
+                                "expected a complete file written by `allogrid grids`: rerun it") from exc
+
+    def close(self) -> None:
+        self._npz.close()
+
+    def __enter__(self) -> GridFile:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def read(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
     """All arrays and the parsed meta of a grid file; AllogridError if it is not one."""
-    path = Path(path)
-    if not path.is_file():
-        raise AllogridError(f"grid file not found: {path} (written by `allogrid grids`)")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise AllogridError(f"{path} is not a readable .npz grid file: {exc}") from exc
-    missing = [k for k in [*REQUIRED, "meta"] if k not in arrays]
-    if missing:
-        raise AllogridError(f"{path} lacks arrays {missing} (expected a file of `allogrid grids`)")
-    meta = json.loads(str(arrays.pop("meta")))
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise AllogridError(
-            f"{path} has grid format version {meta.get('format_version')}, expected {FORMAT_VERSION} "
-            "(rerun `allogrid grids` for it)")
+    with GridFile(path, required=REQUIRED) as grid:
+        arrays = {k: grid[k] for k in sorted(grid.names)}
+        meta, path = grid.meta, grid.path
     s, t = arrays["ego"].shape[:2]
     for name in ("allo", "ego_velocity", "allo_velocity", "common_ego", "common_allo", "ego_pose", "timestamp_us"):
         if arrays[name].shape[:2] != (s, t):

@@ -78,12 +78,14 @@ def load_lpips(path: str | Path, device: str | torch.device = "cpu") -> LPIPS:
     path = Path(path)
     if not path.is_file():
         raise AllogridError(f"LPIPS weights not found: {path} (run `allogrid lpips-weights --out {path}`)")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-        net = LPIPS()
-        net.load_state_dict(blob["state_dict"])
-    except (RuntimeError, KeyError, TypeError) as exc:
-        raise AllogridError(f"LPIPS weights {path} are not an allogrid LPIPS state dict: {exc}") from exc
+    from allogrid import torch_files
+
+    expected = f"the LPIPS AlexNet weights written by `allogrid lpips-weights --out {path}`"
+    blob = torch_files.load_dict(path, expected, keys=("state_dict",))
+    # NaN weights would make every distance NaN, and the report would print it as a score
+    state = torch_files.check_state_dict(blob["state_dict"], path, expected)
+    net = LPIPS()
+    torch_files.load_into(net, state, path, expected)
     return net.to(device)
 
 

@@ -19,12 +19,14 @@ from typing import Any
 import numpy as np
 import torch
 
+from allogrid import torch_files
 from allogrid.errors import AllogridError
 from allogrid.models import registry
 
 log = logging.getLogger(__name__)
 
 MODEL_FORMAT = 1  # bump when the layout of model.pt changes
+MODEL_KEYS = ("format", "net", "frame", "frames_in", "frames_out", "input_size", "net_config", "state_dict")
 
 
 class Predictor:
@@ -98,11 +100,22 @@ def load_predictor(net: str, frame: str, models_dir: str | Path = "results/model
     path = model_dir(net, frame, models_dir) / "model.pt"
     if not path.is_file():
         raise AllogridError(f"no trained model at {path}: run `allogrid train --net {net} --frame {frame}` first")
-    blob = torch.load(path, map_location="cpu", weights_only=True)
+    expected = f"a {net} model of format {MODEL_FORMAT} written by `allogrid train --net {net} --frame {frame}`"
+    blob = torch_files.load_dict(path, expected)
     if blob.get("format") != MODEL_FORMAT or blob.get("net") != net:
         raise AllogridError(f"{path}: not a {net} model of format {MODEL_FORMAT} (got net={blob.get('net')!r}, "
                             f"format={blob.get('format')!r}); retrain it")
-    module = registry.create(net, frames_in=blob["frames_in"], frames_out=blob["frames_out"], **blob["net_config"])
-    module.load_state_dict(blob["state_dict"])
+    torch_files.require_keys(blob, MODEL_KEYS, path, expected)
+    # a model trained on the other frame kind, copied into this folder, would be scored
+    # on grids it never saw
+    if blob["frame"] != frame:
+        raise AllogridError(f"{path}: the model was trained on {blob['frame']!r} frames, expected {frame!r} "
+                            f"(it sits in {model_dir(net, frame, models_dir)})")
+    state = torch_files.check_state_dict(blob["state_dict"], path, expected)
+    try:
+        module = registry.create(net, frames_in=blob["frames_in"], frames_out=blob["frames_out"], **blob["net_config"])
+    except (TypeError, ValueError) as exc:
+        raise AllogridError(f"{path}: its net_config {blob['net_config']!r} does not build a {net} ({exc})") from exc
+    torch_files.load_into(module, state, path, expected)
     log.info("loaded %s (%s frame, %d px) from %s", net, frame, blob["input_size"], path)
     return Predictor(net, module, blob["input_size"], blob["frames_in"], blob["frames_out"], device)

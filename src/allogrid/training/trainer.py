@@ -52,10 +52,10 @@ class Job:
 
 def load_windows(path: Path, frames: int, size: int) -> np.ndarray:
     """mmap a (N, T, 3, size, size) uint8 array and check it against the parameters."""
-    if not path.is_file():
-        raise AllogridError(f"training data not found: {path} (expected the sequences stage's "
-                            f"train_<size>.npy, uint8 (N, T, 3, {size}, {size}))")
-    arr = np.load(path, mmap_mode="r")
+    from allogrid.npy import open_npy
+
+    arr = open_npy(path, f"the sequences stage's train_<size>.npy, uint8 (N, T, 3, {size}, {size}), "
+                         "written by `allogrid sequences`")
     if arr.dtype != np.uint8 or arr.ndim != 5 or arr.shape[2] != 3 or arr.shape[3:] != (size, size):
         raise AllogridError(f"{path}: expected uint8 (N, T, 3, {size}, {size}), got {arr.dtype} {arr.shape}")
     if arr.shape[1] < frames:
