@@ -24,18 +24,15 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-# the paper's configuration of each network (Sec. IV-B, official code where the paper is silent);
-# docs/models.md lists the same values as a params block
-PAPER = {
-    "prednet": {"input_size": 160, "channels": [48, 96, 192], "kernel": 3, "lr": 1e-3, "batch_size": 4,
-                "alpha": 0.05, "beta": 0.8, "extrapolate": True, "output": "satlu"},
-    "predrnn": {"input_size": 192, "layers": 4, "hidden": 64, "patch": 4, "kernel": 5, "layer_norm": False,
-                "lr": 1e-4, "batch_size": 4, "alpha": 0.2, "beta": 0.8, "decouple_beta": 0.1, "rss": True,
-                "rss_start": 0.3125, "rss_end": 0.625, "rss_exp": 0.0625},
-    "lmc": {"input_size": 192, "layers": 4, "hidden": 128, "encoder_width": 64, "motion_width": 64, "slots": 100,
-            "lr": 2e-4, "batch_size": 4, "alpha": 0.2, "beta": 0.8, "long_len": 35, "warmup": 0.0,
-            "warmup_out_len": 10, "l1_weight": 1.0},
-}
+# the paper's configuration of each network: the `models` blocks of profiles/paper.yaml, the
+# one place it is written (Sec. IV-B of the paper, official code where the paper is silent)
+PAPER_PROFILE = REPO / "profiles" / "paper.yaml"
+
+
+def paper_block(net: str) -> dict:
+    import yaml
+
+    return yaml.safe_load(PAPER_PROFILE.read_text())["models"][net]
 
 
 def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats: int, threads: int,
@@ -52,7 +49,7 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
         torch.set_num_threads(threads)
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     fin, fout = params["sequence"]["frames_in"], params["sequence"]["frames_out"]
-    block = PAPER[net] if config == "paper" else params["models"][net]
+    block = paper_block(net) if config == "paper" else params["models"][net]
     size = block["input_size"]
     net_cfg, method_cfg = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS})
     device = resolve_device(device_name)
@@ -120,7 +117,7 @@ def flops(net: str, config: str) -> float:
 
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     fin, fout = params["sequence"]["frames_in"], params["sequence"]["frames_out"]
-    block = PAPER[net] if config == "paper" else params["models"][net]
+    block = paper_block(net) if config == "paper" else params["models"][net]
     net_cfg, _ = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS})
     with torch.device("meta"):
         model = registry.create(net, frames_in=fin, frames_out=fout, **net_cfg)

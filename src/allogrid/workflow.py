@@ -10,7 +10,8 @@ job runs (threads, device choice) are in no list: see ``RUN_ONLY``.
 from __future__ import annotations
 
 import json
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 # Keys no stage declares because they change no output. Every other leaf key of params.yaml
 # is declared by some stage (tests/test_workflow_agree.py checks that none is forgotten).
