@@ -342,4 +342,4 @@ def input_sizes(params: dict) -> list[int]:
     All blocks, not only ``train.nets``: which networks a run trains, and in what order,
     then changes nothing in the sequences (the workflow declares ``models.<net>.input_size``).
     """
-    return sorted({int(block["input_size"]) for block in params["models"].values()})
+    return sorted({int(block["input_size"]) for block in params["models"].values() if "input_size" in block})

@@ -35,8 +35,8 @@ def lookup(params: dict[str, Any], dotted: str) -> Any:
 
 
 def input_size_keys(params: dict[str, Any]) -> list[str]:
-    """``models.<net>.input_size`` of every network block: the sizes the sequences stage writes."""
-    return [f"models.{net}.input_size" for net in params["models"]]
+    """``models.<net>.input_size`` of every block that has one: the sizes the sequences stage writes."""
+    return [f"models.{net}.input_size" for net, block in params["models"].items() if "input_size" in block]
 
 
 def declared_values(params: dict[str, Any], keys: Iterable[str]) -> str:
