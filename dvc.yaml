@@ -139,7 +139,7 @@ stages:
     matrix:
       net: ${train.nets}
       frame: ${train.frames}
-    cmd: allogrid evaluate --params params.yaml --net ${item.net} --frame ${item.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out results/metrics/${item.net}_${item.frame}.json --per-frame results/metrics/${item.net}_${item.frame}_per_frame.csv --predictions results/predictions/${item.net}_${item.frame}.npz
+    cmd: allogrid evaluate --params params.yaml --net ${item.net} --frame ${item.frame} --sequences resources/sequences/${item.frame} --model results/models/${item.net}_${item.frame}/model.pt --lpips resources/lpips/alex_lpips_v0.1.pt --out results/metrics/${item.net}_${item.frame}.json --per-frame results/metrics/${item.net}_${item.frame}_per_frame.csv --predictions results/predictions/${item.net}_${item.frame}.npz
     deps:
       - resources/sequences/${item.frame}
       - resources/lpips/alex_lpips_v0.1.pt
@@ -168,7 +168,7 @@ stages:
     matrix:
       baseline: ${evaluate.baselines}
       frame: ${train.frames}
-    cmd: allogrid evaluate --params params.yaml --net ${item.baseline} --frame ${item.frame} --data resources/sequences --models results/models --lpips resources/lpips/alex_lpips_v0.1.pt --out results/metrics/${item.baseline}_${item.frame}.json --per-frame results/metrics/${item.baseline}_${item.frame}_per_frame.csv --predictions results/predictions/${item.baseline}_${item.frame}.npz
+    cmd: allogrid evaluate --params params.yaml --net ${item.baseline} --frame ${item.frame} --sequences resources/sequences/${item.frame} --lpips resources/lpips/alex_lpips_v0.1.pt --out results/metrics/${item.baseline}_${item.frame}.json --per-frame results/metrics/${item.baseline}_${item.frame}_per_frame.csv --predictions results/predictions/${item.baseline}_${item.frame}.npz
     deps:
       - resources/sequences/${item.frame}
       - resources/lpips/alex_lpips_v0.1.pt

@@ -30,7 +30,7 @@ rule evaluate:
         ),
         file=PARAMS_FILE,
     shell:
-        "allogrid evaluate --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips {input.lpips} --out {output.metrics} --per-frame {output.per_frame} --predictions {output.predictions} > {log} 2>&1"
+        "allogrid evaluate --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --sequences {input.sequences} --model {input.model} --lpips {input.lpips} --out {output.metrics} --per-frame {output.per_frame} --predictions {output.predictions} > {log} 2>&1"
 
 
 rule evaluate_baseline:
@@ -61,4 +61,4 @@ rule evaluate_baseline:
         ),
         file=PARAMS_FILE,
     shell:
-        "allogrid evaluate --params {params.file} --net {wildcards.baseline} --frame {wildcards.frame} --data resources/sequences --models results/models --lpips {input.lpips} --out {output.metrics} --per-frame {output.per_frame} --predictions {output.predictions} > {log} 2>&1"
+        "allogrid evaluate --params {params.file} --net {wildcards.baseline} --frame {wildcards.frame} --sequences {input.sequences} --lpips {input.lpips} --out {output.metrics} --per-frame {output.per_frame} --predictions {output.predictions} > {log} 2>&1"

@@ -25,7 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--net", required=True, help="registered network or baseline name")
     parser.add_argument("--frame", required=True, choices=["allo", "ego"])
     parser.add_argument("--data", default="resources/sequences", help="sequences stage output folder")
+    parser.add_argument("--sequences", default=None,
+                        help="this frame kind's sequences folder (default: <data>/<frame>)")
     parser.add_argument("--models", default="results/models", help="trained models folder")
+    parser.add_argument("--model", default=None,
+                        help="a network's model.pt (default: <models>/<net>_<frame>/model.pt; baselines: none)")
     parser.add_argument("--lpips", default="resources/lpips/alex_lpips_v0.1.pt", help="converted LPIPS weights")
     parser.add_argument("--out", required=True, help="metrics JSON, e.g. results/metrics/NET_FRAME.json")
     parser.add_argument("--per-frame", required=True,
@@ -141,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
         # moved in the 7th digit with the core count (Snakemake runs a job with
         # OMP_NUM_THREADS=1, DVC with all cores); single-threaded, both write the same bytes
         torch.set_num_threads(1)
-    frame_dir = Path(args.data) / args.frame
+    frame_dir = Path(args.sequences) if args.sequences else Path(args.data) / args.frame
     if not frame_dir.is_dir():
         raise AllogridError(f"no sequences for frame {args.frame!r}: {frame_dir} does not exist")
     if args.net not in registry.names():
@@ -149,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
 
     # Baselines take no parameters from `models` (only networks have blocks there), so a
     # network's learning rate never reruns a baseline's evaluation.
-    predictor = load_predictor(args.net, args.frame, models_dir=args.models, device=device,
+    predictor = load_predictor(args.net, args.frame, models_dir=args.models, model_path=args.model, device=device,
                                frames_in=frames_in, frames_out=frames_out)
     # a network predicts the horizon it was trained for: scored against another split of
     # the window, its frames would be compared with the wrong targets

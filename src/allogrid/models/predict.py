@@ -87,7 +87,8 @@ def model_dir(net: str, frame: str, models_dir: str | Path = "results/models") -
 
 def load_predictor(net: str, frame: str, models_dir: str | Path = "results/models",
                    device: str | torch.device = "cpu", *, frames_in: int = 10, frames_out: int = 25,
-                   input_size: int | None = None, config: dict[str, Any] | None = None) -> Predictor:
+                   input_size: int | None = None, config: dict[str, Any] | None = None,
+                   model_path: str | Path | None = None) -> Predictor:
     """A predictor for a registered network (from its ``model.pt``) or baseline (no file).
 
     For baselines, ``frames_in``/``frames_out`` (``sequence`` section) and ``config``
@@ -97,7 +98,7 @@ def load_predictor(net: str, frame: str, models_dir: str | Path = "results/model
     if not registry.is_trainable(net):
         module = registry.create(net, frames_in=frames_in, frames_out=frames_out, **(config or {}))
         return Predictor(net, module, input_size, frames_in, frames_out, device)
-    path = model_dir(net, frame, models_dir) / "model.pt"
+    path = Path(model_path) if model_path is not None else model_dir(net, frame, models_dir) / "model.pt"
     if not path.is_file():
         raise AllogridError(f"no trained model at {path}: run `allogrid train --net {net} --frame {frame}` first")
     expected = f"a {net} model of format {MODEL_FORMAT} written by `allogrid train --net {net} --frame {frame}`"
