@@ -64,7 +64,7 @@ step() {  # step NAME LIMIT_S COMMAND...
 } 2>&1 | tee "$DEST/environment.txt"
 
 step filter_tests 100 env ALLOGRID_TEST_DEVICE="$DEVICE" "$PYTHON" -m pytest -q -p no:cacheprovider \
-    tests/test_grids_filter.py
+    tests/test_grids_filter.py tests/test_grids_velocity.py
 step bench_grids 150 "$PYTHON" benchmarks/bench_grids.py --device "$DEVICE" --stages "${grids_args[@]}"
 step bench_models 240 "$PYTHON" benchmarks/bench_models.py --device "$DEVICE" "${models_args[@]}"
 step bench_eval 90 "$PYTHON" benchmarks/bench_eval.py "${eval_args[@]}"

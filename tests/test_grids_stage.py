@@ -40,6 +40,13 @@ def test_grid_file_has_the_contract_arrays(stage):
     assert t == 8 and s >= 2
     assert arrays["ego"].shape == arrays["allo"].shape == (s, t, 3, h, h)
     assert arrays["common_ego"].shape == (s, t, h, h) and arrays["common_ego"].dtype == bool
+    for view in ("ego", "allo"):
+        vel = arrays[f"{view}_velocity"]
+        assert vel.shape == (s, t, 2, h, h) and vel.dtype == np.float16 and np.isfinite(vel).all()
+        # the filter caps speeds at max_speed_mps; estimates sit on dynamic pixels only
+        assert np.hypot(*vel.astype(float).transpose(2, 0, 1, 3, 4)).max() <= params["grids"]["filter"]["max_speed_mps"] + 0.05
+        assert (arrays[view][:, :, 1][np.abs(vel).sum(2) > 0] > 0).all()
+    assert meta["format_version"] == storage.FORMAT_VERSION == 2 and meta["velocity"]["unit"] == "m/s"
     assert arrays["window_start"].dtype == np.int32
     np.testing.assert_array_equal(np.diff(arrays["window_start"]), 8)
     assert arrays["window_start"][0] == 5  # after 0.5 s of warm-up at 10 Hz

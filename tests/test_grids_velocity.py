@@ -4,6 +4,7 @@ points the right way in the ego and in the allo view, while the ego turns."""
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,8 @@ from allogrid.grids.config import WindowConfig, default_grids_config
 from allogrid.grids.scene import run_scene
 
 DT = 0.1
+# where the filter runs (benchmarks/gpu_check.sh sets cuda): the views are rendered there
+DEVICE = os.environ.get("ALLOGRID_TEST_DEVICE", "cpu")
 DEFAULTS = default_grids_config(Path(__file__).parents[1] / "params.yaml")
 CAR_V = np.array([0.0, 6.0])  # the crossing car drives north at 6 m/s
 
@@ -38,7 +41,7 @@ def window():
     # one window of frames 12..24: the allo view hangs from the heading at 1.2 s (0.6 rad),
     # the last ego view heads 1.2 rad
     wcfg = WindowConfig(frames_in=3, frames_out=10, dt_s=DT, warmup_s=1.2, window_stride=100)
-    result = run_scene(_turning_frames(world, 25), DEFAULTS, wcfg)
+    result = run_scene(_turning_frames(world, 25), DEFAULTS, wcfg, device=DEVICE)
     return result.arrays, world
 
 

@@ -166,3 +166,20 @@ def test_prednet_one_step_then_extrapolation():
     net = registry.create("prednet", frames_in=3, frames_out=3, **TINY_CONFIGS["prednet"])
     method = create_method("prednet", net, 3, 3, 10, alpha=0.2, beta=0.8, one_step_frac=0.4)
     assert [method.extrapolates_at(s) for s in range(10)] == [False] * 4 + [True] * 6
+
+
+def test_predrnn_fused_gates_equal_the_separate_convolutions():
+    torch.manual_seed(0)
+    net = registry.create("predrnn", frames_in=3, frames_out=3, layers=2, hidden=8, patch=4)
+    x = _frames(n=2, t=6, size=32, seed=2)
+    mask = torch.tensor([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 1.0, 0.0]])
+    fused, d_fused = net.rollout(x, mask)
+    grads_fused = torch.autograd.grad(fused.square().sum() + d_fused, list(net.parameters()))
+    for cell in net.cells:
+        cell.fused = False
+    plain, d_plain = net.rollout(x, mask)
+    grads_plain = torch.autograd.grad(plain.square().sum() + d_plain, list(net.parameters()))
+    assert torch.allclose(fused, plain, atol=1e-6)
+    assert torch.allclose(d_fused, d_plain, atol=1e-6)
+    for a, b in zip(grads_fused, grads_plain):
+        assert torch.allclose(a, b, atol=1e-5, rtol=1e-4)

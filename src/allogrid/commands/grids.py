@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
         "quantisation": "uint8 = round(255 * p)",
         "velocity": {"channels": ["v_col", "v_row"], "dtype": "float16", "unit": "m/s",
                      "axes": "image axes of each view: v_col along increasing column (right), "
-                             "v_row along increasing row (down); over the ground; 0 where no particle voted"},
+                             "v_row along increasing row (down); over the ground; 0 where no particle voted or G is 0"},
         "rows": "row 0 = far edge ahead; column 0 = left edge",
         "grids_params": dataclasses.asdict(cfg),
     }

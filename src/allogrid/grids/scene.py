@@ -101,14 +101,14 @@ def run_scene(
         if not open_windows:
             continue
         ego_img = views.quantise(views.render(filt, ego_spec, pose))
-        ego_vel = velocity.encode(velocity.render_velocity(filt, ego_spec, pose))
+        ego_vel = velocity.encode(velocity.render_velocity(filt, ego_spec, pose), ego_img)
         for win in open_windows:
             i = win.filled
             win.ego[i] = ego_img
             win.ego_velocity[i] = ego_vel
             anchor = win.pose[0] if i > 0 else pose
             win.allo[i] = views.quantise(views.render(filt, allo_spec, anchor))
-            win.allo_velocity[i] = velocity.encode(velocity.render_velocity(filt, allo_spec, anchor))
+            win.allo_velocity[i] = velocity.encode(velocity.render_velocity(filt, allo_spec, anchor), win.allo[i])
             win.pose[i] = pose
             win.stamp[i] = frame.timestamp_us
             win.filled += 1

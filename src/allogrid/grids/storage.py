@@ -10,7 +10,7 @@ name               dtype    shape           meaning
 ``allo``           uint8    (S, T, 3, H, W)  allo view of the window's anchor, same channels
 ``ego_velocity``   float16  (S, T, 2, H, W)  the filter's per-cell velocity in the ego view's
                                              image axes (v_col right, v_row down), m/s over
-                                             the ground; 0 where no particle voted
+                                             the ground; 0 where no particle voted or G is 0
 ``allo_velocity``  float16  (S, T, 2, H, W)  the same in the allo view's image axes
 ``common_ego``     bool     (S, T, H, W)     common region in ego pixels
 ``common_allo``    bool     (S, T, H, W)     common region in allo pixels

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from allogrid.grids import views
 from allogrid.grids.views import ViewSpec, sample_grid
 
 DTYPE = np.float16
@@ -62,6 +63,13 @@ def render_velocity(filt, spec: ViewSpec, pose_xyyaw, mode: str = "bilinear") ->
     return world_to_image(v[0], v[1], float(pose_xyyaw[2]))
 
 
-def encode(v: torch.Tensor) -> np.ndarray:
-    """Velocity (2, H, W) as the stored float16 (host copy)."""
-    return v.to(torch.float16).cpu().numpy()
+def encode(v: torch.Tensor, image_u8: np.ndarray) -> np.ndarray:
+    """Velocity (2, H, W) as stored: float16 on the host, zero where the stored image
+    ``image_u8`` (3, H, W) shows no dynamic occupancy.
+
+    The voters' mass in a cell can exceed its dynamic mass by resampling noise, so without
+    this a few pixels would carry a velocity and nothing for it to move.
+    """
+    out = v.to(torch.float16).cpu().numpy()
+    out[:, image_u8[views.DYNAMIC] == 0] = 0
+    return out

@@ -28,7 +28,9 @@ class STLSTMCell(nn.Module):
         pad = kernel // 2
 
         def conv(cin: int, cout: int, k: int = kernel, p: int = pad) -> nn.Module:
-            layers: list[nn.Module] = [nn.Conv2d(cin, cout, k, padding=p, bias=not layer_norm)]
+            # no bias, as the official cell (thuml/predrnn-pytorch, OpenSTL): the forget bias
+            # is the constant forget_bias, and the gate sums need no second one
+            layers: list[nn.Module] = [nn.Conv2d(cin, cout, k, padding=p, bias=False)]
             if layer_norm:
                 # the official code normalises over (C, H, W) with nn.LayerNorm, which fixes
                 # the image size; GroupNorm(1, C) normalises over the same axes at any size
@@ -41,7 +43,30 @@ class STLSTMCell(nn.Module):
         self.conv_o = conv(2 * hidden, hidden)
         self.conv_last = nn.Conv2d(2 * hidden, hidden, 1, bias=False)
 
-    def forward(self, x, h, c, m):
+        self.layer_norm = layer_norm
+        self.pad = pad
+        # the regrouped convolutions (below); False runs the seven separate ones, the
+        # reference the tests compare it with. Layer norm normalises each convolution on its
+        # own, so it always takes the separate path
+        self.fused = not layer_norm
+
+    def fused_weights(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The gate convolutions regrouped by the sum they feed (same parameters, same function).
+
+        ``i_x + i_h`` is one convolution of ``[x, h]`` with the two kernels side by side, so
+        the seven convolutions' worth of gate inputs become two: ``[x, h] -> (i, f, g, o)`` and
+        ``[x, m] -> (i', f', g')``. The arithmetic is the same; the separate outputs, their
+        sums and their copies in the backward pass are not made (``benchmarks/bench_predrnn_openstl.py``).
+        """
+        n = self.hidden
+        wx, wh, wm = self.conv_x[0].weight, self.conv_h[0].weight, self.conv_m[0].weight
+        w_xh = torch.cat([torch.cat([wx[:3 * n], wx[6 * n:]]), wh], dim=1)  # (4n, cin + n, k, k)
+        w_xm = torch.cat([wx[3 * n:6 * n], wm], dim=1)  # (3n, cin + n, k, k)
+        return w_xh, w_xm
+
+    def forward(self, x, h, c, m, weights: tuple[torch.Tensor, torch.Tensor] | None = None):
+        if self.fused:
+            return self._forward_fused(x, h, c, m, weights or self.fused_weights())
         i_x, f_x, g_x, i_xm, f_xm, g_xm, o_x = self.conv_x(x).chunk(7, dim=1)
         i_h, f_h, g_h, o_h = self.conv_h(h).chunk(4, dim=1)
         i_m, f_m, g_m = self.conv_m(m).chunk(3, dim=1)
@@ -53,6 +78,19 @@ class STLSTMCell(nn.Module):
 
         mem = torch.cat([c_new, m_new], dim=1)
         o = torch.sigmoid(o_x + o_h + self.conv_o(mem))
+        h_new = o * torch.tanh(self.conv_last(mem))
+        return h_new, c_new, m_new, delta_c, delta_m
+
+    def _forward_fused(self, x, h, c, m, weights):
+        w_xh, w_xm = weights
+        i, f, g, o_xh = F.conv2d(torch.cat([x, h], dim=1), w_xh, padding=self.pad).chunk(4, dim=1)
+        i_m, f_m, g_m = F.conv2d(torch.cat([x, m], dim=1), w_xm, padding=self.pad).chunk(3, dim=1)
+        delta_c = torch.sigmoid(i) * torch.tanh(g)
+        c_new = torch.sigmoid(f + self.forget_bias) * c + delta_c
+        delta_m = torch.sigmoid(i_m) * torch.tanh(g_m)
+        m_new = torch.sigmoid(f_m + self.forget_bias) * m + delta_m
+        mem = torch.cat([c_new, m_new], dim=1)
+        o = torch.sigmoid(o_xh + self.conv_o(mem))
         h_new = o * torch.tanh(self.conv_last(mem))
         return h_new, c_new, m_new, delta_c, delta_m
 
@@ -96,6 +134,7 @@ class PredRNN(Network):
         m = zeros
         preds, decouple = [], []
         x_gen = None
+        weights = [cell.fused_weights() if cell.fused else None for cell in self.cells]
         for t in range(total - 1):
             if t == 0:
                 net = x[:, 0]
@@ -106,9 +145,9 @@ class PredRNN(Network):
                 truth = x[:, t] if t < x.shape[1] else x_gen
                 net = w * truth + (1 - w) * x_gen
             for i, cell in enumerate(self.cells):
-                h[i], c[i], m, dc, dm = cell(net if i == 0 else h[i - 1], h[i], c[i], m)
-                dc = F.normalize(self.adapter(dc).flatten(2), dim=2)
-                dm = F.normalize(self.adapter(dm).flatten(2), dim=2)
+                h[i], c[i], m, dc, dm = cell(net if i == 0 else h[i - 1], h[i], c[i], m, weights[i])
+                # one adapter call for both increments (the same 1x1 convolution)
+                dc, dm = F.normalize(self.adapter(torch.cat([dc, dm])).flatten(2), dim=2).chunk(2)
                 decouple.append(torch.cosine_similarity(dc, dm, dim=2).abs().mean())
             x_gen = self.conv_last(h[-1])
             if self.residual:

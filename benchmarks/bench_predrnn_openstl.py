@@ -1,0 +1,131 @@
+"""PredRNN-V2 training step: ours against OpenSTL's PredRNNv2, same configuration, one process, interleaved.
+
+    python benchmarks/bench_predrnn_openstl.py /work/shared/reference/openstl
+    python benchmarks/bench_predrnn_openstl.py OPENSTL_DIR --size 128 --layers 4 --hidden 32 --batch 4
+
+OPENSTL_DIR is a folder holding OpenSTL's two files ``openstl/modules/predrnnv2_modules.py`` and
+``openstl/models/predrnnv2_model.py`` (Apache-2.0). They are loaded from there with importlib,
+without OpenSTL's package ``__init__`` (which pulls in timm and lightning); nothing of them is
+part of this project. A step is forward + backward + Adam on one batch of 35-frame sequences,
+with the reverse-scheduled-sampling mask of the first phase (both models mix true frames and
+their own predictions), fp32. The two are timed in alternation (ours, theirs, ours, ...) so that
+the machine's drift hits both alike; the medians and their ratio are printed. Asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import platform
+import statistics
+import sys
+import time
+import types
+from pathlib import Path
+
+import torch
+
+
+def load_openstl(folder: Path):
+    """OpenSTL's PredRNNv2_Model class, from its two files only."""
+    cell_file = folder / "openstl" / "modules" / "predrnnv2_modules.py"
+    model_file = folder / "openstl" / "models" / "predrnnv2_model.py"
+    for f in (cell_file, model_file):
+        if not f.is_file():
+            sys.exit(f"{f} not found: pass the folder that holds openstl/modules and openstl/models")
+
+    def load(name: str, path: Path):
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    cells = load("_openstl_predrnnv2_modules", cell_file)
+    # the model file imports the cell as `from openstl.modules import ...`: give it that name only
+    pkg = types.ModuleType("openstl")
+    pkg.modules = types.ModuleType("openstl.modules")
+    pkg.modules.SpatioTemporalLSTMCellv2 = cells.SpatioTemporalLSTMCellv2
+    saved = {k: sys.modules.get(k) for k in ("openstl", "openstl.modules")}
+    sys.modules["openstl"], sys.modules["openstl.modules"] = pkg, pkg.modules
+    try:
+        model = load("_openstl_predrnnv2_model", model_file)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                sys.modules.pop(k, None)
+            else:
+                sys.modules[k] = v
+    return model.PredRNNv2_Model
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("openstl_dir", type=Path)
+    ap.add_argument("--size", type=int, default=64)
+    ap.add_argument("--patch", type=int, default=4)
+    ap.add_argument("--layers", type=int, default=2)
+    ap.add_argument("--hidden", type=int, default=16)
+    ap.add_argument("--kernel", type=int, default=5)
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+
+    from allogrid.models import registry
+    from allogrid.training.methods import create_method
+
+    torch.set_num_threads(args.threads)
+    fin, fout = 10, 25
+    total = fin + fout
+    theirs_cls = load_openstl(args.openstl_dir)
+    cfg = types.SimpleNamespace(in_shape=(total, 3, args.size, args.size), patch_size=args.patch,
+                                filter_size=args.kernel, stride=1, layer_norm=False, total_length=total,
+                                reverse_scheduled_sampling=1, pre_seq_length=fin, decouple_beta=0.1)
+    torch.manual_seed(0)
+    theirs = theirs_cls(args.layers, [args.hidden] * args.layers, cfg)
+    ours = registry.create("predrnn", frames_in=fin, frames_out=fout, layers=args.layers, hidden=args.hidden,
+                           patch=args.patch, kernel=args.kernel)
+    n_ours = sum(p.numel() for p in ours.parameters())
+    n_theirs = sum(p.numel() for p in theirs.parameters())
+    # alpha = beta = 1 and rss at its first phase: both compute MSE + 0.1 decoupling on mixed inputs
+    method = create_method("predrnn", ours, fin, fout, total_steps=10_000, alpha=1.0, beta=1.0)
+    opt_ours = torch.optim.Adam(ours.parameters(), lr=1e-4)
+    opt_theirs = torch.optim.Adam(theirs.parameters(), lr=1e-4)
+    frames = torch.rand(args.batch, total, 3, args.size, args.size)
+    gen = torch.Generator().manual_seed(0)
+    p = args.patch
+    hp = args.size // p
+
+    def step_theirs():
+        # OpenSTL's method reshapes to (B, T, H/p, W/p, C p^2) and builds a mask of that shape
+        x = frames.reshape(args.batch, total, 3, hp, p, hp, p).permute(0, 1, 3, 5, 4, 6, 2)
+        x = x.reshape(args.batch, total, hp, hp, p * p * 3)
+        mask = method.mask(args.batch, 0, gen)[:, :, None, None, None].expand(-1, -1, hp, hp, p * p * 3)
+        _, loss = theirs(x, mask)
+        opt_theirs.zero_grad(set_to_none=True)
+        loss.backward()
+        opt_theirs.step()
+
+    def step_ours():
+        method.train_step(frames, 0, opt_ours, gen)
+
+    timings: dict[str, list[float]] = {"ours": [], "openstl": []}
+    for name, fn in (("ours", step_ours), ("openstl", step_theirs)):
+        fn()  # warm-up
+    for _ in range(args.repeats):
+        for name, fn in (("ours", step_ours), ("openstl", step_theirs)):
+            t0 = time.perf_counter()
+            fn()
+            timings[name].append(time.perf_counter() - t0)
+    med = {k: statistics.median(v) for k, v in timings.items()}
+    print(f"machine: {platform.machine()}, {torch.get_num_threads()} threads, torch {torch.__version__}")
+    print(f"config: {args.size} px, patch {args.patch}, {args.layers} x {args.hidden}, kernel {args.kernel}, "
+          f"batch {args.batch}, 35 frames, fp32; parameters ours {n_ours:,}, OpenSTL {n_theirs:,}")
+    for k in ("ours", "openstl"):
+        v = sorted(timings[k])
+        print(f"{k:8s} median {med[k] * 1e3:8.1f} ms/step  (min {v[0] * 1e3:.1f}, max {v[-1] * 1e3:.1f}, n={len(v)})")
+    print(f"speed-up (OpenSTL / ours): {med['openstl'] / med['ours']:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
