@@ -95,17 +95,18 @@ def load_test_velocity(frame_dir: Path, size: int, frames_in: int, frames_shape)
     import numpy as np
 
     from allogrid.errors import AllogridError
-    from allogrid.sequences import velocity_pixels_per_frame
+    from allogrid.npy import open_npy
+    from allogrid.sequences import read_meta, velocity_pixels_per_frame
 
     path, meta_path = frame_dir / f"test_velocity_{size}.npy", frame_dir / "meta.json"
     if not path.is_file():
         raise AllogridError(f"missing {path}: the sequences stage writes it from grid files of format 2 "
                             "(rerun `allogrid grids` and `allogrid sequences` if yours predate it)")
-    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    meta = read_meta(frame_dir, frame_dir.name)
     if not isinstance(meta.get("size_m"), int | float) or not isinstance(meta.get("dt_s"), int | float):
         raise AllogridError(f"{meta_path}: needs the views' size_m and dt_s to turn {path.name} into pixels per frame "
                             "(written by `allogrid sequences`)")
-    velocity = np.load(path, mmap_mode="r")
+    velocity = open_npy(path, f"float16 (N, T, 2, {size}, {size}), written by `allogrid sequences`")
     want = (frames_shape[0], frames_shape[1], 2, size, size)
     if velocity.dtype != np.float16 or velocity.shape != want:
         raise AllogridError(f"{path}: expected float16 {want}, got {velocity.dtype} {velocity.shape}")

@@ -11,7 +11,6 @@ network in ``train.nets`` and baseline in ``evaluate.baselines`` for every frame
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 from pathlib import Path
 
@@ -33,6 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.report import dvc_outputs, figures, plots, table
     from allogrid.report.provenance import describe
     from allogrid.report.results import load_entries, load_predictions
+    from allogrid.sequences import read_meta
     from allogrid.writable import check_outputs
 
     params = load(args.params)
@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     for frame in params["train"]["frames"]:
         meta_path = Path(args.data) / frame / "meta.json"
         if meta_path.is_file():
-            windows[frame] = json.loads(meta_path.read_text()).get("test", {}).get("windows")
+            windows[frame] = read_meta(meta_path.parent, frame).get("test", {}).get("windows")
     scenes = {w.get("scene") for ws in windows.values() if ws for w in ws}
     info = describe(params, n_seq[0] if len(n_seq) == 1 else (None if not n_seq else "/".join(map(str, n_seq))),
                     len(scenes) if scenes else None)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from allogrid.errors import AllogridError
+from allogrid.npy import load_npz
 
 TRUTH_DIR = "synth_truth"
 
@@ -57,15 +58,16 @@ def load_static_map(dataroot: str | Path, scene: str) -> StaticMap:
             f"no static ground truth for scene {scene!r}: {path} is missing "
             "(only synthetic dataroots written by `allogrid synth` have one)"
         )
+    expected = "origin_xy_m, resolution_m, occupied, written by `allogrid synth`"
+    z = load_npz(path, expected)
     try:
-        with np.load(path) as z:
-            origin = np.asarray(z["origin_xy_m"], dtype=np.float64)
-            resolution = float(z["resolution_m"])
-            occupied = np.asarray(z["occupied"], dtype=bool)
-    except (OSError, KeyError, ValueError) as exc:
-        raise AllogridError(
-            f"{path} is not a valid static map (expected origin_xy_m, resolution_m, occupied): {exc}"
-        ) from exc
-    if origin.shape != (2,) or occupied.ndim != 2 or not resolution > 0:
-        raise AllogridError(f"{path}: bad shapes (origin {origin.shape}, occupied {occupied.shape})")
+        origin = np.asarray(z["origin_xy_m"], dtype=np.float64)
+        resolution = float(z["resolution_m"])
+        occupied = np.asarray(z["occupied"], dtype=bool)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise AllogridError(f"{path} is not a valid static map (expected {expected}): {exc}") from exc
+    # a NaN origin would score every cell as outside the map, and the accuracy as perfect
+    if origin.shape != (2,) or not np.isfinite(origin).all() or occupied.ndim != 2 or not resolution > 0:
+        raise AllogridError(f"{path}: expected a finite origin_xy_m (2,), occupied (H, W) and resolution_m > 0, "
+                            f"got origin {origin.tolist()}, occupied {occupied.shape}, resolution {resolution}")
     return StaticMap(origin, resolution, occupied)

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from allogrid.errors import AllogridError
+from allogrid.npy import load_npz
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +73,7 @@ def _read(path: Path) -> dict:
     try:
         result = json.loads(path.read_text())
         result["metrics"]
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
         raise AllogridError(f"{path}: not an `allogrid evaluate` result ({exc})") from exc
     return result
 
@@ -99,5 +100,4 @@ def load_predictions(predictions_dir: str | Path, entry: Entry) -> dict[str, np.
     path = Path(predictions_dir) / f"{entry.key}.npz"
     if not path.is_file():
         return None
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
+    return load_npz(path, f"the qualitative predictions of `allogrid evaluate --net {entry.net} --frame {entry.frame}`")
