@@ -28,23 +28,19 @@ absent).
 from __future__ import annotations
 
 import json
-import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
 
 from allogrid.atomic import atomic_path
 from allogrid.errors import AllogridError
+from allogrid.npy import NPZ_DAMAGED as DAMAGED
 
 # 2: the per-view velocity arrays (a version-1 file lacks them: rerun `allogrid grids`)
 FORMAT_VERSION = 2
 # meta keys that describe the file's own scene; every other key records how the file was
 # made and must agree between the grid files a later stage combines
 PER_SCENE = frozenset({"scene", "scene_frames"})
-# what numpy and zipfile raise on a damaged .npz: a truncated one has no zip directory, a
-# flipped byte fails a member's CRC or its inflation
-DAMAGED = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error)
 REQUIRED = {
     "ego": np.uint8, "allo": np.uint8, "ego_velocity": np.float16, "allo_velocity": np.float16,
     "common_ego": np.bool_, "common_allo": np.bool_,
