@@ -46,8 +46,11 @@ def run(args: argparse.Namespace) -> int:
             raise AllogridError(f"{path} is missing: run `allogrid grids --out {grid}` first")
         try:
             report = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise AllogridError(f"{path} is not valid JSON: {exc}") from exc
+        if not isinstance(report, dict) or "scene" not in report or (report.get("scored") and
+                                                                     not isinstance(report.get("accuracy"), dict)):
+            raise AllogridError(f"{path}: expected the scores `allogrid grids` writes (scene, scored, accuracy)")
         if not report.get("scored"):
             continue
         parts.append(report["accuracy"])

@@ -162,9 +162,15 @@ class SceneReader:
             table_root = self.dataroot / version
             # the devkit indexes tokens in a dict, so of two records with one token it keeps
             # the last without a word; scene names are how every stage names a scene
+            index = getattr(nusc, "_token2ind", {})
             for table in ("scene", "sample", "sample_data", "ego_pose", "calibrated_sensor",
                           "sample_annotation", "instance"):
-                invariants.check_unique(table_root / f"{table}.json", [r["token"] for r in getattr(nusc, table)])
+                records = getattr(nusc, table)
+                # the devkit's own index has one entry per distinct token: comparing sizes
+                # costs nothing on trainval's millions of records; the records are read only
+                # to name a duplicate (or where a devkit version keeps no such index)
+                if table not in index or len(index[table]) != len(records):
+                    invariants.check_unique(table_root / f"{table}.json", [r["token"] for r in records])
             names = [scene["name"] for scene in nusc.scene]
             invariants.check_unique(table_root / "scene.json", names, what="scene name")
             clash = sorted(set(names) & set(self._scene_db))
