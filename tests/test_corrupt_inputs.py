@@ -63,8 +63,11 @@ def run(tmp_path_factory):
 
 def allogrid(*args, drop_dac: bool = False) -> subprocess.CompletedProcess:
     env = {**os.environ, "ALLOGRID_NO_PROGRESS": "1", "OMP_NUM_THREADS": "1"}
-    return subprocess.run([str(ALLOGRID), *map(str, args)], capture_output=True, text=True, env=env,
-                          preexec_fn=_drop_dac_override if drop_dac else None)
+    try:
+        return subprocess.run([str(ALLOGRID), *map(str, args)], capture_output=True, text=True, env=env,
+                              preexec_fn=_drop_dac_override if drop_dac else None)
+    except subprocess.SubprocessError as exc:  # only the preexec_fn can raise this
+        pytest.skip(f"root here cannot give up CAP_DAC_OVERRIDE, so no folder is read-only to it ({exc})")
 
 
 def _drop_dac_override() -> None:
