@@ -160,7 +160,10 @@ train:
   device: auto             # auto | cpu | cuda | mps (auto: CUDA, then MPS, then CPU); where it runs: reruns nothing
   amp: auto                # auto: bf16 autocast on CUDA (and AMX CPUs) | bf16: also on CPU | off. Changes results
                            # (bf16 and fp32 give different weights), so a change retrains
-  threads: 0               # torch threads per process; 0 = torch's default (all cores); speed only: reruns nothing
+  threads: 1               # torch threads per process; 0 = torch's default (all cores, or OMP_NUM_THREADS). Reruns
+                           # nothing, but on CPU the weights agree across thread counts only to float rounding
+                           # (LMC, micro: max |dw| 7e-5 at 1 vs 2 threads); 1 is what Snakemake gives a training
+                           # (OMP_NUM_THREADS=1), so DVC and Snakemake train the same bytes
   max_train_sequences: 0   # cap on training windows (0 = all); the first windows are kept
   val_fraction: 0.1        # last windows held out for the validation curve (0 = none)
   checkpoint_steps: 0      # extra checkpoints every N steps inside an epoch (0 = per epoch only); resume is
