@@ -110,6 +110,8 @@ def main() -> None:
     ap.add_argument("--nets", nargs="+", default=["prednet", "predrnn", "lmc"])
     ap.add_argument("--frames", nargs="+", default=["allo", "ego"])
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--report-only", action="store_true",
+                    help="train nothing: tabulate the (variant, net, frame) already in --work")
     ap.add_argument("--out", default=None, help="JSON of every figure (default: <work>/ablation.json)")
     ap.add_argument("--child", nargs=4, metavar=("TAG", "NET", "FRAME", "CHANGES"), help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -140,8 +142,11 @@ def main() -> None:
         return job, r.returncode
 
     t0 = time.perf_counter()
-    with ThreadPoolExecutor(args.jobs) as pool:
-        results = list(pool.map(launch, jobs))
+    if args.report_only:
+        results = [(j, 0 if (work / j[0] / f"{j[1]}_{j[2]}.terms.npz").is_file() else 1) for j in jobs]
+    else:
+        with ThreadPoolExecutor(args.jobs) as pool:
+            results = list(pool.map(launch, jobs))
     wall = time.perf_counter() - t0
 
     base_params = load(args.params)
@@ -168,7 +173,7 @@ def main() -> None:
             "static_iou": float(t["static_iou_num"].sum() / max(t["static_iou_den"].sum(), 1)),
             "persistence_static_iou": float(p["static_iou"][0].sum() / max(p["static_iou"][1].sum(), 1)),
         })
-    out = Path(args.out) if args.out else work / "ablation.json"
+    out = Path(args.out) if args.out else work / ("ablation_partial.json" if args.report_only else "ablation.json")
     out.write_text(json.dumps({"variants": variants, "rows": rows, "wall_s": wall}, indent=1) + "\n")
     print(f"{len(jobs)} trainings in {wall:.0f} s ({args.jobs} at a time, 1 thread each); figures in {out}")
     print("| variant | net | frame | steps | train s | MSE / persistence [95% CI] | cv / pers. | SSIM | static IoU (pers.) |")

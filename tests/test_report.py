@@ -203,3 +203,21 @@ def test_several_seed_folders_give_mean_and_spread(run_dir, tmp_path):
     assert "(2 seeds)" in (tmp_path / "out" / "table.md").read_text()
     summary = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert summary["cv_allo"]["n_seeds"] == 2
+
+
+def test_table_marks_residual_heads():
+    from allogrid.report.results import Entry
+    from allogrid.report.table import csv_text, markdown
+
+    def result(residual):
+        m = {"mean": 0.01, "ci95": [0.009, 0.011]}
+        return {"n_sequences": 3, "net_config": {"residual": residual},
+                "metrics": {k: m for k in ("mse", "ssim", "lpips", "dyn_survival", "static_iou")}}
+
+    info = {"dataset": "d", "profile": "p", "commit": "c", "test_sequences": "3"}
+    rows = [Entry("predrnn", "allo", False, (result(True),)), Entry("lmc", "allo", False, (result(False),))]
+    md = markdown(rows, info, 2.5)
+    assert "PredRNN ‡" in md and "LMC-Memory ‡" not in md and "‡ residual head" in md
+    assert "‡" not in markdown(rows[1:], info, 2.5)
+    lines = csv_text(rows).splitlines()
+    assert lines[0].split(",")[4] == "residual" and [r.split(",")[4] for r in lines[1:]] == ["1", "0"]

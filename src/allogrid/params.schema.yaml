@@ -181,6 +181,7 @@ properties:
           beta: {type: number, minimum: 0}
           extrapolate: {type: boolean}
           one_step_frac: {$ref: "#/$defs/prob"}
+          loss: {enum: [l1, l2]}
           output: {enum: [linear, sigmoid, satlu]}
           residual: {type: boolean}
           dynamic_weight: {$ref: "#/$defs/posnum"}

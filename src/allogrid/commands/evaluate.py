@@ -200,6 +200,7 @@ def run(args: argparse.Namespace) -> int:
     frames_per_s = len(frames) * frames_out / elapsed if elapsed > 0 else 0.0
     summary = {
         "net": args.net, "frame": args.frame, "baseline": not registry.is_trainable(args.net),
+        "net_config": predictor.net_config,
         "input_size": int(size), "n_sequences": int(len(frames)), "frames_in": frames_in,
         "frames_out": frames_out, "dt_s": dt_s, "device": str(device),
         "mse_over": ev["mse_over"], "static_threshold": ev["static_threshold"],

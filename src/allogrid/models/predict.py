@@ -38,6 +38,7 @@ class Predictor:
         self.frames_in = frames_in
         self.frames_out = frames_out
         self.device = device
+        self.net_config: dict[str, Any] = {}
         self.needs_velocity = bool(getattr(module, "needs_velocity", False))
 
     def _as_float(self, inputs) -> torch.Tensor:
@@ -119,4 +120,7 @@ def load_predictor(net: str, frame: str, models_dir: str | Path = "results/model
         raise AllogridError(f"{path}: its net_config {blob['net_config']!r} does not build a {net} ({exc})") from exc
     torch_files.load_into(module, state, path, expected)
     log.info("loaded %s (%s frame, %d px) from %s", net, frame, blob["input_size"], path)
-    return Predictor(net, module, blob["input_size"], blob["frames_in"], blob["frames_out"], device)
+    predictor = Predictor(net, module, blob["input_size"], blob["frames_in"], blob["frames_out"], device)
+    # what the network is (its constructor's keys, the residual head among them), for the report
+    predictor.net_config = dict(blob["net_config"])
+    return predictor

@@ -41,6 +41,11 @@ class Entry:
         return self.results[0] if self.results else None
 
     @property
+    def residual(self) -> bool:
+        """Whether the network predicted changes to the frame it was fed (docs/models.md)."""
+        return bool(self.result and self.result.get("net_config", {}).get("residual"))
+
+    @property
     def n_seeds(self) -> int:
         return len(self.results)
 

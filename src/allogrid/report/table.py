@@ -77,26 +77,29 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
         lines += [f"**{FRAME_NAMES.get(frame, frame)}**", "", "| " + " | ".join(titles) + " |",
                   "|" + "|".join(["---"] + ["---:"] * (len(titles) - 1)) + "|"]
         for e in (e for e in entries if e.frame == frame):
-            row = [display_name(e.net) + (" (baseline)" if e.baseline else "")]
+            row = [display_name(e.net) + (" (baseline)" if e.baseline else "") + (" ‡" if e.residual else "")]
             for metric, _, scale, paper in COLUMNS:
                 row.append(_shown(e, metric, scale))
                 if paper is not None:
                     row.append(_fmt(paper_value(e, paper)))
             lines.append("| " + " | ".join(row) + " |")
         lines.append("")
+    if any(e.residual for e in entries):
+        lines += ["‡ residual head: the network predicts the change to the frame it was fed (not in the paper; "
+                  "docs/models.md); rows without ‡ use the networks' original outputs.", ""]
     return "\n".join(lines)
 
 
 def csv_text(entries: list[Entry]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    head = ["frame", "net", "name", "baseline", "n_sequences", "n_seeds"]
+    head = ["frame", "net", "name", "baseline", "residual", "n_sequences", "n_seeds"]
     for metric, _, _scale, paper in COLUMNS:
         name = "mse_x100" if metric == "mse" else metric
         head += [name, f"{name}_lo", f"{name}_hi", f"{name}_seed_sd"] + ([f"{name}_paper"] if paper is not None else [])
     w.writerow(head)
     for e in entries:
-        row = [e.frame, e.net, display_name(e.net), int(e.baseline),
+        row = [e.frame, e.net, display_name(e.net), int(e.baseline), int(e.residual),
                NA if e.result is None else e.result["n_sequences"], e.n_seeds]
         for metric, _, scale, paper in COLUMNS:
             row += [NA if v is None else f"{v:.6g}" for v in (*cell(e, metric, scale), spread(e, metric, scale))]
@@ -125,7 +128,7 @@ def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None) -
     for frame in dict.fromkeys(e.frame for e in entries):
         out.append(rf"\multicolumn{{{n_cols}}}{{c}}{{\textbf{{{FRAME_NAMES.get(frame, frame)}}}}} \\ \hline")
         for e in (e for e in entries if e.frame == frame):
-            row = [_tex_escape(display_name(e.net))]
+            row = [_tex_escape(display_name(e.net)) + (r"$^\ddagger$" if e.residual else "")]
             for metric, _, scale, paper in COLUMNS:
                 sd = spread(e, metric, scale)
                 row.append(_fmt(cell(e, metric, scale)[0]) + ("" if sd is None else rf" $\pm$ {sd:.3f}"))

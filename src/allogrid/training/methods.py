@@ -100,9 +100,15 @@ class PredRNNMethod(Method):
 @method_for("prednet")
 class PredNetMethod(Method):
     def __init__(self, net, frames_in, frames_out, total_steps, alpha, beta, extrapolate: bool = True,
-                 one_step_frac: float = 0.0, **extra):
+                 one_step_frac: float = 0.0, loss: str = "l1", **extra):
         super().__init__(net, frames_in, frames_out, total_steps, alpha, beta, **extra)
         self.extrapolate = extrapolate
+        if loss not in ("l1", "l2"):
+            raise AllogridError(f"models.prednet.loss must be l1 or l2, got {loss!r}")
+        # the paper (and the original) train on the L1 layer-0 error; its optimum is the
+        # median, which on a sparse grid is "nothing moved": a residual PredNet trained on L1
+        # stays at persistence, on L2 it learns the motion (docs/models.md)
+        self.loss_kind = loss
         if not 0.0 <= one_step_frac <= 1.0:
             raise AllogridError(f"models.prednet.one_step_frac must be in [0, 1], got {one_step_frac}")
         self.one_step_frac = one_step_frac
@@ -117,7 +123,7 @@ class PredNetMethod(Method):
         start = self.frames_in if self.extrapolates_at(step) else frames.shape[1]
         pred = self.net(frames, entry="rollout", extrap_start=start)
         # layer-0 error only, time weight 0 at t = 0 where nothing can be predicted (Sec. 3)
-        loss = self.weighted("l1", pred[:, 1:], frames[:, 1:])
+        loss = self.weighted(self.loss_kind, pred[:, 1:], frames[:, 1:])
         self.optimize(loss, optimizer)
         return {"loss": float(loss.detach())}
 
