@@ -108,3 +108,14 @@ def test_bad_inputs_name_the_file(workspace):
     assert r.returncode == 2 and "train_16.npy" in r.stderr
     r = subprocess.run(_cmd(workspace, "persistence", "x"), env=_env(), capture_output=True, text=True)
     assert r.returncode == 2 and "baseline" in r.stderr
+
+
+def test_damaged_checkpoint_is_ignored_with_a_warning(workspace):
+    # a checkpoint is only a resume aid: garbage in it costs its steps, not the run
+    out = workspace / "damaged"
+    out.mkdir()
+    (out / "checkpoint.pt").write_bytes(b"\x00garbage" * 100)
+    r = subprocess.run(_cmd(workspace, "predrnn", "damaged"), env=_env(), capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "checkpoint.pt is unreadable" in r.stderr and "starting afresh" in r.stderr
+    assert (out / "model.pt").is_file() and not (out / "checkpoint.pt").exists()

@@ -231,8 +231,14 @@ def resume(run_: Session) -> dict[str, Any]:
     path, tag = run_.ckpt_path, fingerprint(run_.config)
     if not path.is_file():
         return fresh_state()
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    if ckpt.get("format") != CHECKPOINT_FORMAT or ckpt.get("fingerprint") != tag:
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - any damage: the checkpoint only saves time
+        # a checkpoint is only a resume aid (the model is written separately, atomically), so
+        # a damaged one costs the steps it held, not the run
+        log.warning("%s is unreadable (%s: %s); starting afresh", path, type(exc).__name__, exc)
+        return fresh_state()
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT or ckpt.get("fingerprint") != tag:
         log.warning("%s belongs to another configuration; starting afresh", path)
         return fresh_state()
     run_.model.load_state_dict(ckpt["model"])
