@@ -20,7 +20,9 @@ def _frames(n=2, t=7, size=16, seed=0) -> torch.Tensor:
 def test_output_shape(name):
     net = registry.create(name, frames_in=3, frames_out=4, **TINY_CONFIGS.get(name, {}))
     x = _frames(n=2, t=3, size=16)
-    y = net(x)
+    # baselines that read the filter's velocity take it as a second input, pixels per frame
+    extra = (torch.full((2, 2, 16, 16), 0.5),) if getattr(net, "needs_velocity", False) else ()
+    y = net(x, *extra)
     assert y.shape == (2, 4, 3, 16, 16)
     assert torch.isfinite(y).all()
 
