@@ -113,6 +113,10 @@ models:
     beta: 0.8
     extrapolate: true
     output: linear
+    residual: true
+    loss: l2
+    one_step_frac: 0.0
+    dynamic_weight: 50.0
   predrnn:
     input_size: 32
     layers: 1
@@ -129,6 +133,8 @@ models:
     rss_start: 0.3125
     rss_end: 0.625
     rss_exp: 0.0625
+    residual: true
+    dynamic_weight: 50.0
   lmc:
     input_size: 32
     layers: 1
@@ -144,6 +150,8 @@ models:
     warmup: 0.0
     warmup_out_len: 10
     l1_weight: 0.1
+    residual: true
+    dynamic_weight: 50.0
 train:
   nets:
   - prednet

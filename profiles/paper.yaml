@@ -114,6 +114,10 @@ models:
     beta: 0.8
     extrapolate: true
     output: satlu
+    residual: false
+    loss: l1
+    one_step_frac: 0.0
+    dynamic_weight: 1.0
   predrnn:
     input_size: 192
     layers: 4
@@ -130,6 +134,8 @@ models:
     rss_start: 0.3125
     rss_end: 0.625
     rss_exp: 0.0625
+    residual: false
+    dynamic_weight: 1.0
   lmc:
     input_size: 192
     layers: 4
@@ -145,6 +151,8 @@ models:
     warmup: 0.0
     warmup_out_len: 10
     l1_weight: 1.0
+    residual: false
+    dynamic_weight: 1.0
 train:
   nets:
   - prednet
