@@ -221,3 +221,34 @@ def test_table_marks_residual_heads():
     assert "‡" not in markdown(rows[1:], info, 2.5)
     lines = csv_text(rows).splitlines()
     assert lines[0].split(",")[4] == "residual" and [r.split(",")[4] for r in lines[1:]] == ["1", "0"]
+
+
+def test_paired_allo_minus_ego():
+    import numpy as np
+
+    from allogrid.metrics.bootstrap import paired_difference
+    from allogrid.report.paired import allo_minus_ego, markdown
+    from allogrid.report.results import Entry
+
+    rng = np.random.default_rng(0)
+    hard = rng.uniform(0.5, 2.0, 20)  # what a window costs in both frames
+    den = np.full(20, 25.0)
+
+    def result(scale, metric_scale):
+        per = {"num": list(hard * scale * 25), "den": list(den)}
+        m = {"mean": float(hard.mean() * scale), "ci95": [0, 1], "per_sequence": per}
+        return {"n_sequences": 20, "bootstrap_samples": 500, "seed": 0,
+                "metrics": {k: m for k in ("mse", "ssim", "lpips", "dyn_survival", "static_iou")}}
+
+    # allo 10 % lower everywhere: each pair differs by the same sign although the windows vary 4x
+    v, lo, hi = paired_difference(hard * 0.9 * 25, den, hard * 25, den, 500, 0)
+    assert v < 0 and hi < 0
+    diffs = allo_minus_ego([Entry("predrnn", "allo", False, (result(0.9, 1),)),
+                            Entry("predrnn", "ego", False, (result(1.0, 1),))])
+    by = {d.metric: d for d in diffs}
+    assert by["mse"].allo_better and by["mse"].excludes_zero and by["lpips"].allo_better
+    assert not by["ssim"].allo_better  # lower SSIM in allo is worse
+    text = markdown(diffs)
+    assert "PredRNN" in text and "in 2 of 3 comparisons" in text
+    # no pair without both frames
+    assert allo_minus_ego([Entry("predrnn", "allo", False, (result(0.9, 1),))]) == []

@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from allogrid.atomic import atomic_path, write_text_atomic
     from allogrid.params import load
-    from allogrid.report import dvc_outputs, figures, plots, table
+    from allogrid.report import dvc_outputs, figures, paired, plots, table
     from allogrid.report.provenance import describe
     from allogrid.report.results import load_entries, load_predictions
     from allogrid.sequences import read_meta
@@ -76,7 +76,10 @@ def run(args: argparse.Namespace) -> int:
             figures.qualitative(frame, by_model, rp["figure_horizons_s"], tmp, rp["gif_fps"], rp["dpi"],
                                 windows.get(frame))
 
-    write_text_atomic(out / "table.md", table.markdown(entries, info, horizon_s))
+    # the paired allo - ego comparison needs both test sets to hold the same windows in order
+    same_windows = windows.get("allo") is not None and windows.get("allo") == windows.get("ego")
+    diffs = paired.allo_minus_ego(entries) if same_windows else []
+    write_text_atomic(out / "table.md", table.markdown(entries, info, horizon_s) + "\n" + paired.markdown(diffs))
     write_text_atomic(out / "table.csv", table.csv_text(entries))
     write_text_atomic(out / "table.tex", table.latex(entries, info, horizon_s))
     write_text_atomic(out / "metrics.json", dvc_outputs.metrics_json(entries))

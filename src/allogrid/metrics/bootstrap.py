@@ -51,3 +51,26 @@ def bootstrap_ratio(num: np.ndarray, den: np.ndarray, samples: int, seed: int,
         warnings.simplefilter("ignore", RuntimeWarning)
         lo, hi = np.nanquantile(rep, [alpha, 1 - alpha], axis=0)
     return lo.reshape(num.shape[1:]), hi.reshape(num.shape[1:])
+
+
+def paired_difference(num_a: np.ndarray, den_a: np.ndarray, num_b: np.ndarray, den_b: np.ndarray,
+                      samples: int, seed: int, level: float = 0.95) -> tuple[float, float, float]:
+    """ratio(a) - ratio(b) and its interval, resampling the same sequences for both.
+
+    a and b are two scorings of the same test sequences (row i of each is one sequence, for
+    example its allo- and its ego-centric grids), so one replicate draws one set of rows for
+    both: what the two have in common (a hard sequence is hard in both frames) cancels.
+    """
+    if num_a.shape != num_b.shape:
+        raise ValueError(f"paired terms must have one row per sequence in both, got {num_a.shape} and {num_b.shape}")
+    n = num_a.shape[0]
+    point = float(ratio(num_a, den_a) - ratio(num_b, den_b))
+    if n == 0:
+        return point, float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, n, size=(samples, n))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rep = num_a[idx].sum(1) / den_a[idx].sum(1) - num_b[idx].sum(1) / den_b[idx].sum(1)
+    alpha = (1 - level) / 2
+    lo, hi = np.nanquantile(rep, [alpha, 1 - alpha])
+    return point, float(lo), float(hi)

@@ -143,6 +143,9 @@ def summarise(terms: Terms, dt_s: float, samples: int, seed: int) -> dict:
             "horizon_s": [round((k + 1) * dt_s, 6) for k in range(frames_out)],
             "per_horizon": [_finite(v) for v in ratio(num, den)],
             "per_horizon_ci95": [[_finite(v) for v in h_lo], [_finite(v) for v in h_hi]],
+            # the horizon sums of every test sequence, so that two models scored on the same
+            # sequences (allo and ego) can be compared pair by pair (report: allo - ego)
+            "per_sequence": {"num": [float(v) for v in seq_num], "den": [float(v) for v in seq_den]},
         }
     return out
 

@@ -1,0 +1,94 @@
+"""Allo minus ego, model by model, with paired bootstrap intervals over the test sequences.
+
+The paper's claim is a difference: the same network predicts allo-centric grids better than
+ego-centric ones. Both test sets hold the same windows in the same order (the sequences stage
+renders both views of each window), so the comparison is paired: a replicate resamples test
+sequences once and scores both frames on them, and what a window costs in both frames cancels.
+The baselines get the same row, because part of the gap is the representation itself (a static
+scene stands still in the allo frame), not anything a network learnt.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from allogrid.metrics.bootstrap import paired_difference
+from allogrid.report.paper import display_name
+from allogrid.report.results import Entry
+
+# metric, title, scale (MSE x 10^-2 as in Table I), sign of "allo better" (lower MSE/LPIPS, higher SSIM)
+METRICS = (("mse", "MSE x10^-2", 100.0, -1), ("ssim", "SSIM", 1.0, +1), ("lpips", "LPIPS", 1.0, -1))
+
+
+@dataclass
+class Difference:
+    net: str
+    baseline: bool
+    metric: str
+    value: float  # allo - ego, scaled
+    lo: float
+    hi: float
+    better: int  # the metric's direction: -1 where lower is better (MSE, LPIPS), +1 for SSIM
+
+    @property
+    def allo_better(self) -> bool:
+        return self.value * self.better > 0
+
+    @property
+    def excludes_zero(self) -> bool:
+        return not (math.isnan(self.lo) or math.isnan(self.hi)) and (self.lo > 0 or self.hi < 0)
+
+
+def _terms(entry: Entry, metric: str) -> tuple[np.ndarray, np.ndarray] | None:
+    m = entry.metric(metric)
+    seq = None if m is None else m.get("per_sequence")
+    if not seq:
+        return None
+    return np.asarray(seq["num"], float), np.asarray(seq["den"], float)
+
+
+def allo_minus_ego(entries: list[Entry]) -> list[Difference]:
+    """One Difference per model scored in both frames and metric with per-sequence terms."""
+    by_key = {(e.net, e.frame): e for e in entries if e.result is not None}
+    out = []
+    for (net, frame), allo in by_key.items():
+        ego = by_key.get((net, "ego"))
+        if frame != "allo" or ego is None:
+            continue
+        samples = int(allo.result.get("bootstrap_samples", 1000))
+        seed = int(allo.result.get("seed", 0))
+        for metric, _, scale, direction in METRICS:
+            a, b = _terms(allo, metric), _terms(ego, metric)
+            if a is None or b is None or a[0].shape != b[0].shape or not b[1].sum() or not a[1].sum():
+                continue
+            value, lo, hi = paired_difference(a[0], a[1], b[0], b[1], samples, seed)
+            out.append(Difference(net, allo.baseline, metric, value * scale, lo * scale, hi * scale, direction))
+    return out
+
+
+def markdown(diffs: list[Difference]) -> str:
+    if not diffs:
+        return ""
+    nets = list(dict.fromkeys((d.net, d.baseline) for d in diffs))
+    lines = ["**Allo − ego, paired over the same test windows** (95% paired bootstrap interval; "
+             "✓ = allo better and the interval excludes 0)", "",
+             "| Model | " + " | ".join(f"Δ {title}" for _, title, _, _ in METRICS) + " |",
+             "|---|" + "---:|" * len(METRICS)]
+    for net, baseline in nets:
+        row = [display_name(net) + (" (baseline)" if baseline else "")]
+        for metric, *_ in METRICS:
+            d = next((d for d in diffs if d.net == net and d.metric == metric), None)
+            if d is None:
+                row.append("n/a")
+                continue
+            mark = " ✓" if d.allo_better and d.excludes_zero else ""
+            row.append(f"{d.value:+.3f} [{d.lo:+.3f}, {d.hi:+.3f}]{mark}")
+        lines.append("| " + " | ".join(row) + " |")
+    networks = [d for d in diffs if not d.baseline]
+    if networks:
+        won = sum(d.allo_better and d.excludes_zero for d in networks)
+        lines += ["", f"Networks: allo better with an interval excluding 0 in {won} of {len(networks)} comparisons."]
+    return "\n".join(lines) + "\n"
