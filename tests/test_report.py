@@ -99,7 +99,10 @@ def test_filter_extrapolation_follows_the_agent(run_dir):
 
 
 def test_table_has_every_row_and_na_for_missing_models(run_dir):
-    md = (run_dir / "results" / "table.md").read_text()
+    full = (run_dir / "results" / "table.md").read_text()
+    md, paired = full.split("**Allo − ego, paired")
+    # the paired section has one row per model scored in both frames
+    assert "| Persistence (baseline) |" in paired and "✓" in paired or "Δ MSE" in paired
     assert "profile: default" in md and "commit:" in md and "synth" in md
     assert md.count("| PredRNN |") == 2 and "n/a" in md and "Persistence (baseline)" in md
     assert md.count("| Filter extrapolation (baseline) |") == 2
