@@ -83,3 +83,12 @@ def test_every_key_is_declared_or_run_only(steps):
     assert [k for k in leaves if not covered(k) and k not in RUN_ONLY] == []
     assert sorted(k for k in RUN_ONLY if covered(k)) == []
     assert RUN_ONLY <= set(leaves)
+
+
+def test_plain_snakemake_reads_the_default_workflow_profile():
+    """`rerun-incomplete` must reach a plain `snakemake` (README: after an interruption)."""
+    out = subprocess.run(["snakemake", "-n", "--cores", "1", "results/grid_accuracy.json"], cwd=ROOT,
+                         capture_output=True, text=True, check=True)
+    assert "Using workflow specific profile profiles/default" in out.stdout + out.stderr
+    profile = (ROOT / "profiles/default/config.yaml").read_text()
+    assert "rerun-incomplete: true" in profile

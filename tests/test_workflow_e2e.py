@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from micro_project import make_project, run
+from micro_project import make_project, project_env, run
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -175,6 +175,7 @@ def test_snakemake_interrupted_training_leaves_nothing_complete(project):
     proc = subprocess.Popen(
         ["snakemake", "--cores", "1", str(model.relative_to(project))], cwd=project,
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+        env=project_env(project),
     )
     log = project / "logs/train/lmc_allo.log"
     deadline = time.monotonic() + 120
@@ -257,11 +258,11 @@ def _reproduce_until(project: Path, started, what: str) -> None:
     """Start the documented command (`make reproduce` runs it), SIGKILL its process group
     as soon as ``started()`` holds."""
     proc = subprocess.Popen(["allogrid", "reproduce", "--cores", "2"], cwd=project, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            env={**os.environ, "ALLOGRID_NO_PROGRESS": "1"})
+                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=project_env(project))
     deadline = time.monotonic() + 600
     while not started() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.005)
+    assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before the kill during {what}"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=60)
     assert proc.returncode == -signal.SIGKILL, f"the run ended before the kill during {what}"

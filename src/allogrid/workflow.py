@@ -65,7 +65,7 @@ def leaf_keys(params: dict[str, Any], prefix: str = "") -> list[str]:
 # later run gets the flock and finds the marker, the Snakemake that wrote the lock is dead,
 # and the lock is removed with Snakemake's own `--unlock`. A lock without the marker belongs
 # to a Snakemake started some other way, live or dead: that is left to the user.
-# Jobs the kill interrupted are rerun by `rerun-incomplete` in workflow/profiles/default.
+# Jobs the kill interrupted are rerun by `rerun-incomplete` in profiles/default/config.yaml.
 
 RUN_LOCK = ".snakemake/allogrid-run.lock"
 RUN_MARKER = ".snakemake/allogrid-run.running"
