@@ -116,6 +116,7 @@ models:
     kernel: 3              # as the original
     lr: 1.0e-3             # paper
     batch_size: 4          # the original's
+    keep: best_val         # the epoch with the lowest validation MSE (original PredNet, OpenSTL); last: the final one
     alpha: 0.05            # paper (Eq. 1)
     beta: 0.8              # paper (Eq. 1)
     extrapolate: true      # feed own predictions past the inputs while training (25-step task)
@@ -133,6 +134,7 @@ models:
     layer_norm: false      # official default
     lr: 1.0e-3             # paper: 1e-4 (for 30 epochs of 4,250 sequences); a short run needs a larger step
     batch_size: 4          # paper
+    keep: best_val         # the epoch with the lowest validation MSE (original PredNet, OpenSTL); last: the final one
     alpha: 0.2             # paper
     beta: 0.8              # paper
     decouple_beta: 0.1     # official default weight of the decoupling loss
@@ -151,6 +153,7 @@ models:
     slots: 100             # paper
     lr: 1.0e-3             # paper: 2e-4 (long runs); a short run needs a larger step
     batch_size: 4          # as the others (official MovingMNIST: 128)
+    keep: best_val         # the epoch with the lowest validation MSE (original PredNet, OpenSTL); last: the final one
     alpha: 0.2             # paper
     beta: 0.8              # paper
     long_len: 35           # phase-1 clip: the whole window (official: 30 of 40 frames)

@@ -109,6 +109,7 @@ models:
     kernel: 3
     lr: 0.001
     batch_size: 4
+    keep: best_val
     alpha: 0.05
     beta: 0.8
     extrapolate: true
@@ -126,6 +127,7 @@ models:
     layer_norm: false
     lr: 0.001
     batch_size: 1  # 3 steps per epoch: tests/test_workflow_e2e.py kills a training mid-epoch
+    keep: best_val
     alpha: 0.2
     beta: 0.8
     decouple_beta: 0.1
@@ -144,6 +146,7 @@ models:
     slots: 10
     lr: 0.001
     batch_size: 4
+    keep: best_val
     alpha: 0.2
     beta: 0.8
     long_len: 35

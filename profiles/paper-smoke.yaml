@@ -121,6 +121,7 @@ models:
     kernel: 3
     lr: 0.001
     batch_size: 4
+    keep: last
     alpha: 0.05
     beta: 0.8
     extrapolate: true
@@ -138,6 +139,7 @@ models:
     layer_norm: false
     lr: 0.0001
     batch_size: 4
+    keep: last
     alpha: 0.2
     beta: 0.8
     decouple_beta: 0.1
@@ -156,6 +158,7 @@ models:
     slots: 100
     lr: 0.0002
     batch_size: 4
+    keep: last
     alpha: 0.2
     beta: 0.8
     long_len: 35

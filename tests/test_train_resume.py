@@ -119,3 +119,23 @@ def test_damaged_checkpoint_is_ignored_with_a_warning(workspace):
     assert r.returncode == 0, r.stderr
     assert "checkpoint.pt is unreadable" in r.stderr and "starting afresh" in r.stderr
     assert (out / "model.pt").is_file() and not (out / "checkpoint.pt").exists()
+
+
+def test_keep_best_val_keeps_the_epoch_with_the_lowest_validation_mse(workspace):
+    params = yaml.safe_load((workspace / "params.yaml").read_text())
+    params["train"]["epochs"] = 4
+    for keep in ("best_val", "last"):
+        params["models"]["lmc"]["keep"] = keep
+        (workspace / f"keep_{keep}.yaml").write_text(yaml.safe_dump(params))
+        r = subprocess.run(_cmd(workspace, "lmc", f"keep_{keep}", params=f"keep_{keep}.yaml"), env=_env(),
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+    best = json.loads((workspace / "keep_best_val" / "train.json").read_text())
+    last = json.loads((workspace / "keep_last" / "train.json").read_text())
+    val = [row["val/mse"] for row in best["history"]]
+    assert best["kept_epoch"] == int(np.argmin(val)) + 1 and last["kept_epoch"] == 4
+    # the same training, only the kept weights differ (unless the last epoch was the best)
+    assert [row["val/mse"] for row in last["history"]] == val
+    same = all(torch.equal(a, b) for a, b in zip(_weights(workspace / "keep_best_val").values(),
+                                                   _weights(workspace / "keep_last").values()))
+    assert same == (best["kept_epoch"] == 4)

@@ -177,6 +177,7 @@ properties:
           lr: {$ref: "#/$defs/posnum"}
           batch_size: {$ref: "#/$defs/posint"}
           epochs: {$ref: "#/$defs/posint"}
+          keep: {enum: [last, best_val]}
           alpha: {type: number, minimum: 0}
           beta: {type: number, minimum: 0}
           extrapolate: {type: boolean}
@@ -199,6 +200,7 @@ properties:
           lr: {$ref: "#/$defs/posnum"}
           batch_size: {$ref: "#/$defs/posint"}
           epochs: {$ref: "#/$defs/posint"}
+          keep: {enum: [last, best_val]}
           alpha: {type: number, minimum: 0}
           beta: {type: number, minimum: 0}
           decouple_beta: {type: number, minimum: 0}
@@ -222,6 +224,7 @@ properties:
           lr: {$ref: "#/$defs/posnum"}
           batch_size: {$ref: "#/$defs/posint"}
           epochs: {$ref: "#/$defs/posint"}
+          keep: {enum: [last, best_val]}
           alpha: {type: number, minimum: 0}
           beta: {type: number, minimum: 0}
           long_len: {type: integer, minimum: 3}
@@ -238,6 +241,7 @@ properties:
         lr: {$ref: "#/$defs/posnum"}
         batch_size: {$ref: "#/$defs/posint"}
         epochs: {$ref: "#/$defs/posint"}
+        keep: {enum: [last, best_val]}
         alpha: {type: number, minimum: 0}
         beta: {type: number, minimum: 0}
   train:

@@ -33,7 +33,8 @@ log = logging.getLogger(__name__)
 
 CHECKPOINT_FORMAT = 1
 # keys of models.<net> that the trainer consumes; the rest go to the network or its method
-TRAINER_KEYS = ("input_size", "lr", "batch_size", "epochs")
+TRAINER_KEYS = ("input_size", "lr", "batch_size", "epochs", "keep")
+KEEP_CHOICES = ("last", "best_val")
 
 
 @dataclass
@@ -143,6 +144,9 @@ class Session:
     config: dict[str, Any]
     net_cfg: dict[str, Any]
     seed: int
+    keep: str = "last"
+    # the weights of the epoch with the lowest validation MSE so far (keep: best_val), on the CPU
+    best_weights: dict[str, torch.Tensor] | None = None
 
     @property
     def ckpt_path(self) -> Path:
@@ -154,7 +158,8 @@ class Session:
 
 
 def fresh_state() -> dict[str, Any]:
-    return {"epoch": 0, "step_in_epoch": 0, "step": 0, "history": [], "elapsed_s": 0.0, "loss_sum": 0.0}
+    return {"epoch": 0, "step_in_epoch": 0, "step": 0, "history": [], "elapsed_s": 0.0, "loss_sum": 0.0,
+            "best_epoch": None, "best_val_mse": None}
 
 
 def network_block(job: Job) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
@@ -166,7 +171,9 @@ def network_block(job: Job) -> tuple[dict[str, Any], dict[str, Any], dict[str, A
         raise AllogridError(f"params: models.{job.net} missing (the block of the network to train)")
     block = dict(params["models"][job.net])
     trainer = {"input_size": block["input_size"], "lr": block["lr"], "batch_size": block["batch_size"],
-               "epochs": block.get("epochs", job.train["epochs"])}
+               "epochs": block.get("epochs", job.train["epochs"]), "keep": block.get("keep", "last")}
+    if trainer["keep"] not in KEEP_CHOICES:
+        raise AllogridError(f"models.{job.net}.keep must be one of {list(KEEP_CHOICES)}, got {trainer['keep']!r}")
     rest = {k: v for k, v in block.items() if k not in TRAINER_KEYS}
     net_cfg, method_cfg = registry.split_config(job.net, rest)
     return trainer, net_cfg, method_cfg
@@ -211,7 +218,8 @@ def set_up(job: Job) -> Session:
     method.rank, method.world = world.rank, world.size
     config = {
         "net": job.net, "frame": job.frame, "frames_in": fin, "frames_out": fout, "input_size": size,
-        "lr": keys["lr"], "batch_size": global_batch, "epochs": keys["epochs"], "net_config": net_cfg,
+        "lr": keys["lr"], "batch_size": global_batch, "epochs": keys["epochs"], "keep": keys["keep"],
+        "net_config": net_cfg,
         "method_config": method_cfg,
         "train": {k: train.get(k) for k in ("seed", "amp", "lr_schedule", "warmup_frac", "val_fraction",
                                             "max_train_sequences")},
@@ -223,7 +231,7 @@ def set_up(job: Job) -> Session:
                    steps_per_epoch=steps_per_epoch, epochs=keys["epochs"], frames=fin + fout, model=model,
                    wrapped=wrapped, optimizer=optimizer, scheduler=scheduler, method=method,
                    generator=torch.Generator().manual_seed(seed + 1), device=device, world=world,
-                   use_amp=use_amp, config=config, net_cfg=net_cfg, seed=seed)
+                   use_amp=use_amp, config=config, net_cfg=net_cfg, seed=seed, keep=keys["keep"])
 
 
 def resume(run_: Session) -> dict[str, Any]:
@@ -246,6 +254,7 @@ def resume(run_: Session) -> dict[str, Any]:
     run_.scheduler.load_state_dict(ckpt["scheduler"])
     run_.generator.set_state(ckpt["generator"])
     torch.set_rng_state(ckpt["torch_rng"])
+    run_.best_weights = ckpt.get("best_weights")
     state = ckpt["state"]
     log.info("resuming %s_%s from %s (epoch %d, step %d)", run_.job.net, run_.job.frame, path,
              state["epoch"], state["step"])
@@ -257,7 +266,8 @@ def save_checkpoint(run_: Session, state: dict[str, Any]) -> None:
         return
     blob = {"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint(run_.config), "model": run_.model.state_dict(),
             "optimizer": run_.optimizer.state_dict(), "scheduler": run_.scheduler.state_dict(),
-            "generator": run_.generator.get_state(), "torch_rng": torch.get_rng_state(), "state": state}
+            "generator": run_.generator.get_state(), "torch_rng": torch.get_rng_state(), "state": state,
+            "best_weights": run_.best_weights}
     with atomic_path(run_.ckpt_path) as tmp:
         torch.save(blob, tmp)
 
@@ -305,19 +315,37 @@ def validate(run_: Session) -> dict[str, float]:
             for key in ("loss", "mse", "mse_persistence")}
 
 
+def remember_if_best(run_: Session, state: dict[str, Any], row: dict[str, float]) -> None:
+    """keep: best_val: hold a copy of this epoch's weights if its validation MSE is the lowest yet.
+
+    Model selection on the held-out windows, as the original PredNet (Keras ModelCheckpoint,
+    save_best_only) and OpenSTL (its best checkpoint) do. The copy travels in the checkpoint,
+    so a resumed run selects among the same epochs.
+    """
+    if run_.keep != "best_val" or "val/mse" not in row:
+        return
+    if state["best_val_mse"] is None or row["val/mse"] < state["best_val_mse"]:
+        state.update(best_epoch=row["epoch"], best_val_mse=row["val/mse"])
+        run_.best_weights = {k: v.detach().float().cpu().clone() for k, v in run_.model.state_dict().items()}
+
+
 def save_model(run_: Session, state: dict[str, Any]) -> dict[str, Any]:
     """model.pt, train.json and the DVCLive logs; the checkpoint goes (a finished run is not resumed)."""
     job = run_.job
     summary = {"config": run_.config, "device": str(run_.device), "processes": run_.world.size,
                "threads": torch.get_num_threads(), "torch": torch.__version__,
                "wall_time_s": state["elapsed_s"], "steps": state["step"], "history": state["history"],
+               "kept_epoch": (state.get("best_epoch") if run_.keep == "best_val" and run_.best_weights is not None
+                              else len(state["history"])),
                "final": state["history"][-1] if state["history"] else {}}
     if not run_.world.is_main:
         return summary
     cfg = run_.config
+    weights = run_.best_weights if run_.keep == "best_val" and run_.best_weights is not None else {
+        k: v.detach().float().cpu() for k, v in run_.model.state_dict().items()}
     blob = {"format": MODEL_FORMAT, "net": job.net, "frame": job.frame, "frames_in": cfg["frames_in"],
             "frames_out": cfg["frames_out"], "input_size": cfg["input_size"], "net_config": run_.net_cfg,
-            "state_dict": {k: v.detach().float().cpu() for k, v in run_.model.state_dict().items()}}
+            "state_dict": weights}
     with atomic_path(job.out_dir / "model.pt") as tmp:
         torch.save(blob, tmp)
     write_text_atomic(job.out_dir / "train.json", json.dumps(summary, indent=2) + "\n")
@@ -348,6 +376,7 @@ def run(job: Job) -> dict[str, Any]:
                "lr": run_.scheduler.get_last_lr()[0]}
         if world.is_main and len(run_.val_rows):
             row.update(validate(run_))
+            remember_if_best(run_, state, row)
         state["elapsed_s"] = time.perf_counter() - started
         row["elapsed_s"] = state["elapsed_s"]
         state["history"].append(row)
