@@ -83,8 +83,8 @@ def baselines(data: Path, frame: str, size: int, fin: int, fout: int):
     masks = np.load(data / frame / f"test_mask_{size}.npy", mmap_mode="r")
     out = {}
     for name in ("persistence", "cv"):
-        p = load_predictor(name, frame, frames_in=fin, frames_out=fout)
-        out[name] = score(lambda x: p.predict(x), frames, masks, fin, fout)
+        predictor = load_predictor(name, frame, frames_in=fin, frames_out=fout)
+        out[name] = score(predictor.predict, frames, masks, fin, fout)
     return out
 
 
@@ -125,7 +125,7 @@ def main() -> None:
     from allogrid.params import load
 
     variants = dict(v.split("=", 1) for v in args.variant) or {"default": "{}"}
-    for name, changes in variants.items():
+    for changes in variants.values():
         json.loads(changes)  # fail before any training on a malformed variant
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)

@@ -110,7 +110,7 @@ def main() -> None:
         method.train_step(frames, 0, opt_ours, gen)
 
     timings: dict[str, list[float]] = {"ours": [], "openstl": []}
-    for name, fn in (("ours", step_ours), ("openstl", step_theirs)):
+    for fn in (step_ours, step_theirs):
         fn()  # warm-up
     for _ in range(args.repeats):
         for name, fn in (("ours", step_ours), ("openstl", step_theirs)):

@@ -183,5 +183,5 @@ def test_predrnn_fused_gates_equal_the_separate_convolutions():
     grads_plain = torch.autograd.grad(plain.square().sum() + d_plain, list(net.parameters()))
     assert torch.allclose(fused, plain, atol=1e-6)
     assert torch.allclose(d_fused, d_plain, atol=1e-6)
-    for a, b in zip(grads_fused, grads_plain):
+    for a, b in zip(grads_fused, grads_plain, strict=True):
         assert torch.allclose(a, b, atol=1e-5, rtol=1e-4)

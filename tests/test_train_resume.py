@@ -137,5 +137,5 @@ def test_keep_best_val_keeps_the_epoch_with_the_lowest_validation_mse(workspace)
     # the same training, only the kept weights differ (unless the last epoch was the best)
     assert [row["val/mse"] for row in last["history"]] == val
     same = all(torch.equal(a, b) for a, b in zip(_weights(workspace / "keep_best_val").values(),
-                                                   _weights(workspace / "keep_last").values()))
+                                                   _weights(workspace / "keep_last").values(), strict=True))
     assert same == (best["kept_epoch"] == 4)

@@ -89,7 +89,7 @@ def load_test_set(frame_dir: Path, size: int):
     return frames, masks, pose
 
 
-def load_test_velocity(frame_dir: Path, size: int, frames_in: int, frames_shape) -> "np.ndarray":
+def load_test_velocity(frame_dir: Path, size: int, frames_in: int, frames_shape):
     """The filter's velocity at the last input frame of every test sequence, (N, 2, size, size)
     float32 pixels per frame, for the baselines that move cells along it."""
     import numpy as np
