@@ -117,6 +117,7 @@ models:
     lr: 1.0e-3             # paper
     batch_size: 4          # the original's
     keep: best_val         # the epoch with the lowest validation MSE (original PredNet, OpenSTL); last: the final one
+    epochs: null           # null: train.epochs
     alpha: 0.05            # paper (Eq. 1)
     beta: 0.8              # paper (Eq. 1)
     extrapolate: true      # feed own predictions past the inputs while training (25-step task)
@@ -135,6 +136,7 @@ models:
     lr: 1.0e-3             # paper: 1e-4 (for 30 epochs of 4,250 sequences); a short run needs a larger step
     batch_size: 4          # paper
     keep: best_val         # the epoch with the lowest validation MSE (original PredNet, OpenSTL); last: the final one
+    epochs: null           # null: train.epochs
     alpha: 0.2             # paper
     beta: 0.8              # paper
     decouple_beta: 0.1     # official default weight of the decoupling loss
@@ -154,6 +156,7 @@ models:
     lr: 1.0e-3             # paper: 2e-4 (long runs); a short run needs a larger step
     batch_size: 4          # as the others (official MovingMNIST: 128)
     keep: best_val         # the epoch with the lowest validation MSE (original PredNet, OpenSTL); last: the final one
+    epochs: 3              # LMC-Memory moved no further from persistence in 6 (docs/models.md, "Ablation") and costs the most
     alpha: 0.2             # paper
     beta: 0.8              # paper
     long_len: 35           # phase-1 clip: the whole window (official: 30 of 40 frames)
@@ -161,12 +164,12 @@ models:
     warmup_out_len: 10     # official
     l1_weight: 0.1         # paper: 1 (L1 + L2); at tiny widths full L1 pins occupancy at 0 (docs/models.md)
     residual: true         # not in the paper: predict the change to the frame fed (docs/models.md, "Residual output")
-    dynamic_weight: 50.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/models.md, "Ablation")
+    dynamic_weight: 20.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/models.md, "Ablation")
 
 train:
   nets: [prednet, predrnn, lmc]   # which networks run; the order is only the report's row order
   frames: [allo, ego]
-  epochs: 3                # paper: 30; 3 is where PredRNN first beat persistence on moving boxes (docs/models.md)
+  epochs: 6                # paper: 30; with a residual head PredNet and PredRNN first move past persistence after 4-5 (docs/models.md, "Ablation")
   seed: 0
   device: auto             # auto | cpu | cuda | mps (auto: CUDA, then MPS, then CPU); where it runs: reruns nothing
   amp: auto                # auto: bf16 autocast on CUDA (and AMX CPUs) | bf16: also on CPU | off. Changes results
@@ -179,7 +182,8 @@ train:
   val_fraction: 0.1        # last windows held out for the validation curve (0 = none)
   checkpoint_steps: 0      # extra checkpoints every N steps inside an epoch (0 = per epoch only); resume is
                            # exact, so it only sets how much a kill loses: reruns nothing
-  lr_schedule: cosine      # cosine | constant (the paper trains at a constant rate for 30 epochs)
+  lr_schedule: constant    # cosine | constant (the paper trains at a constant rate); the residual networks learn the motion
+                           # late in the run, where a cosine rate is already small
   warmup_frac: 0.05        # linear LR warm-up over this fraction of the steps
 
 evaluate:

@@ -109,6 +109,7 @@ models:
     kernel: 3
     lr: 0.001
     batch_size: 4
+    epochs: null
     keep: best_val
     alpha: 0.05
     beta: 0.8
@@ -127,6 +128,7 @@ models:
     layer_norm: false
     lr: 0.001
     batch_size: 1  # 3 steps per epoch: tests/test_workflow_e2e.py kills a training mid-epoch
+    epochs: null
     keep: best_val
     alpha: 0.2
     beta: 0.8
@@ -146,6 +148,7 @@ models:
     slots: 10
     lr: 0.001
     batch_size: 4
+    epochs: null
     keep: best_val
     alpha: 0.2
     beta: 0.8

@@ -110,6 +110,7 @@ models:
     kernel: 3
     lr: 0.001
     batch_size: 4
+    epochs: null
     keep: last
     alpha: 0.05
     beta: 0.8
@@ -128,6 +129,7 @@ models:
     layer_norm: false
     lr: 0.0001
     batch_size: 4
+    epochs: null
     keep: last
     alpha: 0.2
     beta: 0.8
@@ -147,6 +149,7 @@ models:
     slots: 100
     lr: 0.0002
     batch_size: 4
+    epochs: null
     keep: last
     alpha: 0.2
     beta: 0.8

@@ -176,7 +176,7 @@ properties:
           kernel: {type: integer, minimum: 1, maximum: 9}
           lr: {$ref: "#/$defs/posnum"}
           batch_size: {$ref: "#/$defs/posint"}
-          epochs: {$ref: "#/$defs/posint"}
+          epochs: {type: [integer, "null"], minimum: 1}  # null: train.epochs
           keep: {enum: [last, best_val]}
           alpha: {type: number, minimum: 0}
           beta: {type: number, minimum: 0}
@@ -199,7 +199,7 @@ properties:
           layer_norm: {type: boolean}
           lr: {$ref: "#/$defs/posnum"}
           batch_size: {$ref: "#/$defs/posint"}
-          epochs: {$ref: "#/$defs/posint"}
+          epochs: {type: [integer, "null"], minimum: 1}  # null: train.epochs
           keep: {enum: [last, best_val]}
           alpha: {type: number, minimum: 0}
           beta: {type: number, minimum: 0}
@@ -223,7 +223,7 @@ properties:
           slots: {$ref: "#/$defs/posint"}
           lr: {$ref: "#/$defs/posnum"}
           batch_size: {$ref: "#/$defs/posint"}
-          epochs: {$ref: "#/$defs/posint"}
+          epochs: {type: [integer, "null"], minimum: 1}  # null: train.epochs
           keep: {enum: [last, best_val]}
           alpha: {type: number, minimum: 0}
           beta: {type: number, minimum: 0}
@@ -240,7 +240,7 @@ properties:
         input_size: {type: integer, minimum: 8}
         lr: {$ref: "#/$defs/posnum"}
         batch_size: {$ref: "#/$defs/posint"}
-        epochs: {$ref: "#/$defs/posint"}
+        epochs: {type: [integer, "null"], minimum: 1}  # null: train.epochs
         keep: {enum: [last, best_val]}
         alpha: {type: number, minimum: 0}
         beta: {type: number, minimum: 0}

@@ -171,7 +171,7 @@ def network_block(job: Job) -> tuple[dict[str, Any], dict[str, Any], dict[str, A
         raise AllogridError(f"params: models.{job.net} missing (the block of the network to train)")
     block = dict(params["models"][job.net])
     trainer = {"input_size": block["input_size"], "lr": block["lr"], "batch_size": block["batch_size"],
-               "epochs": block.get("epochs", job.train["epochs"]), "keep": block.get("keep", "last")}
+               "epochs": block.get("epochs") or job.train["epochs"], "keep": block.get("keep", "last")}
     if trainer["keep"] not in KEEP_CHOICES:
         raise AllogridError(f"models.{job.net}.keep must be one of {list(KEEP_CHOICES)}, got {trainer['keep']!r}")
     rest = {k: v for k, v in block.items() if k not in TRAINER_KEYS}
