@@ -123,7 +123,7 @@ def test_damaged_checkpoint_is_ignored_with_a_warning(workspace):
 
 def test_keep_best_val_keeps_the_epoch_with_the_lowest_validation_mse(workspace):
     params = yaml.safe_load((workspace / "params.yaml").read_text())
-    params["train"]["epochs"] = 4
+    params["models"]["lmc"]["epochs"] = 4
     for keep in ("best_val", "last"):
         params["models"]["lmc"]["keep"] = keep
         (workspace / f"keep_{keep}.yaml").write_text(yaml.safe_dump(params))

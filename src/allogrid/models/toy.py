@@ -59,7 +59,8 @@ def tiny_params(params: dict, size: int = 16, frames_in: int = 3, frames_out: in
     p = copy.deepcopy(params)
     p["sequence"].update(frames_in=frames_in, frames_out=frames_out)
     for net, cfg in TINY_CONFIGS.items():
-        p["models"][net].update(cfg, input_size=size, batch_size=2)
+        # epochs: None, so that train.epochs below sets every network's length
+        p["models"][net].update(cfg, input_size=size, batch_size=2, epochs=None)
     p["models"]["lmc"]["long_len"] = frames_in + frames_out
     # fp32: bf16 rounding differs between a batch and its halves, which the DDP test compares
     p["train"].update(epochs=2, threads=1, val_fraction=0.2, checkpoint_steps=0, amp="off")
