@@ -33,6 +33,7 @@ import numpy as np
 from allogrid.atomic import atomic_path
 from allogrid.errors import AllogridError
 from allogrid.grids import storage
+from allogrid.jsonfile import read_json
 
 log = logging.getLogger(__name__)
 
@@ -326,10 +327,7 @@ def read_meta(folder: Path, frame: str) -> dict:
     path = Path(folder) / "meta.json"
     if not path.is_file():
         raise AllogridError(f"{path} is missing (written by `allogrid sequences` with the arrays beside it)")
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise AllogridError(f"{path} is not valid JSON ({exc}); expected the record of `allogrid sequences`") from exc
+    meta = read_json(path, "the record of `allogrid sequences`")
     if not isinstance(meta, dict) or meta.get("frame") != frame:
         found = meta.get("frame") if isinstance(meta, dict) else None
         raise AllogridError(f"{path} describes {found!r} sequences, expected {frame!r} (a folder of another frame kind?)")

@@ -27,6 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.commands.grids import accuracy_path
     from allogrid.errors import AllogridError
     from allogrid.grids.accuracy import summary
+    from allogrid.jsonfile import read_json
     from allogrid.writable import check_outputs
 
     check_outputs(files=[args.out])
@@ -44,10 +45,7 @@ def run(args: argparse.Namespace) -> int:
         path = accuracy_path(grid)
         if not path.is_file():
             raise AllogridError(f"{path} is missing: run `allogrid grids --out {grid}` first")
-        try:
-            report = json.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise AllogridError(f"{path} is not valid JSON: {exc}") from exc
+        report = read_json(path, f"the accuracy record `allogrid grids --out {grid}` writes")
         if not isinstance(report, dict) or "scene" not in report or (report.get("scored") and
                                                                      not isinstance(report.get("accuracy"), dict)):
             raise AllogridError(f"{path}: expected the scores `allogrid grids` writes (scene, scored, accuracy)")
