@@ -173,6 +173,9 @@ stages:
       - resources/sequences/${item.frame}
       - resources/lpips/alex_lpips_v0.1.pt
       - src/allogrid/metrics
+      # the baselines' own code and the predictor that feeds them
+      - src/allogrid/models/baselines.py
+      - src/allogrid/models/predict.py
     params:
       - evaluate.bootstrap_samples
       - evaluate.seed
