@@ -169,7 +169,8 @@ models:
 train:
   nets: [prednet, predrnn, lmc]   # which networks run; the order is only the report's row order
   frames: [allo, ego]
-  epochs: 6                # paper: 30; with a residual head PredNet and PredRNN first move past persistence after 4-5 (docs/models.md, "Ablation")
+  epochs: 9                # paper: 30; with a residual head PredNet and PredRNN first move past persistence after 4-5
+                           # epochs and still gain from 6 to 9 (docs/models.md, "Ablation")
   seed: 0
   device: auto             # auto | cpu | cuda | mps (auto: CUDA, then MPS, then CPU); where it runs: reruns nothing
   amp: auto                # auto: bf16 autocast on CUDA (and AMX CPUs) | bf16: also on CPU | off. Changes results
