@@ -273,20 +273,30 @@ def test_kill_at_any_point_then_the_documented_command_continues(tmp_path_factor
     the same command continues, and the end result equals the uninterrupted run's."""
     killed = make_project(tmp_path_factory.mktemp("killed"))
     set_param(killed, "train.checkpoint_steps", 1)  # changes no result: resume is exact
-    ckpt = killed / "results/models/predrnn_allo/checkpoint.pt"
+    checkpoints: list[Path] = []
+
+    def training_mid_epoch() -> bool:
+        # either PredRNN training (3 steps an epoch in micro), whichever writes its first
+        # mid-epoch checkpoint first (Snakemake picks the order)
+        checkpoints[:] = sorted((killed / "results/models").glob("predrnn_*/checkpoint.pt"))
+        return bool(checkpoints)
+
+    # training right after the grids: no training can have run yet (they need every grid and
+    # the sequences), whereas Fig. 2 may be scheduled after the trainings
     points = {
         "data": lambda: (killed / "logs/data.log").exists(),
         "grids": lambda: any((killed / "logs/grids").glob("*.log")),
+        "train": training_mid_epoch,  # the first of its steps is done
         "grids_figure": lambda: any((killed / "logs/grids_figure").glob("*.log")),
-        "train": lambda: ckpt.exists(),  # the first of its 3 steps is done
         "evaluate": lambda: any((killed / "logs/evaluate").glob("*.log")),
     }
     for what, started in points.items():
         _reproduce_until(killed, started, what)
     out = run(["allogrid", "reproduce", "--cores", "2"], killed)
     assert "LockException" not in out.stdout + out.stderr
-    resumed = re.search(r"resuming predrnn_allo from .* \(epoch 0, step (\d+)\)",
-                        (killed / "logs/train/predrnn_allo.log").read_text())
+    model = checkpoints[0].parent.name  # e.g. predrnn_allo
+    resumed = re.search(rf"resuming {model} from .* \(epoch 0, step (\d+)\)",
+                        (killed / f"logs/train/{model}.log").read_text())
     assert resumed and 0 < int(resumed.group(1)) < 3, "training resumed mid-epoch"
     assert metrics_of(killed) == reference
     out = run(["snakemake", "-n", "--cores", "2"], killed)
