@@ -8,8 +8,10 @@ OPENSTL_DIR is a folder holding OpenSTL's two files ``openstl/modules/predrnnv2_
 without OpenSTL's package ``__init__`` (which pulls in timm and lightning); nothing of them is
 part of this project. A step is forward + backward + Adam on one batch of 35-frame sequences,
 with the reverse-scheduled-sampling mask of the first phase (both models mix true frames and
-their own predictions), fp32. The two are timed in alternation (ours, theirs, ours, ...) so that
-the machine's drift hits both alike; the medians and their ratio are printed. Asserts nothing.
+their own predictions), fp32. Also timed: our cell's separate-convolution reference path
+(``STLSTMCell.fused = False``, the same weights), which isolates what the regrouped gate
+convolutions gain. The three are timed in alternation (ours, theirs, reference, ours, ...) so
+that the machine's drift hits all alike; the medians and their ratios are printed. Asserts nothing.
 """
 
 from __future__ import annotations
@@ -107,13 +109,21 @@ def main() -> None:
         opt_theirs.step()
 
     def step_ours():
+        for cell in ours.cells:
+            cell.fused = True
         method.train_step(frames, 0, opt_ours, gen)
 
-    timings: dict[str, list[float]] = {"ours": [], "openstl": []}
-    for fn in (step_ours, step_theirs):
+    def step_reference():
+        for cell in ours.cells:
+            cell.fused = False
+        method.train_step(frames, 0, opt_ours, gen)
+
+    steps = (("ours", step_ours), ("openstl", step_theirs), ("ours, separate convolutions", step_reference))
+    timings: dict[str, list[float]] = {name: [] for name, _ in steps}
+    for _, fn in steps:
         fn()  # warm-up
     for _ in range(args.repeats):
-        for name, fn in (("ours", step_ours), ("openstl", step_theirs)):
+        for name, fn in steps:
             t0 = time.perf_counter()
             fn()
             timings[name].append(time.perf_counter() - t0)
@@ -121,10 +131,11 @@ def main() -> None:
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} threads, torch {torch.__version__}")
     print(f"config: {args.size} px, patch {args.patch}, {args.layers} x {args.hidden}, kernel {args.kernel}, "
           f"batch {args.batch}, 35 frames, fp32; parameters ours {n_ours:,}, OpenSTL {n_theirs:,}")
-    for k in ("ours", "openstl"):
+    for k in timings:
         v = sorted(timings[k])
-        print(f"{k:8s} median {med[k] * 1e3:8.1f} ms/step  (min {v[0] * 1e3:.1f}, max {v[-1] * 1e3:.1f}, n={len(v)})")
+        print(f"{k:28s} median {med[k] * 1e3:8.1f} ms/step  (min {v[0] * 1e3:.1f}, max {v[-1] * 1e3:.1f}, n={len(v)})")
     print(f"speed-up (OpenSTL / ours): {med['openstl'] / med['ours']:.2f}x")
+    print(f"regrouped gate convolutions (separate / regrouped): {med['ours, separate convolutions'] / med['ours']:.2f}x")
 
 
 if __name__ == "__main__":

@@ -31,11 +31,11 @@ class Difference:
     value: float  # allo - ego, scaled
     lo: float
     hi: float
-    better: int  # the metric's direction: -1 where lower is better (MSE, LPIPS), +1 for SSIM
+    direction: int  # -1 where lower is better (MSE, LPIPS), +1 where higher is (SSIM)
 
     @property
     def allo_better(self) -> bool:
-        return self.value * self.better > 0
+        return self.value * self.direction > 0
 
     @property
     def excludes_zero(self) -> bool:
