@@ -107,7 +107,7 @@ stages:
     matrix:
       net: ${train.nets}
       frame: ${train.frames}
-    cmd: allogrid train --params params.yaml --net ${item.net} --frame ${item.frame} --data resources/sequences --out results/models/${item.net}_${item.frame}
+    cmd: allogrid train --params params.yaml --net ${item.net} --frame ${item.frame} --sequences resources/sequences/${item.frame} --out results/models/${item.net}_${item.frame}
     deps:
       - resources/sequences/${item.frame}
       - src/allogrid/models

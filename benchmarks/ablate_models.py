@@ -61,7 +61,7 @@ def child(args) -> None:
     params["train"]["threads"] = 1
     out_dir = Path(args.work) / args.tag
     t0 = time.perf_counter()
-    summary = run(Job(args.net, args.frame, params, Path(args.data), out_dir / f"{args.net}_{args.frame}", device="cpu"))
+    summary = run(Job(args.net, args.frame, params, Path(args.data) / args.frame, out_dir / f"{args.net}_{args.frame}", device="cpu"))
     train_s = time.perf_counter() - t0
     seq = params["sequence"]
     predictor = load_predictor(args.net, args.frame, models_dir=out_dir, device="cpu")

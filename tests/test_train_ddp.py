@@ -41,7 +41,7 @@ def _worker(rank: int, world: int, port: int, params: dict, data: str, out: str,
     torch.set_num_threads(1)
     from allogrid.training.trainer import Job, run
 
-    run(Job(net=net, frame="allo", params=params, data_dir=Path(data), out_dir=Path(out), device="cpu"))
+    run(Job(net=net, frame="allo", params=params, sequences_dir=Path(data) / "allo", out_dir=Path(out), device="cpu"))
 
 
 @pytest.mark.parametrize("net", ["predrnn", "lmc"])
@@ -57,7 +57,7 @@ def test_two_gloo_processes_match_one(tmp_path, net):
     from allogrid.training.trainer import Job, run
 
     torch.set_num_threads(1)
-    run(Job(net=net, frame="allo", params=params, data_dir=tmp_path / "seq", out_dir=_worker_single, device="cpu"))
+    run(Job(net=net, frame="allo", params=params, sequences_dir=tmp_path / "seq" / "allo", out_dir=_worker_single, device="cpu"))
     ctx = mp.start_processes(_worker, args=(2, _free_port(), params, str(tmp_path / "seq"), str(tmp_path / "two"), net),
                              nprocs=2, join=False, start_method="spawn")
     deadline = time.monotonic() + TEST_DEADLINE_S

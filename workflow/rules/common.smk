@@ -1,5 +1,7 @@
 # Helpers shared by the rules: the params file, validation, and the lists that expand
 # into per-scene and per-model jobs. No rule logic lives here beyond naming files.
+import os
+
 from snakemake.utils import validate
 
 from allogrid.scenes import scene_names
@@ -67,6 +69,17 @@ def prediction_files(wildcards=None):
     return expand(
         "results/predictions/{model}_{frame}.npz", model=NETS + BASELINES, frame=FRAMES
     )
+
+
+def folder_of(name):
+    """The folder of a job's named input or output: a command's folder argument, so that
+    each path is written once, in the rule's input or output."""
+
+    def folder(wildcards, input, output):
+        files = output[name] if name in output.keys() else input[name]
+        return os.path.dirname(files[0] if isinstance(files, list) else files)
+
+    return folder
 
 
 def final_outputs():

@@ -3,9 +3,9 @@
 
 rule report:
     input:
-        metrics_files,
-        prediction_files,
-        expand("resources/sequences/{frame}", frame=FRAMES),
+        metrics=metrics_files,
+        predictions=prediction_files,
+        sequences=expand("resources/sequences/{frame}", frame=FRAMES),
     output:
         table=report("results/table.md", category="Table I"),
         csv="results/table.csv",
@@ -35,5 +35,9 @@ rule report:
             "evaluate.baselines",
         ),
         file=PARAMS_FILE,
+        metrics=folder_of("metrics"),
+        predictions=folder_of("predictions"),
+        sequences=folder_of("sequences"),
+        out=folder_of("table"),
     shell:
-        "allogrid report --params {params.file} --metrics results/metrics --predictions results/predictions --data resources/sequences --out results > {log} 2>&1"
+        "allogrid report --params {params.file} --metrics {params.metrics} --predictions {params.predictions} --data {params.sequences} --out {params.out} > {log} 2>&1"

@@ -32,5 +32,6 @@ rule train:
             "sequence.frames_out",
         ),
         file=PARAMS_FILE,
+        out=folder_of("model"),
     shell:
-        "allogrid train --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --data resources/sequences --out results/models/{wildcards.net}_{wildcards.frame} > {log} 2>&1"
+        "allogrid train --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --sequences {input} --out {params.out} > {log} 2>&1"

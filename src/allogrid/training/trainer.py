@@ -42,7 +42,7 @@ class Job:
     net: str
     frame: str
     params: dict[str, Any]
-    data_dir: Path
+    sequences_dir: Path  # this frame's sequences folder (resources/sequences/<frame>)
     out_dir: Path
     device: str | None = None  # None: train.device
 
@@ -197,7 +197,7 @@ def set_up(job: Job) -> Session:
         raise AllogridError(f"models.{job.net}.batch_size = {batch_size} must be divisible by the {world.size} processes")
     use_amp = amp_enabled(train.get("amp", "auto"), device)
 
-    data_path = job.data_dir / job.frame / f"train_{size}.npy"
+    data_path = job.sequences_dir / f"train_{size}.npy"
     arr = load_windows(data_path, fin + fout, size)
     train_rows, val_rows = split_rows(arr.shape[0], train.get("val_fraction", 0.1), train.get("max_train_sequences", 0))
     global_batch = min(batch_size, len(train_rows))
