@@ -12,6 +12,9 @@ their own predictions), fp32. Also timed: our cell's separate-convolution refere
 (``STLSTMCell.fused = False``, the same weights), which isolates what the regrouped gate
 convolutions gain. The three are timed in alternation (ours, theirs, reference, ours, ...) so
 that the machine's drift hits all alike; the medians and their ratios are printed. Asserts nothing.
+
+``--compile`` adds a fourth: a copy of ours whose ST-LSTM cells went through ``torch.compile``
+(inductor's generated C++ on the CPU), with the compile time of its first step printed apart.
 """
 
 from __future__ import annotations
@@ -71,6 +74,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--compile", action="store_true", help="also time torch.compile'd ST-LSTM cells")
     args = ap.parse_args()
 
     from allogrid.models import registry
@@ -118,7 +122,23 @@ def main() -> None:
             cell.fused = False
         method.train_step(frames, 0, opt_ours, gen)
 
-    steps = (("ours", step_ours), ("openstl", step_theirs), ("ours, separate convolutions", step_reference))
+    steps = [("ours", step_ours), ("openstl", step_theirs), ("ours, separate convolutions", step_reference)]
+    compile_s = None
+    if args.compile:
+        import copy
+
+        compiled = copy.deepcopy(ours)
+        compiled.cells = torch.nn.ModuleList(torch.compile(cell, dynamic=False) for cell in compiled.cells)
+        method_c = create_method("predrnn", compiled, fin, fout, total_steps=10_000, alpha=1.0, beta=1.0)
+        opt_c = torch.optim.Adam(compiled.parameters(), lr=1e-4)
+
+        def step_compiled():
+            method_c.train_step(frames, 0, opt_c, gen)
+
+        t0 = time.perf_counter()
+        step_compiled()  # traces and compiles (forward and backward)
+        compile_s = time.perf_counter() - t0
+        steps.append(("ours, torch.compile'd cells", step_compiled))
     timings: dict[str, list[float]] = {name: [] for name, _ in steps}
     for _, fn in steps:
         fn()  # warm-up
@@ -136,6 +156,9 @@ def main() -> None:
         print(f"{k:28s} median {med[k] * 1e3:8.1f} ms/step  (min {v[0] * 1e3:.1f}, max {v[-1] * 1e3:.1f}, n={len(v)})")
     print(f"speed-up (OpenSTL / ours): {med['openstl'] / med['ours']:.2f}x")
     print(f"regrouped gate convolutions (separate / regrouped): {med['ours, separate convolutions'] / med['ours']:.2f}x")
+    if compile_s is not None:
+        print(f"torch.compile'd cells (eager / compiled): {med['ours'] / med[steps[-1][0]]:.2f}x, "
+              f"first step with compilation {compile_s:.1f} s")
 
 
 if __name__ == "__main__":
