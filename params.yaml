@@ -91,11 +91,17 @@ grids:
     max_dynamic: 0.99      # cap of a cell's dynamic mass (keeps every cell revisable)
     position_noise_m: 0.1  # per-step position noise of a particle
     velocity_noise_mps: 0.3  # per-step velocity noise (~3 m/s^2 of manoeuvring)
+    silent_noise_scale: 1.0  # not in Nuss et al.: x both noises for particles in cells the last sweep did not see
+    confirmed_noise_scale: 1.0  # not in Nuss et al.: x both noises for particles confirmed velocity_min_age steps in a row
     birth_speed_mps: 15.0  # newborn velocities: uniform over the disc of this radius (urban speeds)
+    birth_velocity_share: 0.0  # not in Nuss et al.: share of newborns drawn around the confirmed velocity nearby
+    birth_velocity_noise_mps: 1.0  # their spread around it
+    birth_velocity_radius_m: 1.5   # nearby: within this many metres (a car moves 1.4 m a step at 50 km/h)
     max_speed_mps: 20.0    # 72 km/h: faster than anything in town
     evidence_min_mass: 0.1 # occupancy appearing in known-free space above this is evidence of motion
     velocity_min_age: 6    # particles vote on a cell's velocity after 6 confirmed steps in a row
     streak_bonus: 2.0      # a cell's mass leans up to 3x towards particles confirmed 10 steps in a row
+    streak_holds_unobserved: false  # a step without measurement keeps a particle's run instead of ending it
     motion_transfer: 0.3   # share of static mass handed per step to particles that agree on a speed
     motion_min_speed_mps: 0.8
     motion_min_mass: 0.2

@@ -130,7 +130,7 @@ properties:
         type: object
         additionalProperties: false
         # every key: the filter's dataclasses have no defaults of their own (params.yaml is the one source)
-        required: [particles, birth_particles, survival, birth_prior, birth_from_unknown, birth_from_free, static_keep, free_keep, max_dynamic, position_noise_m, velocity_noise_mps, birth_speed_mps, max_speed_mps, evidence_min_mass, velocity_min_age, streak_bonus, motion_transfer, motion_min_speed_mps, motion_min_mass, motion_mahalanobis]
+        required: [particles, birth_particles, survival, birth_prior, birth_from_unknown, birth_from_free, static_keep, free_keep, max_dynamic, position_noise_m, velocity_noise_mps, silent_noise_scale, confirmed_noise_scale, birth_speed_mps, birth_velocity_share, birth_velocity_noise_mps, birth_velocity_radius_m, max_speed_mps, evidence_min_mass, velocity_min_age, streak_bonus, streak_holds_unobserved, motion_transfer, motion_min_speed_mps, motion_min_mass, motion_mahalanobis]
         properties:
           particles: {$ref: "#/$defs/posint"}
           birth_particles: {type: number, minimum: 0, maximum: 1}
@@ -143,11 +143,17 @@ properties:
           max_dynamic: {type: number, exclusiveMinimum: 0, maximum: 1}
           position_noise_m: {type: number, minimum: 0}
           velocity_noise_mps: {type: number, minimum: 0}
+          silent_noise_scale: {type: number, minimum: 0}
+          confirmed_noise_scale: {type: number, minimum: 0}
           birth_speed_mps: {type: number, minimum: 0}
+          birth_velocity_share: {$ref: "#/$defs/prob"}
+          birth_velocity_noise_mps: {type: number, minimum: 0}
+          birth_velocity_radius_m: {type: number, minimum: 0}
           max_speed_mps: {$ref: "#/$defs/posnum"}
           evidence_min_mass: {$ref: "#/$defs/prob"}
           velocity_min_age: {$ref: "#/$defs/nonnegint"}
           streak_bonus: {type: number, minimum: 0}
+          streak_holds_unobserved: {type: boolean}
           motion_transfer: {$ref: "#/$defs/prob"}
           motion_min_speed_mps: {type: number, minimum: 0}
           motion_min_mass: {$ref: "#/$defs/prob"}

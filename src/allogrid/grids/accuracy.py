@@ -19,6 +19,13 @@ samples, so that scenes combine exactly (``combine``):
   the grid and in a shadow (at most a fifth of its cells cleared by beams), the dynamic
   mass inside its true box relative to the mass at its last hit; the persistence is the time until that ratio falls under one half (an event that
   ends first, because the agent is seen again or leaves, is censored at its length).
+  Most events are short (an agent missed for a frame or two), and a censored event can
+  never count more than its own length, so the plain median of the persistences is
+  bounded by the median event length (0.2-0.7 s on the default scenes) whatever the
+  filter does. The headline is therefore the Kaplan-Meier estimate (``kaplan_meier``):
+  a censored event counts as "still held" for as long as it lasted and then leaves the
+  set at risk, the standard estimator of a duration under right censoring. The summary
+  gives its median, its survival at 1 s, and the plain median beside it.
 
 An agent's cells are those whose centre lies in its box grown by one cell on every side:
 returns lie on the box surface, and a cell centre can be up to half a cell off it.
@@ -190,6 +197,45 @@ class AccuracyScorer:
         }
 
 
+def kaplan_meier(durations, censored) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Kaplan-Meier survival of right-censored durations: (times, S(t) just after each
+    time, number at risk at each time), at the distinct times of uncensored events.
+
+    An event censored at the same time as a failure counts as at risk at that time (the
+    usual convention: censoring is taken to follow the failures of its instant).
+    """
+    d = np.round(np.asarray(durations, dtype=np.float64), 6)
+    c = np.asarray(censored, dtype=bool)
+    times = np.unique(d[~c])
+    if times.size == 0:
+        return times, np.ones(0), np.zeros(0, dtype=np.int64)
+    at_risk = (d[None, :] >= times[:, None]).sum(axis=1)
+    failed = ((d[None, :] == times[:, None]) & ~c[None, :]).sum(axis=1)
+    return times, np.cumprod(1.0 - failed / at_risk), at_risk
+
+
+def kaplan_meier_median(durations, censored) -> tuple[float | None, bool]:
+    """(median, reached): the first time at which the survival falls to one half or
+    below; when it never does, the longest duration seen as a lower bound and False."""
+    times, surv, _ = kaplan_meier(durations, censored)
+    below = np.nonzero(surv <= 0.5)[0]
+    if below.size:
+        return float(times[below[0]]), True
+    d = np.asarray(durations, dtype=np.float64)
+    return (float(d.max()) if d.size else None), False
+
+
+def kaplan_meier_at(durations, censored, t_s: float) -> float | None:
+    """S(t_s): the estimated share of occluded agents whose mass holds longer than t_s
+    (None when no event lasted that long, so nothing is known about it)."""
+    d = np.asarray(durations, dtype=np.float64)
+    if not d.size or d.max() < t_s - 1e-9:
+        return None
+    times, surv, _ = kaplan_meier(durations, censored)
+    done = np.nonzero(times <= t_s + 1e-9)[0]
+    return float(surv[done[-1]]) if done.size else 1.0
+
+
 def summary(parts: list[dict]) -> dict:
     """Combine per-scene results into the headline figures (ratios of sums, medians)."""
     mv = sum(p["moving_visible_cells"] for p in parts)
@@ -200,6 +246,9 @@ def summary(parts: list[dict]) -> dict:
     events = [e for p in parts for e in p["occlusions"]]
     pers = np.array([e["persistence_s"] for e in events], dtype=np.float64)
     uncensored = np.array([e["persistence_s"] for e in events if not e["censored"]], dtype=np.float64)
+    cens = np.array([e["censored"] for e in events], dtype=bool)
+    lengths = np.array([e["occluded_s"] for e in events], dtype=np.float64)
+    km_median, km_reached = kaplan_meier_median(pers, cens)
 
     def ratio(a, b):
         return float(a / b) if b else None
@@ -216,12 +265,18 @@ def summary(parts: list[dict]) -> dict:
         "velocity_error_p90_mps": float(np.percentile(errs, 90)) if errs.size else None,
         "velocity_samples": int(errs.size),
         "occlusion_events": len(events),
+        "occlusion_persistence_km_median_s": km_median,
+        "occlusion_persistence_km_median_reached": km_reached,
+        "occlusion_persistence_km_at_1s": kaplan_meier_at(pers, cens, 1.0),
         "occlusion_persistence_median_s": med(pers),
         "occlusion_persistence_median_uncensored_s": med(uncensored),
-        "occlusion_events_censored": int(sum(e["censored"] for e in events)),
+        "occlusion_events_censored": int(cens.sum()),
+        "occlusion_length_median_s": med(lengths),
+        "occlusion_events_1s": int((lengths >= 1.0 - 1e-9).sum()),
         "goals": {
             "moving_visible_dynamic_fraction": ">= 0.8",
             "static_dynamic_fraction": "<= 0.05",
             "velocity_error_median_mps": "<= 1.0",
+            "occlusion_persistence_km_median_s": ">= 1.0",
         },
     }

@@ -47,11 +47,17 @@ class FilterConfig:
     max_dynamic: float
     position_noise_m: float
     velocity_noise_mps: float
+    silent_noise_scale: float
+    confirmed_noise_scale: float
     birth_speed_mps: float
+    birth_velocity_share: float
+    birth_velocity_noise_mps: float
+    birth_velocity_radius_m: float
     max_speed_mps: float
     evidence_min_mass: float
     velocity_min_age: int
     streak_bonus: float
+    streak_holds_unobserved: bool
     motion_transfer: float
     motion_min_speed_mps: float
     motion_min_mass: float

@@ -57,7 +57,7 @@ import numpy as np
 import torch
 from torch.profiler import record_function
 
-from allogrid.grids import ground, particles, sensor_model
+from allogrid.grids import ground, neighbourhood, particles, sensor_model
 from allogrid.grids.config import GridsConfig
 from allogrid.grids.geometry import GridGeometry
 
@@ -116,6 +116,7 @@ class DynamicGridFilter:
         self.free = torch.zeros((n, n), **kw)
         self.velocity = torch.zeros((2, n, n), **kw)
         self.velocity_mass = torch.zeros((n, n), **kw)  # mass of the particles that voted
+        self.silent = torch.ones((n, n), dtype=torch.bool, device=self.device)  # no measurement last step
         self.gen = torch.Generator(device=self.device)
         self.gen.manual_seed(cfg.seed if seed is None else seed)
         self.particles = particles.Particles.empty(cfg.filter.particles, self.device)
@@ -156,6 +157,7 @@ class DynamicGridFilter:
         self.free = _shift(self.free, dcol, drow, 0.0)
         self.velocity = _shift(self.velocity, dcol, drow, 0.0)
         self.velocity_mass = _shift(self.velocity_mass, dcol, drow, 0.0)
+        self.silent = _shift(self.silent, dcol, drow, True)
         self.geom.origin_cells = new
 
     # -- one step ------------------------------------------------------------------
@@ -182,7 +184,18 @@ class DynamicGridFilter:
         with record_function("grids.predict"):
             p = self.particles
             if self.steps > 0:
-                particles.predict(p, dt_s, fc, self.gen)
+                scale = None
+                if fc.silent_noise_scale != 1.0 or fc.confirmed_noise_scale != 1.0:
+                    # where the last measurement said nothing (a shadow), no evidence weeds
+                    # out the spread that the noise adds: it would only carry a hidden
+                    # agent's mass off it
+                    was, was_inside = geom.cell_of(p.xy_m)
+                    silent = self.silent.reshape(-1)[was] & was_inside
+                    scale = torch.where(silent, fc.silent_noise_scale, 1.0)
+                    # a hypothesis confirmed velocity_min_age steps in a row has found its
+                    # motion; full noise would keep its spread wide until it is hidden
+                    scale = scale * torch.where(p.age >= fc.velocity_min_age, fc.confirmed_noise_scale, 1.0)
+                particles.predict(p, dt_s, fc, self.gen, scale)
             flat, inside = geom.cell_of(p.xy_m)
             s_aged = self.static * fc.static_keep
             # nothing moves into static structure: a particle predicted into a cell is
@@ -216,7 +229,13 @@ class DynamicGridFilter:
             # a wrong velocity survives a few steps on an extended object (sliding along its
             # side); only a run of confirmed predictions singles out the right one
             confirmed = (o > 0).reshape(-1)[flat] & inside
-            p.age = torch.where(confirmed, p.age + 1, torch.zeros_like(p.age))
+            if fc.streak_holds_unobserved:
+                # no measurement neither confirms nor refutes: a hidden agent's particles
+                # keep their run (and so their tight noise) until they meet evidence again
+                silent = ((o <= 0) & (f <= 0)).reshape(-1)[flat] & inside
+                p.age = torch.where(confirmed, p.age + 1, torch.where(silent, p.age, torch.zeros_like(p.age)))
+            else:
+                p.age = torch.where(confirmed, p.age + 1, torch.zeros_like(p.age))
             d_evident = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
             # newly seen occupancy first goes to the particles that predicted it, if they have
             # met evidence of motion (Nuss et al.'s persistent/newborn split, p_B = birth_prior);
@@ -245,8 +264,8 @@ class DynamicGridFilter:
 
         with record_function("grids.motion"):
             # motion confirmation: static mass joins particles that agree on a speed
-            # newborns have random velocities: only particles confirmed since a step vote
-            w = p.weight * ((p.age >= 1) & p.evidence)
+            # newborns have random velocities: only particles confirmed this step vote
+            w = p.weight * (confirmed & p.evidence)
             w_sum = particles.cell_sum(flat, w, n * n).clamp_min(EPS)
             mean_v = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k], n * n) for k in range(2)]) / w_sum
             mean_v2 = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k] ** 2, n * n) for k in range(2)]) / w_sum
@@ -264,7 +283,12 @@ class DynamicGridFilter:
 
         with record_function("grids.resample"):
             n_birth = int(round(fc.birth_particles * fc.particles))
-            newborn = particles.birth(born, evidence, n_birth, geom, fc, self.gen)
+            prior = None
+            if fc.birth_velocity_share > 0:
+                # last step's confirmed cell velocities (already shifted with the grid)
+                radius = int(round(fc.birth_velocity_radius_m / geom.resolution_m))
+                prior = neighbourhood.confirmed_velocity(self.velocity, self.velocity_mass, radius)
+            newborn = particles.birth(born, evidence, n_birth, geom, fc, self.gen, prior)
             pool = particles.Particles.cat(p, newborn)
             # no host-side test of the total (a GPU synchronisation): with no dynamic mass
             # left, every resampled particle gets weight zero, which acts as an empty set
@@ -274,6 +298,7 @@ class DynamicGridFilter:
             self.particles.weight = (total / fc.particles).expand(fc.particles).clone()
 
         self.static, self.dynamic, self.free = static, dynamic, free
+        self.silent = (m_occ <= 0) & (m_free <= 0)
         with record_function("grids.velocity"):
             self._update_velocity(m_occ > 0)
         self.steps += 1

@@ -12,7 +12,11 @@ tensors so that every step is a handful of whole-array operations:
 - systematic resampling (one uniform draw, ``searchsorted`` on the cumulative weights;
   the issue measured ``torch.multinomial`` 6x slower);
 - birth: new particles drawn over cells in proportion to the birth mass, uniformly inside
-  their cell, with a velocity drawn uniformly from the disc of radius ``birth_speed_mps``.
+  their cell, with a velocity drawn uniformly from the disc of radius ``birth_speed_mps``;
+  where the cells around hold a confirmed velocity (``allogrid.grids.neighbourhood``), a
+  share ``birth_velocity_share`` of them is drawn around it instead (a normal spread of
+  ``birth_velocity_noise_mps``), so that the new occupancy at a moving agent's front
+  starts with the agent's motion rather than a guess.
 
 Each particle also carries a flag: whether its hypothesis has met evidence of motion
 (occupancy appearing in space known to be free). Only flagged particles may claim newly
@@ -62,9 +66,13 @@ def _clip_speed(v: torch.Tensor, max_speed: float) -> torch.Tensor:
     return v * torch.clamp(max_speed / speed.clamp_min(1e-6), max=1.0)
 
 
-def predict(p: Particles, dt_s: float, cfg: FilterConfig, gen: torch.Generator) -> None:
-    """Move every particle one step in place (constant velocity + noise)."""
+def predict(p: Particles, dt_s: float, cfg: FilterConfig, gen: torch.Generator,
+            noise_scale: torch.Tensor | None = None) -> None:
+    """Move every particle one step in place (constant velocity + noise); ``noise_scale``
+    (N,) multiplies each particle's noise."""
     noise = torch.randn((len(p), 4), generator=gen, device=p.weight.device)
+    if noise_scale is not None:
+        noise = noise * noise_scale[:, None]
     p.xy_m += p.v_mps * dt_s + noise[:, :2] * cfg.position_noise_m
     p.v_mps += noise[:, 2:] * cfg.velocity_noise_mps
     p.v_mps = _clip_speed(p.v_mps, cfg.max_speed_mps)
@@ -94,8 +102,13 @@ def birth(
     geom: GridGeometry,
     cfg: FilterConfig,
     gen: torch.Generator,
+    prior: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> Particles:
-    """``count`` newborn particles spread over cells in proportion to ``birth_mass``."""
+    """``count`` newborn particles spread over cells in proportion to ``birth_mass``.
+
+    ``prior``: ((2, n, n) velocity, (n, n) mask) of a confirmed velocity around each cell;
+    where the mask holds, ``cfg.birth_velocity_share`` of the newborns start near it.
+    """
     device = birth_mass.device
     flat_mass = birth_mass.reshape(-1)
     total = flat_mass.sum()
@@ -116,5 +129,14 @@ def birth(
     speed = cfg.birth_speed_mps * torch.sqrt(u[:, 0])
     angle = u[:, 1] * (2 * torch.pi)
     v = torch.stack([speed * torch.cos(angle), speed * torch.sin(angle)], dim=1)
+    if prior is not None:
+        prior_v, has = prior
+        near = prior_v.reshape(2, -1)[:, cell].T
+        near = near + cfg.birth_velocity_noise_mps * torch.randn((count, 2), generator=gen, device=device)
+        # the rest stay uniform: a second agent next to the first, or a wrong prior, must
+        # still be found
+        informed = has.reshape(-1)[cell] & (torch.rand((count,), generator=gen, device=device)
+                                            < cfg.birth_velocity_share)
+        v = torch.where(informed[:, None], _clip_speed(near, cfg.max_speed_mps), v)
     w = (total / count).expand(count).clone()
     return Particles(xy, v, w, torch.zeros((count,), device=device), evidence.reshape(-1)[cell])
