@@ -84,26 +84,32 @@ grids:
     birth_particles: 0.1   # newborns per step, as a share of the particles (Nuss et al. 2018)
     survival: 0.99         # per-step persistence of a dynamic hypothesis (~10 s half-life unobserved)
     birth_prior: 0.3       # Nuss's p_B: weight of "new object" against "the predicted particles"
-    birth_from_unknown: 0.1  # share of occupancy first seen in unknown space that is dynamic
-    birth_from_free: 0.9   # share of occupancy appearing in known-free space that is dynamic
+    birth_from_unknown: 0.05 # share of occupancy first seen in unknown space that is dynamic (0.1 before the
+                           # occlusion levers below; halved with them to keep static-as-dynamic under 4 %)
+    birth_from_free: 0.75  # share of occupancy appearing in known-free space that is dynamic (0.9 before the
+                           # occlusion levers: with them, walls' sliding particles cost 4.2 -> 5.3 % static-dynamic)
     static_keep: 0.98      # static evidence kept per unobserved step (half-life ~3.5 s = one window)
     free_keep: 0.95        # free evidence fades faster: something may drive in
     max_dynamic: 0.99      # cap of a cell's dynamic mass (keeps every cell revisable)
     position_noise_m: 0.1  # per-step position noise of a particle
     velocity_noise_mps: 0.3  # per-step velocity noise (~3 m/s^2 of manoeuvring)
-    silent_noise_scale: 1.0  # not in Nuss et al.: x both noises for particles in cells the last sweep did not see
-    confirmed_noise_scale: 1.0  # not in Nuss et al.: x both noises for particles confirmed velocity_min_age steps in a row
+    silent_noise_scale: 0.05 # not in Nuss et al.: x both noises for particles in cells the last sweep did not see
+                           # (a hidden agent: nothing there weeds out the spread the noise adds; docs/grids.md)
+    confirmed_noise_scale: 0.05  # not in Nuss et al.: x both noises for particles confirmed velocity_min_age steps
+                           # in a row (their motion is found; full noise keeps the spread that scatters them once hidden)
     birth_speed_mps: 15.0  # newborn velocities: uniform over the disc of this radius (urban speeds)
-    birth_velocity_share: 0.0  # not in Nuss et al.: share of newborns drawn around the confirmed velocity nearby
+    birth_velocity_share: 0.95 # not in Nuss et al.: share of newborns drawn around the confirmed velocity nearby
+                           # (where there is one; the rest stay uniform over the disc)
     birth_velocity_noise_mps: 1.0  # their spread around it
     birth_velocity_radius_m: 1.5   # nearby: within this many metres (a car moves 1.4 m a step at 50 km/h)
     max_speed_mps: 20.0    # 72 km/h: faster than anything in town
     evidence_min_mass: 0.1 # occupancy appearing in known-free space above this is evidence of motion
     velocity_min_age: 6    # particles vote on a cell's velocity after 6 confirmed steps in a row
     streak_bonus: 2.0      # a cell's mass leans up to 3x towards particles confirmed 10 steps in a row
-    streak_holds_unobserved: false  # a step without measurement keeps a particle's run instead of ending it
+    streak_holds_unobserved: true   # not in Nuss et al.: a step without measurement keeps a particle's run of
+                           # confirmations instead of ending it (a hidden agent keeps its tight noise)
     motion_transfer: 0.3   # share of static mass handed per step to particles that agree on a speed
-    motion_min_speed_mps: 0.8
+    motion_min_speed_mps: 1.2  # 0.8 before the occlusion levers (tighter particles agree more readily)
     motion_min_mass: 0.2
     motion_mahalanobis: 2.0
   accuracy:

@@ -79,20 +79,26 @@ grids:
     birth_particles: 0.1
     survival: 0.99
     birth_prior: 0.3
-    birth_from_unknown: 0.1
-    birth_from_free: 0.9
+    birth_from_unknown: 0.05
+    birth_from_free: 0.75
     static_keep: 0.98
     free_keep: 0.95
     max_dynamic: 0.99
     position_noise_m: 0.1
     velocity_noise_mps: 0.3
+    silent_noise_scale: 0.05
+    confirmed_noise_scale: 0.05
     birth_speed_mps: 15.0
+    birth_velocity_share: 0.95
+    birth_velocity_noise_mps: 1.0
+    birth_velocity_radius_m: 1.5
     max_speed_mps: 20.0
     evidence_min_mass: 0.1
     velocity_min_age: 6
     streak_bonus: 2.0
+    streak_holds_unobserved: true
     motion_transfer: 0.3
-    motion_min_speed_mps: 0.8
+    motion_min_speed_mps: 1.2
     motion_min_mass: 0.2
     motion_mahalanobis: 2.0
   accuracy:

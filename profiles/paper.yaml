@@ -87,11 +87,17 @@ grids:
     max_dynamic: 0.99
     position_noise_m: 0.1
     velocity_noise_mps: 0.3
+    silent_noise_scale: 1.0   # off (docs/grids.md, occlusion options): full particle noise everywhere, as Nuss et al.
+    confirmed_noise_scale: 1.0
     birth_speed_mps: 15.0
+    birth_velocity_share: 0.0 # off: every newborn's velocity drawn from the disc
+    birth_velocity_noise_mps: 1.0
+    birth_velocity_radius_m: 1.5
     max_speed_mps: 20.0
     evidence_min_mass: 0.1
     velocity_min_age: 6
     streak_bonus: 2.0
+    streak_holds_unobserved: false  # off: a step without a return ends a particle's run
     motion_transfer: 0.3
     motion_min_speed_mps: 0.8
     motion_min_mass: 0.2

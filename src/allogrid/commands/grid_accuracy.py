@@ -1,7 +1,9 @@
 """Aggregate the grid filter's scores against ground truth over scenes (a DVC metrics file).
 
 Reads the ``<stem>.accuracy.json`` that ``allogrid grids`` wrote next to each ``--grids``
-file (or, with ``--grids-dir``, next to the grid file of each test scene of the run), and
+file (or, with ``--grids-dir``, next to the grid file of each scene of ``--split``: the
+run's test scenes by default, which is what the workflow scores; ``--split train`` scores
+the training scenes the same way, as data the filter was not tuned on or was), and
 writes ``--out``: the issue's figures over all scored scenes (share of visible
 moving-agent cells classified dynamic, share of static-structure cells classified dynamic,
 median velocity error, persistence behind occluders) and the same per scene.
@@ -18,7 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     which.add_argument("--grids", nargs="+",
                        help="grid files (resources/grids/NAME.npz); their .accuracy.json is read")
     which.add_argument("--grids-dir",
-                       help="folder of grid files: scores the run's test scenes found there")
+                       help="folder of grid files: scores the run's scenes of --split found there")
+    parser.add_argument("--split", default="test", choices=["train", "test", "all"],
+                        help="with --grids-dir: which scenes of the run to score (default: test)")
     parser.add_argument("--out", required=True, help="metrics file, e.g. results/grid_accuracy.json")
 
 
@@ -39,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
         from allogrid.params import load
         from allogrid.scenes import scene_names
 
-        grids = [Path(args.grids_dir) / f"{name}.npz" for name in scene_names(load(args.params), "test")]
+        grids = [Path(args.grids_dir) / f"{name}.npz" for name in scene_names(load(args.params), args.split)]
     parts, per_scene = [], {}
     for grid in grids:
         path = accuracy_path(grid)
