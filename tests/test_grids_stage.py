@@ -77,7 +77,7 @@ def test_scores_against_ground_truth(stage):
     assert report["timing"]["frames"] == 31
 
 
-def test_grid_accuracy_aggregates(stage):
+def test_grid_accuracy_aggregates(stage, capsys):
     tmp, path, out, _ = stage
     metrics = tmp / "grid_accuracy.json"
     assert cli.main(["grid-accuracy", "--params", str(path), "--grids", str(out), "--out", str(metrics)]) == 0
@@ -90,6 +90,13 @@ def test_grid_accuracy_aggregates(stage):
     by_dir = tmp / "grid_accuracy_dir.json"
     assert cli.main(["grid-accuracy", "--params", str(path), "--grids-dir", str(out.parent), "--out", str(by_dir)]) == 0
     assert json.loads(by_dir.read_text()) == m
+    # --split train scores the training scenes the same way: here none was run, and the
+    # missing one is named
+    train = tmp / "grid_accuracy_train.json"
+    assert cli.main(["grid-accuracy", "--params", str(path), "--grids-dir", str(out.parent), "--split", "train",
+                     "--out", str(train)]) == 2
+    assert "synth-train-0000.accuracy.json is missing" in capsys.readouterr().err
+    assert not train.exists()
 
 
 def test_figure_and_animation(stage):

@@ -226,3 +226,22 @@ def test_accuracy_scorer_counts_what_it_should():
     s = summary([res, res])
     assert s["static_dynamic_fraction"] == pytest.approx(0.25)
     assert s["moving_visible_dynamic_fraction"] == pytest.approx(2 / 3)
+
+
+def test_kaplan_meier_counts_censored_events_as_held():
+    from allogrid.grids.accuracy import kaplan_meier, kaplan_meier_at, kaplan_meier_median
+
+    # six occlusions: three censored (seen again) at 0.0, 0.2 and 1.2 s, three whose mass
+    # fell under half at 0.3, 0.5 and 1.5 s
+    d = [0.0, 0.2, 0.3, 0.5, 1.2, 1.5]
+    c = [True, True, False, False, True, False]
+    times, surv, at_risk = kaplan_meier(d, c)
+    assert times.tolist() == [0.3, 0.5, 1.5]
+    assert at_risk.tolist() == [4, 3, 1]
+    assert surv.tolist() == pytest.approx([0.75, 0.5, 0.0])
+    assert kaplan_meier_median(d, c) == (0.5, True)
+    assert kaplan_meier_at(d, c, 1.0) == pytest.approx(0.5)
+    assert kaplan_meier_at(d, c, 0.1) == pytest.approx(1.0)
+    # (the plain median, 0.4 s, counts the two short censored events as failures)
+    assert kaplan_meier_at([0.2, 0.4], [True, False], 1.0) is None  # nothing lasted 1 s
+    assert kaplan_meier_median([0.2, 0.7], [True, True]) == (0.7, False)  # a lower bound

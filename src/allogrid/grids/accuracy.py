@@ -275,7 +275,7 @@ def summary(parts: list[dict]) -> dict:
         "occlusion_events_1s": int((lengths >= 1.0 - 1e-9).sum()),
         "goals": {
             "moving_visible_dynamic_fraction": ">= 0.8",
-            "static_dynamic_fraction": "<= 0.05",
+            "static_dynamic_fraction": "<= 0.04",
             "velocity_error_median_mps": "<= 1.0",
             "occlusion_persistence_km_median_s": ">= 1.0",
         },
