@@ -4,9 +4,10 @@
 
 - hit guard: the exact shifted-OR dilation of ``sensor_model._dilate`` against a float
   ``max_pool2d`` over the same 3 x 3 window (1200 x 1200 cells, 2 % occupied);
-- systematic resampling: ``searchsorted`` on the cumulative weights (what
-  ``particles.systematic_indices`` does) against counting draws per particle and
-  ``repeat_interleave`` (1.1 M weights, 1 M draws);
+- systematic resampling (1.1 M weights, 1 M draws): ``searchsorted`` on the cumulative
+  weights (the previous code), counting draws per particle and ``repeat_interleave``, and
+  the linear pass of ``particles.systematic_indices`` (first draw of each entry, running
+  maximum), plain and through ``torch.compile`` (as ``grids.fused`` runs it);
 - rendering a view: pixel centres built on the filter's device (``views.render``) against
   building them on the host in numpy and uploading them (the previous code).
 
@@ -25,7 +26,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from allogrid.grids import sensor_model, toy, views
+from allogrid.grids import particles, sensor_model, toy, views
 from allogrid.grids.config import default_grids_config
 from allogrid.grids.dogm import DynamicGridFilter
 
@@ -72,23 +73,31 @@ def main() -> None:
 
     n, k = 1_100_000, 1_000_000
     w = torch.rand(n, generator=gen) * (torch.rand(n, generator=gen) < 0.3)
-    cum = torch.cumsum(w.double(), 0)
     r = torch.rand((), dtype=torch.float64, generator=gen)
 
-    def by_search():
+    def by_search():  # the previous particles.systematic_indices
+        cum = torch.cumsum(w.double(), 0)
         u = (r + torch.arange(k, dtype=torch.float64)) * (cum[-1] / k)
         return torch.searchsorted(cum, u, right=True).clamp_(max=n - 1)
 
     def by_counts():
+        cum = torch.cumsum(w.double(), 0)
         reached = torch.ceil(cum / (cum[-1] / k) - r).clamp_(0, k).long()
         reached[-1] = k
         counts = torch.diff(reached, prepend=torch.zeros(1, dtype=torch.long))
         return torch.repeat_interleave(torch.arange(n), counts, output_size=k)
 
-    same = int((by_search() != by_counts()).sum())
-    print(f"systematic resampling, {n:,} weights, {k:,} draws: searchsorted "
-          f"{median_ms(by_search, args.repeats):6.2f} ms, counts + repeat_interleave "
-          f"{median_ms(by_counts, args.repeats):6.2f} ms ({same} indices differ)")
+    def by_pass():  # particles.systematic_indices now: first draw per entry + running maximum
+        return particles.systematic_indices(w, k, r)
+
+    compiled_pass = torch.compile(lambda: particles.systematic_indices(w, k, r), dynamic=False)
+    ref = by_search()
+    differ = {name: int((fn() != ref).sum()) for name, fn in
+              (("counts", by_counts), ("pass", by_pass), ("compiled pass", compiled_pass))}
+    print(f"systematic resampling, {n:,} weights, {k:,} draws (indices differing from searchsorted: {differ}):")
+    print(f"    searchsorted {median_ms(by_search, args.repeats):6.2f} ms, counts + repeat_interleave "
+          f"{median_ms(by_counts, args.repeats):6.2f} ms, linear pass {median_ms(by_pass, args.repeats):6.2f} ms, "
+          f"linear pass compiled {median_ms(compiled_pass, args.repeats):6.2f} ms")
 
     base = default_grids_config(PARAMS)
     cfg = replace(base, resolution_m=0.1, filter=replace(base.filter, particles=200_000),

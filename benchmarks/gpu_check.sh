@@ -11,9 +11,12 @@
 # call of 600 s; one failing does not stop the others, and the exit status says whether
 # all passed):
 #   filter_tests  the grid filter's behaviour checks (wall static, crossing car dynamic and
-#                 heading right, free space, shadows, probabilities sum to one) on $DEVICE
-#   bench_grids   frames/s of the filter at 0.5 m and at the paper's 0.1 m, and where a
-#                 step's time goes (issue 3's goal: >= 10 frames/s at 0.1 m on a GPU)
+#                 heading right, free space, shadows, probabilities sum to one) on $DEVICE,
+#                 op by op and compiled (grids.fused: Triton kernels on CUDA; compiling takes
+#                 a while, hence the longer limit)
+#   bench_grids   frames/s of the filter at 0.5 m and at the paper's 0.1 m, the code before
+#                 issue 11, plain and fused, interleaved, and where a step's time goes
+#                 (issue 3's goal: >= 10 frames/s at 0.1 m on a GPU)
 #   bench_models  training and inference throughput of the three networks, default and
 #                 paper configurations, fp32 and bf16 autocast
 #   bench_eval    frames/s of the whole evaluation (MSE, SSIM, LPIPS) on CPU and CUDA
@@ -36,7 +39,7 @@ export PYTHONPATH="$PWD/src:$SITE${PYTHONPATH:+:$PYTHONPATH}"
 export PYTHONUNBUFFERED=1 ALLOGRID_NO_PROGRESS=1
 
 if [ "$QUICK" = 1 ]; then
-    grids_args=(--frames 3 --warmup 1 --profiles "default (0.5 m)")
+    grids_args=(--frames 3 --warmup 1 --profiles "default (0.5 m)" --paths plain fused)
     models_args=(--config default --amp fp32 --nets prednet --repeats 1)
     eval_args=(--repeats 1 --sizes 64)
 else
@@ -63,11 +66,11 @@ step() {  # step NAME LIMIT_S COMMAND...
     "$PYTHON" -c "import sys, torch; print(sys.version.split()[0], 'torch', torch.__version__, 'cuda', torch.cuda.is_available())"
 } 2>&1 | tee "$DEST/environment.txt"
 
-step filter_tests 100 env ALLOGRID_TEST_DEVICE="$DEVICE" "$PYTHON" -m pytest -q -p no:cacheprovider \
+step filter_tests 140 env ALLOGRID_TEST_DEVICE="$DEVICE" "$PYTHON" -m pytest -q -p no:cacheprovider \
     tests/test_grids_filter.py tests/test_grids_velocity.py
-step bench_grids 150 "$PYTHON" benchmarks/bench_grids.py --device "$DEVICE" --stages "${grids_args[@]}"
-step bench_models 240 "$PYTHON" benchmarks/bench_models.py --device "$DEVICE" "${models_args[@]}"
-step bench_eval 90 "$PYTHON" benchmarks/bench_eval.py "${eval_args[@]}"
+step bench_grids 170 "$PYTHON" benchmarks/bench_grids.py --device "$DEVICE" --stages "${grids_args[@]}"
+step bench_models 200 "$PYTHON" benchmarks/bench_models.py --device "$DEVICE" "${models_args[@]}"
+step bench_eval 70 "$PYTHON" benchmarks/bench_eval.py "${eval_args[@]}"
 
 if [ ${#failed[@]} -gt 0 ]; then
     echo "gpu_check: failed: ${failed[*]} (outputs in $DEST)"

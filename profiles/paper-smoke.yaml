@@ -68,6 +68,7 @@ grids:
   filter_size_m: 120.0
   device: auto
   seed: 0
+  fused: false
   ground:
     sector_deg: 2.0
     bin_m: 2.0

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,14 +30,19 @@ def _cell(filt, xy_global):
     return divmod(int(flat), filt.geom.n)
 
 
-@pytest.fixture(scope="module")
-def crossing():
-    """Ego driving at 2 m/s along a walled street; a car crosses 25 m ahead at 6 m/s."""
-    torch.manual_seed(0)
+def _crossing_frames(n=25):
     world = toy.crossing_scene()
     world.moving[0] = toy.Box((25.0, -10.0), 4.5, 1.9, yaw_rad=math.pi / 2, velocity_mps=(0.0, 6.0))
-    frames = list(world.frames((0.0, 0.0), (2.0, 0.0), 0.0, 25, DT))
-    filt = DynamicGridFilter(DEFAULTS, frames[0].ego_xy_m, device=DEVICE)
+    return list(world.frames((0.0, 0.0), (2.0, 0.0), 0.0, n, DT))
+
+
+@pytest.fixture(scope="module", params=[False, True], ids=["plain", "fused"])
+def crossing(request):
+    """Ego driving at 2 m/s along a walled street; a car crosses 25 m ahead at 6 m/s; the
+    step run op by op and compiled (``grids.fused``)."""
+    torch.manual_seed(0)
+    frames = _crossing_frames()
+    filt = DynamicGridFilter(replace(DEFAULTS, fused=request.param), frames[0].ego_xy_m, device=DEVICE)
     for fr in frames:
         info = filt.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, DT)
     # the checks read the state on the host, wherever the filter ran
@@ -154,7 +160,7 @@ def test_whole_cell_shift_keeps_the_world_fixed():
 def test_systematic_resampling_is_proportional():
     gen = torch.Generator().manual_seed(1)
     w = torch.tensor([0.1, 0.0, 0.5, 0.4])
-    idx = particles.systematic_indices(w, 1000, gen)
+    idx = particles.systematic_indices(w, 1000, particles.uniform_offset(gen, w.device))
     counts = torch.bincount(idx, minlength=4).numpy()
     assert counts[1] == 0
     assert np.all(np.abs(counts - 1000 * w.numpy()) <= 1)
@@ -164,13 +170,15 @@ def test_systematic_resampling_is_proportional():
 _READBACKS = ("item", "tolist", "numpy", "cpu", "__float__", "__int__", "__bool__", "__index__")
 
 
-def test_step_reads_nothing_back_from_the_device(monkeypatch):
+@pytest.mark.parametrize("fused", [False, True], ids=["plain", "fused"])
+def test_step_reads_nothing_back_from_the_device(monkeypatch, fused):
     """A step only queues work: no value, count or mask selection comes back to the host,
     and no tensor is built from host data except the sweep itself. Checked on the CPU by
-    trapping the calls that would synchronise a GPU."""
+    trapping the calls that would synchronise a GPU (the compiled step's first call, which
+    compiles, is not trapped)."""
     world = toy.crossing_scene()
     frames = list(world.frames((0.0, 0.0), (2.0, 0.0), 0.0, 4, DT))
-    filt = DynamicGridFilter(DEFAULTS, frames[0].ego_xy_m)
+    filt = DynamicGridFilter(replace(DEFAULTS, fused=fused), frames[0].ego_xy_m)
     filt.step(frames[0].points_ego, frames[0].sensor_xyz_ego_m, frames[0].ego_xy_m, 0.0, DT)
     calls: list[str] = []
 
@@ -198,3 +206,33 @@ def test_step_reads_nothing_back_from_the_device(monkeypatch):
     monkeypatch.undo()
     assert calls == [], f"a step read back from the device: {sorted(set(calls))}"
     assert filt.particles.weight.sum() > 0  # the trapped steps did real work
+
+
+def test_fused_step_computes_the_plain_step():
+    """From one state and one draw of random numbers, the compiled step (``grids.fused``)
+    gives the plain step's cell masses to float rounding (on one thread, bitwise). With
+    several threads a compiled per-cell sum adds its particles in another order, so a
+    resampling boundary can move by a rounding step: at most a few particles in 10,000
+    land elsewhere, which moves the velocity of a cell or two; the runs then drift apart
+    the way two seeds do (docs/grids.md, "How fast", has both paths' accuracy figures)."""
+    frames = _crossing_frames(12)
+    plain = DynamicGridFilter(DEFAULTS, frames[0].ego_xy_m, device=DEVICE)
+    fused = DynamicGridFilter(replace(DEFAULTS, fused=True), frames[0].ego_xy_m, device=DEVICE)
+    for fr in frames[:-1]:
+        plain.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, DT)
+    for name in ("static", "dynamic", "free", "velocity", "velocity_mass"):
+        setattr(fused, name, getattr(plain, name).clone())
+    fused.particles = particles.Particles(*(x.clone() for x in vars(plain.particles).values()))
+    fused.geom.origin_cells, fused.steps = plain.geom.origin_cells, plain.steps
+    fused.gen.set_state(plain.gen.get_state())
+    last = frames[-1]
+    for filt in (plain, fused):
+        filt.step(last.points_ego, last.sensor_xyz_ego_m, last.ego_xy_m, last.ego_yaw_rad, DT)
+    for name in ("static", "dynamic", "free"):
+        a, b = getattr(plain, name).cpu(), getattr(fused, name).cpu()
+        assert torch.allclose(a, b, atol=1e-5), f"{name}: max difference {float((a - b).abs().max()):.2e}"
+    assert float(plain.dynamic.sum()) > 10.0  # the compared step carried dynamic mass
+    moved = ((plain.particles.xy_m - fused.particles.xy_m).abs().amax(1) > 1e-4).float().mean()
+    assert float(moved) < 1e-3, f"{float(moved):.2%} of the particles were resampled differently"
+    dv = (plain.velocity - fused.velocity).abs().amax(0).cpu()
+    assert float((dv > 1e-3).float().mean()) < 1e-3

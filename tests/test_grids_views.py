@@ -13,9 +13,10 @@ import torch
 import torch.nn.functional as F
 
 from allogrid.errors import AllogridError
-from allogrid.grids import common_region, storage, views
+from allogrid.grids import common_region, storage, velocity, views
 from allogrid.grids.config import default_grids_config
 from allogrid.grids.dogm import DynamicGridFilter
+from allogrid.grids.scene import render_views
 
 DEFAULTS = default_grids_config(Path(__file__).parents[1] / "params.yaml")
 
@@ -92,6 +93,21 @@ def test_ego_and_allo_agree_after_transformation(scene):
     # and the comparison would see a wrong anchor
     wrong = _sample_view(allo_img, allo_v, anchor + np.array([0.0, 0.0, 0.3]), xy)
     assert float((wrong - ego_img).abs()[:, torch.as_tensor(both)].max()) > 0.1
+
+
+def test_views_sampled_together_equal_views_sampled_alone(scene):
+    """``scene.render_views`` samples a frame's views in one call from layers built once;
+    every stored byte equals what rendering each view's image and velocity alone gives."""
+    filt, anchor, ego = scene
+    filt.velocity = torch.stack([filt.dynamic * 4.0, -filt.static * 2.0])
+    filt.velocity_mass = filt.dynamic.clone()
+    requests = [(views.ego_spec(SIZE, RES), ego), (views.allo_spec(SIZE, RES, AHEAD), anchor),
+                (views.allo_spec(SIZE, RES, AHEAD), ego)]
+    for (spec, pose), (img, vel) in zip(requests, render_views(filt, requests), strict=True):
+        alone = views.quantise(views.render(filt, spec, pose))
+        np.testing.assert_array_equal(img, alone)
+        np.testing.assert_array_equal(vel, velocity.encode(velocity.render_velocity(filt, spec, pose), alone))
+        assert np.abs(vel).max() > 1.0  # the velocity compared is not all zero
 
 
 def test_heading_is_up_and_left_is_left():

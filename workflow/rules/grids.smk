@@ -25,6 +25,7 @@ rule grids:
             "grids.allo_ahead_m",
             "grids.filter_size_m",
             "grids.seed",
+            "grids.fused",
             "grids.ground",
             "grids.sensor",
             "grids.filter",

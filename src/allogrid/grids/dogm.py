@@ -49,6 +49,7 @@ the host inside it, so on a GPU the host only queues kernels.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from dataclasses import dataclass
@@ -58,8 +59,8 @@ import torch
 from torch.profiler import record_function
 
 from allogrid.grids import ground, neighbourhood, particles, sensor_model
-from allogrid.grids.config import GridsConfig
-from allogrid.grids.geometry import GridGeometry
+from allogrid.grids.config import FilterConfig, GridsConfig
+from allogrid.grids.geometry import GridGeometry, cell_index
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +122,8 @@ class DynamicGridFilter:
         self.gen.manual_seed(cfg.seed if seed is None else seed)
         self.particles = particles.Particles.empty(cfg.filter.particles, self.device)
         self._offsets = None  # cell centres relative to the grid's own origin (constant)
+        self._origin = torch.zeros(2, **kw)  # the grid's corner, local metres (geom.origin_m)
+        self._advance = compiled_advance() if cfg.fused else advance
         self.steps = 0
 
     # -- state ---------------------------------------------------------------------
@@ -166,7 +169,7 @@ class DynamicGridFilter:
         dev = self.device
         ego_local = self.to_local(ego_xy_m)
         self.follow(ego_local)
-        geom, n = self.geom, self.geom.n
+        geom = self.geom
 
         with record_function("grids.measure"):
             pts = _upload(points_ego, dev)
@@ -181,141 +184,203 @@ class DynamicGridFilter:
             m_occ, m_free, hits = sensor_model.measurement_masses(
                 xy_local, is_obs, is_gnd, sensor_local, geom, cfg.sensor, self._cell_centres())
 
-        with record_function("grids.predict"):
-            p = self.particles
-            if self.steps > 0:
-                scale = None
-                if fc.silent_noise_scale != 1.0 or fc.confirmed_noise_scale != 1.0:
-                    # where the last measurement said nothing (a shadow), no evidence weeds
-                    # out the spread that the noise adds: it would only carry a hidden
-                    # agent's mass off it
-                    was, was_inside = geom.cell_of(p.xy_m)
-                    silent = self.silent.reshape(-1)[was] & was_inside
-                    scale = torch.where(silent, fc.silent_noise_scale, 1.0)
-                    # a hypothesis confirmed velocity_min_age steps in a row has found its
-                    # motion; full noise would keep its spread wide until it is hidden
-                    scale = scale * torch.where(p.age >= fc.velocity_min_age, fc.confirmed_noise_scale, 1.0)
-                particles.predict(p, dt_s, fc, self.gen, scale)
-            flat, inside = geom.cell_of(p.xy_m)
-            s_aged = self.static * fc.static_keep
-            # nothing moves into static structure: a particle predicted into a cell is
-            # discounted by the static mass there (so walls do not collect dynamic mass)
-            blocked = (1.0 - s_aged).reshape(-1)[flat]
-            p.weight = torch.where(inside, p.weight * blocked, torch.zeros_like(p.weight))
-            d_sum = particles.cell_sum(flat, p.weight, n * n).view(n, n)
-            d_cap = torch.minimum((1.0 - s_aged), torch.full_like(s_aged, fc.max_dynamic))
-            cap = torch.clamp(d_cap / d_sum.clamp_min(EPS), max=1.0)
-            p.weight = p.weight * cap.reshape(-1)[flat]
-            d_pred = torch.minimum(d_sum, d_cap)
-
-            # prediction of the cell's own mass, split by where it came from (see module doc)
-            f_aged = self.free * fc.free_keep
-            u_s = self.static - s_aged
-            u_f = self.free - f_aged
-            u_0 = (1.0 - self.static - self.dynamic - self.free).clamp_min(0.0)
-            u_d = (self.dynamic - d_pred).clamp_min(0.0)
-            # particles that moved in push the cell's free and unknown mass out in proportion
-            squeeze = ((1.0 - s_aged - d_pred) / (1.0 - s_aged - self.dynamic).clamp_min(EPS)).clamp(0.0, 1.0)
-            f_aged, u_s, u_f, u_0 = (a * squeeze for a in (f_aged, u_s, u_f, u_0))
-
-        with record_function("grids.update"):
-            o, f = m_occ, m_free
-            keep = 1.0 - f
-            from_free = (f_aged + u_f) * o
-            # occupancy appearing where free space was known is evidence of motion; particles
-            # whose prediction lands on it carry that evidence from now on
-            evidence = from_free > fc.evidence_min_mass
-            p.evidence |= evidence.reshape(-1)[flat] & inside
-            # a wrong velocity survives a few steps on an extended object (sliding along its
-            # side); only a run of confirmed predictions singles out the right one
-            confirmed = (o > 0).reshape(-1)[flat] & inside
-            if fc.streak_holds_unobserved:
-                # no measurement neither confirms nor refutes: a hidden agent's particles
-                # keep their run (and so their tight noise) until they meet evidence again
-                silent = ((o <= 0) & (f <= 0)).reshape(-1)[flat] & inside
-                p.age = torch.where(confirmed, p.age + 1, torch.where(silent, p.age, torch.zeros_like(p.age)))
-            else:
-                p.age = torch.where(confirmed, p.age + 1, torch.zeros_like(p.age))
-            d_evident = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
-            # newly seen occupancy first goes to the particles that predicted it, if they have
-            # met evidence of motion (Nuss et al.'s persistent/newborn split, p_B = birth_prior);
-            # otherwise particles drifting along a wall would claim the wall's unseen parts
-            share_0 = d_evident / (d_evident + fc.birth_prior * u_0).clamp_min(EPS)
-            share_d = d_evident / (d_evident + fc.birth_prior * u_d).clamp_min(EPS)
-            persistent = (share_0 * u_0 + share_d * u_d) * o
-            from_unknown = (1.0 - share_0) * u_0 * o
-            born = (fc.birth_from_free * from_free + fc.birth_from_unknown * from_unknown
-                    + (1.0 - share_d) * u_d * o)
-            static = (s_aged * keep + u_s * o + (1.0 - fc.birth_from_free) * from_free
-                      + (1.0 - fc.birth_from_unknown) * from_unknown)
-            free = f_aged * (1.0 - o) + (s_aged + d_pred + u_s + u_f + u_0 + u_d) * f
-            dyn_kept = d_pred * keep + persistent
-            # the persistent gain goes to the evident particles only
-            gain_evident = (d_evident * keep + persistent) / (d_evident * keep).clamp_min(EPS)
-            gain = torch.where(p.evidence, gain_evident.reshape(-1)[flat], keep.reshape(-1)[flat])
-            p.weight = p.weight * gain
-            if fc.streak_bonus > 0:
-                # within a cell, a hypothesis confirmed for longer is likelier right: shift the
-                # cell's mass towards long confirmation runs (the cell's total is unchanged)
-                bonus = 1.0 + fc.streak_bonus * (p.age.clamp(max=10.0) / 10.0)
-                before = particles.cell_sum(flat, p.weight, n * n)
-                after = particles.cell_sum(flat, p.weight * bonus, n * n)
-                p.weight = p.weight * bonus * (before / after.clamp_min(EPS))[flat]
-
-        with record_function("grids.motion"):
-            # motion confirmation: static mass joins particles that agree on a speed
-            # newborns have random velocities: only particles confirmed this step vote
-            w = p.weight * (confirmed & p.evidence)
-            w_sum = particles.cell_sum(flat, w, n * n).clamp_min(EPS)
-            mean_v = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k], n * n) for k in range(2)]) / w_sum
-            mean_v2 = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k] ** 2, n * n) for k in range(2)]) / w_sum
-            var = (mean_v2 - mean_v ** 2).clamp_min(0.0).sum(0) * 0.5 + 0.05
-            speed2 = (mean_v ** 2).sum(0)
-            moving = ((speed2 > fc.motion_min_speed_mps ** 2)
-                      & (speed2 > fc.motion_mahalanobis ** 2 * var)
-                      & (w_sum > fc.motion_min_mass)).view(n, n)
-            handed = torch.where(moving, static * fc.motion_transfer, torch.zeros_like(static))
-            static = static - handed
-            ev_mass = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
-            gain = ((ev_mass + handed) / ev_mass.clamp_min(EPS)).reshape(-1)[flat]
-            p.weight = torch.where(p.evidence, p.weight * gain, p.weight)
-            dynamic = dyn_kept + handed + born
-
-        with record_function("grids.resample"):
-            n_birth = int(round(fc.birth_particles * fc.particles))
-            prior = None
-            if fc.birth_velocity_share > 0:
-                # last step's confirmed cell velocities (already shifted with the grid)
-                radius = int(round(fc.birth_velocity_radius_m / geom.resolution_m))
-                prior = neighbourhood.confirmed_velocity(self.velocity, self.velocity_mass, radius)
-            newborn = particles.birth(born, evidence, n_birth, geom, fc, self.gen, prior)
-            pool = particles.Particles.cat(p, newborn)
-            # no host-side test of the total (a GPU synchronisation): with no dynamic mass
-            # left, every resampled particle gets weight zero, which acts as an empty set
-            total = pool.weight.sum()
-            idx = particles.systematic_indices(pool.weight, fc.particles, self.gen)
-            self.particles = pool.take(idx)
-            self.particles.weight = (total / fc.particles).expand(fc.particles).clone()
-
-        self.static, self.dynamic, self.free = static, dynamic, free
-        self.silent = (m_occ <= 0) & (m_free <= 0)
-        with record_function("grids.velocity"):
-            self._update_velocity(m_occ > 0)
+        draws = self._draw(predict=self.steps > 0)
+        # the grid's corner as data on the device (a fill, not an upload), so that a compiled
+        # ``advance`` sees the same graph wherever the ego is
+        self._origin[0], self._origin[1] = geom.origin_m
+        cells = Cells(self.static, self.dynamic, self.free, self.velocity, self.velocity_mass, self.silent)
+        cells, self.particles = self._advance(cells, self.particles, m_occ, m_free, draws, self._origin,
+                                              geom.n, geom.resolution_m, fc, dt_s)
+        self.static, self.dynamic, self.free = cells.static, cells.dynamic, cells.free
+        self.velocity, self.velocity_mass, self.silent = cells.velocity, cells.velocity_mass, cells.silent
         self.steps += 1
         return StepInfo(hits=hits, m_occ=m_occ, m_free=m_free)
 
-    def _update_velocity(self, observed: torch.Tensor) -> None:
-        p, n = self.particles, self.geom.n
-        fc_min_age = self.cfg.filter.velocity_min_age
-        flat, inside = self.geom.cell_of(p.xy_m)
-        # the velocity of a cell is that of its hypotheses whose last ``velocity_min_age``
-        # predictions were all confirmed by returns and that met evidence of motion
-        # (newborns' velocities are guesses; in shadows nothing weeds out wrong ones)
-        voters = inside & (p.age >= fc_min_age) & p.evidence & observed.reshape(-1)[flat]
-        w = torch.where(voters, p.weight, torch.zeros_like(p.weight))
-        w_sum = particles.cell_sum(flat, w, n * n)
-        self.velocity_mass = w_sum.view(n, n)
-        w_sum = w_sum.clamp_min(EPS)
-        self.velocity = torch.stack(
-            [particles.cell_sum(flat, w * p.v_mps[:, k], n * n) / w_sum for k in range(2)]
-        ).view(2, n, n)
+    def _draw(self, predict: bool) -> Draws:
+        """The step's random numbers, in the order the filter uses them."""
+        fc, dev = self.cfg.filter, self.device
+        # before the first prediction every particle weighs nothing and stands still, so a
+        # zero noise moves none of them, as not predicting at all would
+        motion = (torch.randn((fc.particles, 4), generator=self.gen, device=dev) if predict
+                  else torch.zeros((fc.particles, 4), device=dev))
+        n_birth = int(round(fc.birth_particles * fc.particles))
+        birth = particles.BirthDraws.draw(n_birth, self.gen, dev, prior=fc.birth_velocity_share > 0)
+        return Draws(motion, birth, particles.uniform_offset(self.gen, dev))
+
+
+@dataclass
+class Cells:
+    """The per-cell state a step carries forward: (n, n) masses and the (2, n, n) velocity."""
+
+    static: torch.Tensor
+    dynamic: torch.Tensor
+    free: torch.Tensor
+    velocity: torch.Tensor
+    velocity_mass: torch.Tensor  # mass of the particles that voted on ``velocity``
+    silent: torch.Tensor  # (n, n) bool: the last measurement said nothing there (a shadow)
+
+
+@dataclass
+class Draws:
+    """A step's random numbers, drawn before its arithmetic (which then holds no generator)."""
+
+    motion: torch.Tensor  # (N, 4) standard normal: prediction noise (position, velocity)
+    birth: particles.BirthDraws
+    resample: torch.Tensor  # (1,) float64 uniform: the systematic resampling's offset
+
+
+def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: torch.Tensor, draws: Draws,
+            origin_m: torch.Tensor, n: int, res: float, fc: FilterConfig, dt_s: float
+            ) -> tuple[Cells, particles.Particles]:
+    """Prediction, update, motion confirmation, birth, resampling and the cells' velocity:
+    the part of a step after the measurement, a function of tensors and constants only
+    (so that ``torch.compile`` can fuse it; ``grids.fused``)."""
+    with record_function("grids.predict"):
+        scale = None
+        if fc.silent_noise_scale != 1.0 or fc.confirmed_noise_scale != 1.0:
+            # where the last measurement said nothing (a shadow), no evidence weeds
+            # out the spread that the noise adds: it would only carry a hidden
+            # agent's mass off it
+            was, was_inside = cell_index(p.xy_m, origin_m, n, res)
+            silent = cells.silent.reshape(-1)[was] & was_inside
+            scale = torch.where(silent, fc.silent_noise_scale, 1.0)
+            # a hypothesis confirmed velocity_min_age steps in a row has found its
+            # motion; full noise would keep its spread wide until it is hidden
+            scale = scale * torch.where(p.age >= fc.velocity_min_age, fc.confirmed_noise_scale, 1.0)
+        particles.predict(p, dt_s, fc, draws.motion, scale)
+        flat, inside = cell_index(p.xy_m, origin_m, n, res)
+        s_aged = cells.static * fc.static_keep
+        # nothing moves into static structure: a particle predicted into a cell is
+        # discounted by the static mass there (so walls do not collect dynamic mass)
+        blocked = (1.0 - s_aged).reshape(-1)[flat]
+        p.weight = torch.where(inside, p.weight * blocked, torch.zeros_like(p.weight))
+        d_sum = particles.cell_sum(flat, p.weight, n * n).view(n, n)
+        d_cap = torch.minimum((1.0 - s_aged), torch.full_like(s_aged, fc.max_dynamic))
+        cap = torch.clamp(d_cap / d_sum.clamp_min(EPS), max=1.0)
+        p.weight = p.weight * cap.reshape(-1)[flat]
+        d_pred = torch.minimum(d_sum, d_cap)
+
+        # prediction of the cell's own mass, split by where it came from (see module doc)
+        f_aged = cells.free * fc.free_keep
+        u_s = cells.static - s_aged
+        u_f = cells.free - f_aged
+        u_0 = (1.0 - cells.static - cells.dynamic - cells.free).clamp_min(0.0)
+        u_d = (cells.dynamic - d_pred).clamp_min(0.0)
+        # particles that moved in push the cell's free and unknown mass out in proportion
+        squeeze = ((1.0 - s_aged - d_pred) / (1.0 - s_aged - cells.dynamic).clamp_min(EPS)).clamp(0.0, 1.0)
+        f_aged, u_s, u_f, u_0 = (a * squeeze for a in (f_aged, u_s, u_f, u_0))
+
+    with record_function("grids.update"):
+        o, f = m_occ, m_free
+        keep = 1.0 - f
+        from_free = (f_aged + u_f) * o
+        # occupancy appearing where free space was known is evidence of motion; particles
+        # whose prediction lands on it carry that evidence from now on
+        evidence = from_free > fc.evidence_min_mass
+        p.evidence = p.evidence | (evidence.reshape(-1)[flat] & inside)
+        # a wrong velocity survives a few steps on an extended object (sliding along its
+        # side); only a run of confirmed predictions singles out the right one
+        confirmed = (o > 0).reshape(-1)[flat] & inside
+        if fc.streak_holds_unobserved:
+            # no measurement neither confirms nor refutes: a hidden agent's particles
+            # keep their run (and so their tight noise) until they meet evidence again
+            silent = ((o <= 0) & (f <= 0)).reshape(-1)[flat] & inside
+            p.age = torch.where(confirmed, p.age + 1, torch.where(silent, p.age, torch.zeros_like(p.age)))
+        else:
+            p.age = torch.where(confirmed, p.age + 1, torch.zeros_like(p.age))
+        d_evident = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
+        # newly seen occupancy first goes to the particles that predicted it, if they have
+        # met evidence of motion (Nuss et al.'s persistent/newborn split, p_B = birth_prior);
+        # otherwise particles drifting along a wall would claim the wall's unseen parts
+        share_0 = d_evident / (d_evident + fc.birth_prior * u_0).clamp_min(EPS)
+        share_d = d_evident / (d_evident + fc.birth_prior * u_d).clamp_min(EPS)
+        persistent = (share_0 * u_0 + share_d * u_d) * o
+        from_unknown = (1.0 - share_0) * u_0 * o
+        born = (fc.birth_from_free * from_free + fc.birth_from_unknown * from_unknown
+                + (1.0 - share_d) * u_d * o)
+        static = (s_aged * keep + u_s * o + (1.0 - fc.birth_from_free) * from_free
+                  + (1.0 - fc.birth_from_unknown) * from_unknown)
+        free = f_aged * (1.0 - o) + (s_aged + d_pred + u_s + u_f + u_0 + u_d) * f
+        dyn_kept = d_pred * keep + persistent
+        # the persistent gain goes to the evident particles only
+        gain_evident = (d_evident * keep + persistent) / (d_evident * keep).clamp_min(EPS)
+        gain = torch.where(p.evidence, gain_evident.reshape(-1)[flat], keep.reshape(-1)[flat])
+        p.weight = p.weight * gain
+        if fc.streak_bonus > 0:
+            # within a cell, a hypothesis confirmed for longer is likelier right: shift the
+            # cell's mass towards long confirmation runs (the cell's total is unchanged)
+            bonus = 1.0 + fc.streak_bonus * (p.age.clamp(max=10.0) / 10.0)
+            before = particles.cell_sum(flat, p.weight, n * n)
+            after = particles.cell_sum(flat, p.weight * bonus, n * n)
+            p.weight = p.weight * bonus * (before / after.clamp_min(EPS))[flat]
+
+    with record_function("grids.motion"):
+        # motion confirmation: static mass joins particles that agree on a speed
+        # newborns have random velocities: only particles confirmed this step vote
+        w = p.weight * (confirmed & p.evidence)
+        w_sum = particles.cell_sum(flat, w, n * n).clamp_min(EPS)
+        mean_v = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k], n * n) for k in range(2)]) / w_sum
+        mean_v2 = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k] ** 2, n * n) for k in range(2)]) / w_sum
+        var = (mean_v2 - mean_v ** 2).clamp_min(0.0).sum(0) * 0.5 + 0.05
+        speed2 = (mean_v ** 2).sum(0)
+        moving = ((speed2 > fc.motion_min_speed_mps ** 2)
+                  & (speed2 > fc.motion_mahalanobis ** 2 * var)
+                  & (w_sum > fc.motion_min_mass)).view(n, n)
+        handed = torch.where(moving, static * fc.motion_transfer, torch.zeros_like(static))
+        static = static - handed
+        ev_mass = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
+        gain = ((ev_mass + handed) / ev_mass.clamp_min(EPS)).reshape(-1)[flat]
+        p.weight = torch.where(p.evidence, p.weight * gain, p.weight)
+        dynamic = dyn_kept + handed + born
+
+    with record_function("grids.resample"):
+        prior = None
+        if fc.birth_velocity_share > 0:
+            # last step's confirmed cell velocities (already shifted with the grid)
+            radius = int(round(fc.birth_velocity_radius_m / res))
+            prior = neighbourhood.confirmed_velocity(cells.velocity, cells.velocity_mass, radius)
+        newborn = particles.birth(born, evidence, n, res, origin_m, fc, draws.birth, prior)
+        pool = particles.Particles.cat(p, newborn)
+        # no host-side test of the total (a GPU synchronisation): with no dynamic mass
+        # left, every resampled particle gets weight zero, which acts as an empty set
+        total = pool.weight.sum()
+        idx = particles.systematic_indices(pool.weight, fc.particles, draws.resample)
+        p = pool.take(idx)
+        p.weight = (total / fc.particles).expand(fc.particles).clone()
+
+    silent = (m_occ <= 0) & (m_free <= 0)
+    with record_function("grids.velocity"):
+        velocity, velocity_mass = cell_velocity(p, m_occ > 0, origin_m, n, res, fc.velocity_min_age)
+    return Cells(static, dynamic, free, velocity, velocity_mass, silent), p
+
+
+@functools.cache
+def compiled_advance():
+    """:func:`advance` through ``torch.compile`` (Inductor: on the CPU, C++ loops that read
+    each array once for many of the plain code's operations; on CUDA, Triton kernels).
+
+    Its shapes are fixed for a run (the grid, the particle count), so one graph serves every
+    step (``dynamic=False``); every value that changes between steps, the grid's corner
+    included, enters as a tensor. The compiled code is cached on disk (``TORCHINDUCTOR_CACHE_DIR``,
+    by default under the system's temporary folder), so that later scene jobs on the same
+    machine only trace it (docs/grids.md, "How fast").
+    """
+    return torch.compile(advance, dynamic=False)
+
+
+def cell_velocity(p: particles.Particles, observed: torch.Tensor, origin_m: torch.Tensor, n: int, res: float,
+                  min_age: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(2, n, n) mean velocity of each cell's voting particles and (n, n) their mass."""
+    flat, inside = cell_index(p.xy_m, origin_m, n, res)
+    # the velocity of a cell is that of its hypotheses whose last ``velocity_min_age``
+    # predictions were all confirmed by returns and that met evidence of motion
+    # (newborns' velocities are guesses; in shadows nothing weeds out wrong ones)
+    voters = inside & (p.age >= min_age) & p.evidence & observed.reshape(-1)[flat]
+    w = torch.where(voters, p.weight, torch.zeros_like(p.weight))
+    w_sum = particles.cell_sum(flat, w, n * n)
+    velocity_mass = w_sum.view(n, n)
+    w_sum = w_sum.clamp_min(EPS)
+    velocity = torch.stack(
+        [particles.cell_sum(flat, w * p.v_mps[:, k], n * n) / w_sum for k in range(2)]
+    ).view(2, n, n)
+    return velocity, velocity_mass

@@ -35,12 +35,7 @@ class GridGeometry:
 
     def cell_of(self, xy_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(flat cell index, inside mask) of local points ``xy_m`` (N, 2)."""
-        ox, oy = self.origin_m
-        col = torch.floor((xy_m[:, 0] - ox) / self.resolution_m).long()
-        row = torch.floor((xy_m[:, 1] - oy) / self.resolution_m).long()
-        inside = (col >= 0) & (col < self.n) & (row >= 0) & (row < self.n)
-        flat = torch.where(inside, row * self.n + col, torch.zeros_like(col))
-        return flat, inside
+        return cell_index(xy_m, self.origin_m, self.n, self.resolution_m)
 
     def centres(self, device, dtype=torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
         """(x, y) of every cell centre, each (n, n), local metres."""
@@ -57,3 +52,14 @@ class GridGeometry:
         gx = (xy_m[..., 0] - ox) * (2.0 / span) - 1.0
         gy = (xy_m[..., 1] - oy) * (2.0 / span) - 1.0
         return torch.stack([gx, gy], dim=-1)
+
+
+def cell_index(xy_m: torch.Tensor, origin_m, n: int, resolution_m: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """(flat cell index, inside mask) of local points ``xy_m`` (N, 2) in an ``n x n`` grid
+    whose corner is ``origin_m`` (two floats, or a (2,) tensor on the points' device: a
+    compiled step takes the corner as data, so that following the ego recompiles nothing)."""
+    col = torch.floor((xy_m[:, 0] - origin_m[0]) / resolution_m).long()
+    row = torch.floor((xy_m[:, 1] - origin_m[1]) / resolution_m).long()
+    inside = (col >= 0) & (col < n) & (row >= 0) & (row < n)
+    flat = torch.where(inside, row * n + col, torch.zeros_like(col))
+    return flat, inside

@@ -9,7 +9,7 @@ tensors so that every step is a handful of whole-array operations:
   ``max_speed_mps``, weights times the survival probability;
 - per-cell sums with ``index_add`` on unsorted particles (the issue measured sorting by
   cell to cost more than it saves);
-- systematic resampling (one uniform draw, ``searchsorted`` on the cumulative weights;
+- systematic resampling (one uniform draw, a linear pass over the cumulative weights;
   the issue measured ``torch.multinomial`` 6x slower);
 - birth: new particles drawn over cells in proportion to the birth mass, uniformly inside
   their cell, with a velocity drawn uniformly from the disc of radius ``birth_speed_mps``;
@@ -30,7 +30,6 @@ from dataclasses import dataclass
 import torch
 
 from allogrid.grids.config import FilterConfig
-from allogrid.grids.geometry import GridGeometry
 
 
 @dataclass
@@ -66,11 +65,11 @@ def _clip_speed(v: torch.Tensor, max_speed: float) -> torch.Tensor:
     return v * torch.clamp(max_speed / speed.clamp_min(1e-6), max=1.0)
 
 
-def predict(p: Particles, dt_s: float, cfg: FilterConfig, gen: torch.Generator,
+def predict(p: Particles, dt_s: float, cfg: FilterConfig, noise: torch.Tensor,
             noise_scale: torch.Tensor | None = None) -> None:
-    """Move every particle one step in place (constant velocity + noise); ``noise_scale``
-    (N,) multiplies each particle's noise."""
-    noise = torch.randn((len(p), 4), generator=gen, device=p.weight.device)
+    """Move every particle one step in place (constant velocity + ``noise``, (N, 4)
+    standard normal: position, then velocity); ``noise_scale`` (N,) multiplies each
+    particle's noise."""
     if noise_scale is not None:
         noise = noise * noise_scale[:, None]
     p.xy_m += p.v_mps * dt_s + noise[:, :2] * cfg.position_noise_m
@@ -86,57 +85,112 @@ def cell_sum(flat: torch.Tensor, values: torch.Tensor, n_cells: int) -> torch.Te
     return out
 
 
-def systematic_indices(weight: torch.Tensor, count: int, gen: torch.Generator) -> torch.Tensor:
-    """``count`` indices drawn in proportion to ``weight`` with one uniform offset."""
+def uniform_offset(gen: torch.Generator, device) -> torch.Tensor:
+    """The one random number of a systematic draw: (1,) float64, uniform in [0, 1).
+
+    One element rather than a 0-d tensor: a compiled step checks a 0-d input by reading
+    its value (``torch.compile`` guards it against NaN), a read-back on a GPU."""
+    return torch.rand((1,), generator=gen, device=device, dtype=torch.float64)
+
+
+def systematic_indices(weight: torch.Tensor, count: int, offset: torch.Tensor) -> torch.Tensor:
+    """``count`` indices drawn in proportion to ``weight`` with one uniform ``offset``
+    (:func:`uniform_offset`): draw j falls at ``(offset + j) * total / count`` on the
+    cumulative weights and picks the entry whose interval holds it.
+
+    In one linear pass rather than a binary search per draw (``searchsorted``, 56 ms
+    against 40 ms eager and 8 ms compiled on one thread for 1.1 M weights and 1 M draws,
+    ``benchmarks/bench_grid_kernels.py``): entry i receives the draws from
+    ``reached[i - 1]`` to ``reached[i]``, where ``reached[i]`` counts the draws below its
+    cumulative weight; each entry writes its index at its first draw, and a running
+    maximum fills the draws in between (an entry with no draw is overwritten by the next
+    one, which starts at the same draw and has a larger index).
+    """
+    n = weight.shape[0]
     cum = torch.cumsum(weight.double(), dim=0)
-    total = cum[-1]
-    u = (torch.rand((), generator=gen, device=weight.device, dtype=torch.float64)
-         + torch.arange(count, device=weight.device, dtype=torch.float64)) * (total / count)
-    return torch.searchsorted(cum, u, right=True).clamp_(max=weight.shape[0] - 1)
+    # an all-zero weight gives every draw to the last entry (as a binary search would)
+    spacing = (cum[-1] / count).clamp_min(1e-300)
+    reached = torch.ceil(cum / spacing - offset).clamp_(0, count).long()
+    first = torch.cat([torch.zeros_like(reached[:1]), reached[:-1]])
+    # entries whose first draw would be past the last one write into a spare slot
+    marks = torch.zeros(count + 1, dtype=torch.long, device=weight.device)
+    marks.scatter_reduce_(0, first, torch.arange(n, device=weight.device), reduce="amax")
+    return torch.cummax(marks[:count], dim=0).values
+
+
+@dataclass
+class BirthDraws:
+    """The random numbers of one birth, drawn (:meth:`draw`) before the step's arithmetic
+    so that it holds no generator (a compiled step cannot take one)."""
+
+    offset: torch.Tensor  # (1,) float64: the systematic draw over cells
+    jitter: torch.Tensor  # (B, 2) uniform: the position inside the cell
+    velocity: torch.Tensor  # (B, 2) uniform: speed (as its square) and heading
+    # with a velocity prior only (``birth_velocity_share`` > 0), else None:
+    prior_noise: torch.Tensor | None = None  # (B, 2) standard normal: spread around the prior
+    informed: torch.Tensor | None = None  # (B,) uniform: which newborns take the prior
+
+    def __len__(self) -> int:
+        return self.jitter.shape[0]
+
+    @classmethod
+    def draw(cls, count: int, gen: torch.Generator, device, prior: bool = False) -> BirthDraws:
+        if count <= 0:
+            return cls(torch.zeros((1,), device=device, dtype=torch.float64),
+                       torch.zeros((0, 2), device=device), torch.zeros((0, 2), device=device))
+        # in the order the draws are used, so that the stream is that of drawing them in place
+        offset = uniform_offset(gen, device)
+        jitter = torch.rand((count, 2), generator=gen, device=device)
+        velocity = torch.rand((count, 2), generator=gen, device=device)
+        if not prior:
+            return cls(offset, jitter, velocity)
+        noise = torch.randn((count, 2), generator=gen, device=device)
+        return cls(offset, jitter, velocity, noise, torch.rand((count,), generator=gen, device=device))
 
 
 def birth(
     birth_mass: torch.Tensor,  # (n, n) dynamic mass to give to newborn particles
     evidence: torch.Tensor,  # (n, n) bool: cells where the new occupancy is evidence of motion
-    count: int,
-    geom: GridGeometry,
+    n: int,
+    resolution_m: float,
+    origin_m: torch.Tensor,  # (2,) local x, y of the grid's corner (cell [0, 0]'s lower left)
     cfg: FilterConfig,
-    gen: torch.Generator,
+    draws: BirthDraws,
     prior: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> Particles:
-    """``count`` newborn particles spread over cells in proportion to ``birth_mass``.
+    """``len(draws)`` newborn particles spread over cells in proportion to ``birth_mass``.
 
     ``prior``: ((2, n, n) velocity, (n, n) mask) of a confirmed velocity around each cell;
-    where the mask holds, ``cfg.birth_velocity_share`` of the newborns start near it.
+    where the mask holds, ``cfg.birth_velocity_share`` of the newborns start near it
+    (``draws`` must then carry ``prior_noise`` and ``informed``).
     """
     device = birth_mass.device
+    count = len(draws)
     flat_mass = birth_mass.reshape(-1)
     total = flat_mass.sum()
     if count <= 0:
         return Particles.empty(0, device)
     # drawn even when there is no birth mass (they then weigh nothing): testing the total
     # on the host would synchronise a GPU every step
-    cell = systematic_indices(flat_mass, count, gen)
-    row = torch.div(cell, geom.n, rounding_mode="floor")
-    col = cell - row * geom.n
-    ox, oy = geom.origin_m
-    jitter = torch.rand((count, 2), generator=gen, device=device)
-    xy = torch.stack([ox + (col.float() + jitter[:, 0]) * geom.resolution_m,
-                      oy + (row.float() + jitter[:, 1]) * geom.resolution_m], dim=1)
+    cell = systematic_indices(flat_mass, count, draws.offset)
+    row = torch.div(cell, n, rounding_mode="floor")
+    col = cell - row * n
+    jitter = draws.jitter
+    xy = torch.stack([origin_m[0] + (col.float() + jitter[:, 0]) * resolution_m,
+                      origin_m[1] + (row.float() + jitter[:, 1]) * resolution_m], dim=1)
     # uniform over the disc of radius birth_speed_mps: a prior peaked at zero (a Gaussian)
     # biases every estimate on an extended object towards standing still
-    u = torch.rand((count, 2), generator=gen, device=device)
+    u = draws.velocity
     speed = cfg.birth_speed_mps * torch.sqrt(u[:, 0])
     angle = u[:, 1] * (2 * torch.pi)
     v = torch.stack([speed * torch.cos(angle), speed * torch.sin(angle)], dim=1)
     if prior is not None:
         prior_v, has = prior
         near = prior_v.reshape(2, -1)[:, cell].T
-        near = near + cfg.birth_velocity_noise_mps * torch.randn((count, 2), generator=gen, device=device)
+        near = near + cfg.birth_velocity_noise_mps * draws.prior_noise
         # the rest stay uniform: a second agent next to the first, or a wrong prior, must
         # still be found
-        informed = has.reshape(-1)[cell] & (torch.rand((count,), generator=gen, device=device)
-                                            < cfg.birth_velocity_share)
+        informed = has.reshape(-1)[cell] & (draws.informed < cfg.birth_velocity_share)
         v = torch.where(informed[:, None], _clip_speed(near, cfg.max_speed_mps), v)
     w = (total / count).expand(count).clone()
     return Particles(xy, v, w, torch.zeros((count,), device=device), evidence.reshape(-1)[cell])

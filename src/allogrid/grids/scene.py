@@ -100,15 +100,15 @@ def run_scene(
                 np.zeros((T, 3)), np.zeros(T, np.int64)))
         if not open_windows:
             continue
-        ego_img = views.quantise(views.render(filt, ego_spec, pose))
-        ego_vel = velocity.encode(velocity.render_velocity(filt, ego_spec, pose), ego_img)
-        for win in open_windows:
+        anchors = [win.pose[0] if win.filled > 0 else pose for win in open_windows]
+        rendered = render_views(filt, [(ego_spec, pose)] + [(allo_spec, a) for a in anchors])
+        ego_img, ego_vel = rendered[0]
+        for win, (allo_img, allo_vel) in zip(open_windows, rendered[1:], strict=True):
             i = win.filled
             win.ego[i] = ego_img
             win.ego_velocity[i] = ego_vel
-            anchor = win.pose[0] if i > 0 else pose
-            win.allo[i] = views.quantise(views.render(filt, allo_spec, anchor))
-            win.allo_velocity[i] = velocity.encode(velocity.render_velocity(filt, allo_spec, anchor), win.allo[i])
+            win.allo[i] = allo_img
+            win.allo_velocity[i] = allo_vel
             win.pose[i] = pose
             win.stamp[i] = frame.timestamp_us
             win.filled += 1
@@ -120,6 +120,21 @@ def run_scene(
     arrays = _stack(done, allo_spec, ego_spec, T, h)
     accuracy = scorer.result() if scorer is not None else None
     return SceneResult(arrays, accuracy, n_frames, filter_s, time.perf_counter() - t_start)
+
+
+def render_views(filt, requests) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The stored image (uint8, (3, H, W)) and velocity (float16, (2, H, W)) of each
+    ``(spec, pose)`` view of the filter's present state.
+
+    All views of a frame are sampled together from layers built once (``views.sample_views``):
+    per view, building the layers of the whole filter grid cost more than sampling them.
+    """
+    layers = torch.stack([*views.image_layers(filt), *velocity.velocity_layers(filt)])
+    out = []
+    for samples, (_, pose) in zip(views.sample_views(filt, layers, requests), requests, strict=True):
+        img = views.quantise(views.image_from_samples(samples[:4]))
+        out.append((img, velocity.encode(velocity.velocity_from_samples(samples[4:], float(pose[2])), img)))
+    return out
 
 
 def _stack(done: list[_Window], allo_spec, ego_spec, T: int, h: int) -> dict[str, np.ndarray]:

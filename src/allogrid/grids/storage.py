@@ -28,6 +28,7 @@ absent).
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,9 @@ from allogrid.npy import NPZ_DAMAGED as DAMAGED
 
 # 2: the per-view velocity arrays (a version-1 file lacks them: rerun `allogrid grids`)
 FORMAT_VERSION = 2
+# zlib level of the arrays: 1 writes a grid file 4.7x faster than numpy's fixed 6 for a file
+# 28 % larger (``benchmarks/bench_grid_storage.py``; docs/grids.md, "How fast")
+ZLIB_LEVEL = 1
 # meta keys that describe the file's own scene; every other key records how the file was
 # made and must agree between the grid files a later stage combines
 PER_SCENE = frozenset({"scene", "scene_frames"})
@@ -56,8 +60,16 @@ def write(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> None:
         arrays[name] = np.asarray(arrays[name], dtype=dtype)
     meta = {"format_version": FORMAT_VERSION, **meta}
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
+        save_npz(tmp, {"meta": np.array(json.dumps(meta, sort_keys=True)), **arrays})
+
+
+def save_npz(path: str | Path, arrays: dict[str, np.ndarray], level: int = ZLIB_LEVEL) -> None:
+    """What ``np.savez_compressed`` writes (a zip of ``.npy`` members, deflated; ``np.load``
+    reads it unchanged), at zlib ``level`` rather than its fixed 6."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
+        for name, array in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
 
 
 class GridFile:

@@ -29,10 +29,9 @@ import math
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from allogrid.grids import views
-from allogrid.grids.views import ViewSpec, sample_grid
+from allogrid.grids.views import ViewSpec
 
 DTYPE = np.float16
 CHANNELS = ("v_col", "v_row")
@@ -51,16 +50,25 @@ def world_to_image(vx: torch.Tensor, vy: torch.Tensor, yaw_rad: float) -> torch.
     return torch.stack([-left, -forward])
 
 
-def render_velocity(filt, spec: ViewSpec, pose_xyyaw, mode: str = "bilinear") -> torch.Tensor:
-    """(2, H, W) float32 velocity (v_col, v_row) [m/s] of a view of the filter's state."""
-    grid = sample_grid(filt, spec, pose_xyyaw)
+def velocity_layers(filt) -> tuple[torch.Tensor, ...]:
+    """Three (n, n) layers a view samples for the velocity: ``v m`` (two components), ``m``."""
     m = filt.velocity_mass
-    stack = torch.stack([filt.velocity[0] * m, filt.velocity[1] * m, m])[None]
-    out = F.grid_sample(stack, grid, mode=mode, padding_mode="zeros", align_corners=False)[0]
+    return filt.velocity[0] * m, filt.velocity[1] * m, m
+
+
+def velocity_from_samples(out: torch.Tensor, yaw_rad: float) -> torch.Tensor:
+    """(2, H, W) image-axes velocity from the (3, H, W) samples of :func:`velocity_layers`
+    in a view heading ``yaw_rad``."""
     # no host test of where the mass is zero: a division by a floor keeps it zero there
     v = out[:2] / out[2].clamp_min(EPS)
     v = torch.where(out[2] > EPS, v, torch.zeros_like(v))
-    return world_to_image(v[0], v[1], float(pose_xyyaw[2]))
+    return world_to_image(v[0], v[1], yaw_rad)
+
+
+def render_velocity(filt, spec: ViewSpec, pose_xyyaw, mode: str = "bilinear") -> torch.Tensor:
+    """(2, H, W) float32 velocity (v_col, v_row) [m/s] of a view of the filter's state."""
+    (out,) = views.sample_views(filt, torch.stack(velocity_layers(filt)), [(spec, pose_xyyaw)], mode)
+    return velocity_from_samples(out, float(pose_xyyaw[2]))
 
 
 def encode(v: torch.Tensor, image_u8: np.ndarray) -> np.ndarray:

@@ -97,16 +97,46 @@ def sample_grid(filt, spec: ViewSpec, pose_xyyaw) -> torch.Tensor:
     return filt.geom.normalised(xy_local)[None]
 
 
+def image_layers(filt) -> tuple[torch.Tensor, ...]:
+    """Four (n, n) layers an image samples from the filter state: R, G, B and the coverage
+    (ones: a pixel partly beyond the grid samples less than one of it)."""
+    return filt.unknown, filt.dynamic, filt.static, torch.ones_like(filt.static)
+
+
+def image_from_samples(out: torch.Tensor) -> torch.Tensor:
+    """(3, H, W) float image from the (4, H, W) samples of :func:`image_layers`: what the
+    pixel did not cover is unknown."""
+    image = out[:3].clone()
+    image[UNKNOWN] += 1.0 - out[3]
+    return image.clamp_(0.0, 1.0)
+
+
+def sample_views(filt, layers: torch.Tensor, views, mode: str = "bilinear") -> list[torch.Tensor]:
+    """``layers`` (C, n, n) of the filter grid sampled at the pixel centres of each
+    ``(spec, pose)`` in ``views``: a list of (C, H, W).
+
+    Views of one size share a single ``grid_sample`` call (their sample grids stacked along
+    the rows), so the layers are built once per frame, not once per view; every pixel is
+    sampled exactly as it would be alone.
+    """
+    grids = [sample_grid(filt, spec, pose) for spec, pose in views]
+    out = []
+    k = 0
+    while k < len(grids):  # runs of consecutive views of one size
+        j = k + 1
+        while j < len(grids) and grids[j].shape == grids[k].shape:
+            j += 1
+        stacked = torch.cat(grids[k:j], dim=1)
+        sampled = F.grid_sample(layers[None], stacked, mode=mode, padding_mode="zeros", align_corners=False)[0]
+        out.extend(sampled.split(grids[k].shape[1], dim=1))
+        k = j
+    return out
+
+
 def render(filt, spec: ViewSpec, pose_xyyaw, mode: str = "bilinear") -> torch.Tensor:
     """(3, H, W) float image (R unknown, G dynamic, B static) of the filter's state."""
-    grid = sample_grid(filt, spec, pose_xyyaw)
-    ones = torch.ones_like(filt.static)
-    stack = torch.stack([filt.unknown, filt.dynamic, filt.static, ones])[None]
-    out = F.grid_sample(stack, grid, mode=mode, padding_mode="zeros", align_corners=False)[0]
-    covered = out[3]
-    image = out[:3].clone()
-    image[UNKNOWN] += 1.0 - covered
-    return image.clamp_(0.0, 1.0)
+    (out,) = sample_views(filt, torch.stack(image_layers(filt)), [(spec, pose_xyyaw)], mode)
+    return image_from_samples(out)
 
 
 def quantise(image: torch.Tensor) -> np.ndarray:
