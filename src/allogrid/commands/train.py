@@ -1,8 +1,9 @@
 """Train one network on one frame kind (ego- or allo-centric grids).
 
 Reads models.<net>, train and sequence from the params file and
-<sequences>/train_<input_size>.npy (``--sequences``, default <data>/<frame>); writes <out>/model.pt (atomically, at the end),
-<out>/checkpoint.pt (every epoch, for resume), <out>/train.json and <out>/dvclive/.
+<sequences>/train_<input_size>.npy (``--sequences``, default <data>/<frame>); writes
+<out>/model.pt (atomically, at the end), <out>/checkpoint.pt (every epoch, for resume),
+<out>/train.json and <out>/dvclive/.
 Rerunning a killed run resumes from its checkpoint. Under ``torchrun --nproc-per-node N``
 it trains data-parallel.
 """
