@@ -137,10 +137,13 @@ models:
     beta: 0.8              # paper (Eq. 1)
     extrapolate: true      # feed own predictions past the inputs while training (25-step task)
     output: linear         # original: satlu; linear keeps learning on sparse grids (docs/models.md)
-    residual: true         # not in the paper: predict the change to the frame fed (docs/models.md, "Residual output")
+    residual: true         # not in the paper: predict a change to a base frame (docs/models.md, "Residual output")
+    residual_base: {allo: extrapolation, ego: fed}  # the base: the filter's extrapolation (allo: the static world
+                           # stands still) or the frame fed (ego: the network moves the scene itself); docs/models.md
     loss: l2               # paper/original: l1; the L1 optimum (the median) keeps a residual PredNet at persistence
     one_step_frac: 0.0     # share of steps trained one step ahead before extrapolating (original: a separate first run)
     dynamic_weight: 50.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/models.md, "Ablation")
+    static_weight: 1.0     # x the B term of Eq. 1 (paper: 1); x 50 lowered static IoU (docs/models.md, "Ablation")
   predrnn:
     input_size: 64         # paper: 192
     layers: 2              # paper: 4
@@ -159,8 +162,11 @@ models:
     rss_start: 0.3125      # official 25k of 80k iterations, as fractions of the run
     rss_end: 0.625         # official 50k of 80k
     rss_exp: 0.0625        # official time constant 5k of 80k
-    residual: true         # not in the paper: predict the change to the frame fed (docs/models.md, "Residual output")
+    residual: true         # not in the paper: predict a change to a base frame (docs/models.md, "Residual output")
+    residual_base: {allo: extrapolation, ego: fed}  # the base: the filter's extrapolation (allo: the static world
+                           # stands still) or the frame fed (ego: the network moves the scene itself); docs/models.md
     dynamic_weight: 50.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/models.md, "Ablation")
+    static_weight: 1.0     # x the B term of Eq. 1 (paper: 1); x 50 lowered static IoU (docs/models.md, "Ablation")
   lmc:
     input_size: 64         # paper: 192; a multiple of 16 (the motion encoders pool 4 times)
     layers: 2              # ConvLSTM predictor depth; paper: 4
@@ -178,8 +184,11 @@ models:
     warmup: 0.0            # fraction of steps predicting only warmup_out_len frames (official 5k of 300k)
     warmup_out_len: 10     # official
     l1_weight: 0.1         # paper: 1 (L1 + L2); at tiny widths full L1 pins occupancy at 0 (docs/models.md)
-    residual: true         # not in the paper: predict the change to the frame fed (docs/models.md, "Residual output")
+    residual: true         # not in the paper: predict a change to a base frame (docs/models.md, "Residual output")
+    residual_base: {allo: extrapolation, ego: fed}  # the base: the filter's extrapolation (allo: the static world
+                           # stands still) or the frame fed (ego: the network moves the scene itself); docs/models.md
     dynamic_weight: 20.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/models.md, "Ablation")
+    static_weight: 1.0     # x the B term of Eq. 1 (paper: 1); x 50 lowered static IoU (docs/models.md, "Ablation")
 
 train:
   nets: [prednet, predrnn, lmc]   # which networks run; the order is only the report's row order

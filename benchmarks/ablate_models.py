@@ -7,7 +7,7 @@ A variant is a name and a JSON object of dotted ``params.yaml`` keys to override
 (``models.*.key`` sets the key in every network's block). Each (variant, net, frame) trains
 in its own process on one thread (as the workflow's train rule does, two at a time with
 ``--jobs 2``), from the sequences the pipeline wrote (``resources/sequences``), then is scored on
-the test windows of that frame beside persistence and constant velocity: MSE (G, B, common
+the test windows of that frame beside persistence, constant velocity and the filter's extrapolation: MSE (G, B, common
 region) relative to persistence's with a paired bootstrap 95 % interval over test sequences,
 SSIM, and static IoU. LPIPS is left out (it does not move the ranking and costs a minute a
 model). Prints a table and writes every figure to ``--out``; asserts nothing.
@@ -40,10 +40,21 @@ def override(params: dict, changes: dict) -> dict:
     return out
 
 
-def score(pred_fn, frames, masks, fin, fout):
-    from allogrid.metrics.evaluate import evaluate_sequences
+def score(predictor, frame_dir: Path, size: int, fin, fout):
+    import numpy as np
 
-    terms = evaluate_sequences(pred_fn, frames, masks, fin, fout, lpips_net=None, batch_size=8)
+    from allogrid.metrics.evaluate import evaluate_sequences
+    from allogrid.sequences import load_last_input_velocity
+
+    frames = np.load(frame_dir / f"test_{size}.npy", mmap_mode="r")
+    masks = np.load(frame_dir / f"test_mask_{size}.npy", mmap_mode="r")
+    velocity = (load_last_input_velocity(frame_dir, "test", size, fin, frames.shape)
+                if predictor.needs_velocity else None)
+
+    def pred_fn(x, velocity=None):
+        return predictor.predict(x, velocity=velocity)
+
+    terms = evaluate_sequences(pred_fn, frames, masks, fin, fout, lpips_net=None, batch_size=8, velocity=velocity)
     return {m: (terms.num[m].sum(1), terms.den[m].sum(1)) for m in ("mse", "ssim", "static_iou")}
 
 
@@ -65,26 +76,19 @@ def child(args) -> None:
     train_s = time.perf_counter() - t0
     seq = params["sequence"]
     predictor = load_predictor(args.net, args.frame, models_dir=out_dir, device="cpu")
-    size = predictor.input_size
-    frames = np.load(Path(args.data) / args.frame / f"test_{size}.npy", mmap_mode="r")
-    masks = np.load(Path(args.data) / args.frame / f"test_mask_{size}.npy", mmap_mode="r")
-    terms = score(lambda x: predictor.predict(x), frames, masks, seq["frames_in"], seq["frames_out"])
+    terms = score(predictor, Path(args.data) / args.frame, predictor.input_size, seq["frames_in"], seq["frames_out"])
     np.savez(out_dir / f"{args.net}_{args.frame}.terms.npz",
              **{f"{m}_{k}": v[i] for m, v in terms.items() for i, k in enumerate(("num", "den"))},
              train_s=train_s, steps=summary["steps"])
 
 
 def baselines(data: Path, frame: str, size: int, fin: int, fout: int):
-    import numpy as np
-
     from allogrid.models.predict import load_predictor
 
-    frames = np.load(data / frame / f"test_{size}.npy", mmap_mode="r")
-    masks = np.load(data / frame / f"test_mask_{size}.npy", mmap_mode="r")
     out = {}
-    for name in ("persistence", "cv"):
+    for name in ("persistence", "cv", "extrapolation"):
         predictor = load_predictor(name, frame, frames_in=fin, frames_out=fout)
-        out[name] = score(predictor.predict, frames, masks, fin, fout)
+        out[name] = score(predictor, data / frame, size, fin, fout)
     return out
 
 
@@ -165,9 +169,11 @@ def main() -> None:
         p = base["persistence"]
         rel, lo, hi = paired_ratio_ci(t["mse_num"], t["mse_den"], *p["mse"])
         cv_rel = paired_ratio_ci(*base["cv"]["mse"], *p["mse"])[0]
+        extrap_rel = paired_ratio_ci(*base["extrapolation"]["mse"], *p["mse"])[0]
         rows.append({
             "variant": tag, "net": net, "frame": frame, "steps": int(t["steps"]), "train_s": float(t["train_s"]),
             "mse_rel_persistence": rel, "ci95": [lo, hi], "cv_rel_persistence": cv_rel,
+            "extrapolation_rel_persistence": extrap_rel,
             "mse": float(t["mse_num"].sum() / t["mse_den"].sum()),
             "ssim": float(t["ssim_num"].sum() / t["ssim_den"].sum()),
             "static_iou": float(t["static_iou_num"].sum() / max(t["static_iou_den"].sum(), 1)),
@@ -176,11 +182,11 @@ def main() -> None:
     out = Path(args.out) if args.out else work / ("ablation_partial.json" if args.report_only else "ablation.json")
     out.write_text(json.dumps({"variants": variants, "rows": rows, "wall_s": wall}, indent=1) + "\n")
     print(f"{len(jobs)} trainings in {wall:.0f} s ({args.jobs} at a time, 1 thread each); figures in {out}")
-    print("| variant | net | frame | steps | train s | MSE / persistence [95% CI] | cv / pers. | SSIM | static IoU (pers.) |")
-    print("|---|---|---|---:|---:|---|---:|---:|---|")
+    print("| variant | net | frame | steps | train s | MSE / persistence [95% CI] | cv / pers. | extrap. / pers. | SSIM | static IoU (pers.) |")
+    print("|---|---|---|---:|---:|---|---:|---:|---:|---|")
     for r in rows:
         print(f"| {r['variant']} | {r['net']} | {r['frame']} | {r['steps']} | {r['train_s']:.0f} | "
-              f"{r['mse_rel_persistence']:.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] | {r['cv_rel_persistence']:.3f} | "
+              f"{r['mse_rel_persistence']:.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] | {r['cv_rel_persistence']:.3f} | {r['extrapolation_rel_persistence']:.3f} | "
               f"{r['ssim']:.3f} | {r['static_iou']:.2f} ({r['persistence_static_iou']:.2f}) |")
 
 

@@ -51,7 +51,8 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
     fin, fout = params["sequence"]["frames_in"], params["sequence"]["frames_out"]
     block = paper_block(net) if config == "paper" else params["models"][net]
     size = block["input_size"]
-    net_cfg, method_cfg = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS})
+    # the allo frame's network (with the default profile, its residual head on the filter's extrapolation)
+    net_cfg, method_cfg = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS}, "allo")
     device = resolve_device(device_name)
     torch.manual_seed(0)
     model = registry.create(net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
@@ -66,6 +67,8 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
     gen = torch.Generator().manual_seed(0)
     frames = torch.rand(batch, fin + fout, 3, size, size, device=device).round()
+    # a network on the filter's extrapolation also reads its velocity (pixels per frame)
+    velocity = torch.randn(batch, 2, size, size, device=device) if model.needs_velocity else None
 
     def sync():
         if device.type == "cuda":
@@ -87,11 +90,11 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
 
     def train():
         with autocast(device, amp):
-            method.train_step(frames, 10**5, opt, gen)  # past every warm-up: the full 25-frame task
+            method.train_step(frames, 10**5, opt, gen, velocity)  # past every warm-up: the full 25-frame task
 
     def infer():
         with torch.no_grad(), autocast(device, amp):
-            model(frames[:, :fin])
+            model(frames[:, :fin], velocity)
 
     t_train = timed(train)
     t_infer = timed(infer)
@@ -118,7 +121,8 @@ def flops(net: str, config: str) -> float:
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     fin, fout = params["sequence"]["frames_in"], params["sequence"]["frames_out"]
     block = paper_block(net) if config == "paper" else params["models"][net]
-    net_cfg, _ = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS})
+    net_cfg, _ = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS}, "allo")
+    net_cfg["residual_base"] = "fed"  # the extrapolation's splat counts no FLOPs worth the name
     with torch.device("meta"):
         model = registry.create(net, frames_in=fin, frames_out=fout, **net_cfg)
         x = torch.rand(1, fin + fout, 3, block["input_size"], block["input_size"])

@@ -123,9 +123,11 @@ models:
     extrapolate: true
     output: linear
     residual: true
+    residual_base: {allo: extrapolation, ego: fed}
     loss: l2
     one_step_frac: 0.0
     dynamic_weight: 50.0
+    static_weight: 1.0
   predrnn:
     input_size: 32
     layers: 1
@@ -145,7 +147,9 @@ models:
     rss_end: 0.625
     rss_exp: 0.0625
     residual: true
+    residual_base: {allo: extrapolation, ego: fed}
     dynamic_weight: 50.0
+    static_weight: 1.0
   lmc:
     input_size: 32
     layers: 1
@@ -164,7 +168,9 @@ models:
     warmup_out_len: 10
     l1_weight: 0.1
     residual: true
+    residual_base: {allo: extrapolation, ego: fed}
     dynamic_weight: 50.0
+    static_weight: 1.0
 train:
   nets:
   - prednet

@@ -124,9 +124,11 @@ models:
     extrapolate: true
     output: satlu
     residual: false
+    residual_base: {allo: fed, ego: fed}
     loss: l1
     one_step_frac: 0.0
     dynamic_weight: 1.0
+    static_weight: 1.0
   predrnn:
     input_size: 192
     layers: 4
@@ -146,7 +148,9 @@ models:
     rss_end: 0.625
     rss_exp: 0.0625
     residual: false
+    residual_base: {allo: fed, ego: fed}
     dynamic_weight: 1.0
+    static_weight: 1.0
   lmc:
     input_size: 192
     layers: 4
@@ -165,7 +169,9 @@ models:
     warmup_out_len: 10
     l1_weight: 1.0
     residual: false
+    residual_base: {allo: fed, ego: fed}
     dynamic_weight: 1.0
+    static_weight: 1.0
 train:
   nets:
   - prednet

@@ -164,7 +164,7 @@ def test_evaluate_a_network_checkpoint(run_dir, tmp_path):
     from allogrid.models.predict import MODEL_FORMAT
 
     params = yaml.safe_load((run_dir / "params.yaml").read_text())
-    net_cfg = registry.split_config("predrnn", params["models"]["predrnn"])[0]
+    net_cfg = registry.split_config("predrnn", params["models"]["predrnn"], "allo")[0]
     torch.manual_seed(0)
     module = registry.create("predrnn", frames_in=10, frames_out=25, **net_cfg)
     out_dir = tmp_path / "models" / "predrnn_ego"
@@ -210,20 +210,25 @@ def test_several_seed_folders_give_mean_and_spread(run_dir, tmp_path):
 
 def test_table_marks_residual_heads():
     from allogrid.report.results import Entry
-    from allogrid.report.table import csv_text, markdown
+    from allogrid.report.table import csv_text, latex, markdown
 
-    def result(residual):
+    def result(residual, base=None):
         m = {"mean": 0.01, "ci95": [0.009, 0.011]}
-        return {"n_sequences": 3, "net_config": {"residual": residual},
+        cfg = {"residual": residual, **({} if base is None else {"residual_base": base})}
+        return {"n_sequences": 3, "net_config": cfg,
                 "metrics": {k: m for k in ("mse", "ssim", "lpips", "dyn_survival", "static_iou")}}
 
     info = {"dataset": "d", "profile": "p", "commit": "c", "test_sequences": "3"}
-    rows = [Entry("predrnn", "allo", False, (result(True),)), Entry("lmc", "allo", False, (result(False),))]
+    rows = [Entry("predrnn", "allo", False, (result(True),)), Entry("lmc", "allo", False, (result(False),)),
+            Entry("prednet", "allo", False, (result(True, "extrapolation"),))]
     md = markdown(rows, info, 2.5)
-    assert "PredRNN ‡" in md and "LMC-Memory ‡" not in md and "‡ residual head" in md
-    assert "‡" not in markdown(rows[1:], info, 2.5)
+    assert "PredRNN ‡" in md and "LMC-Memory |" in md and "PredNet §" in md
+    assert "‡ residual head" in md and "§ residual head on the filter's extrapolation" in md
+    assert "‡" not in markdown(rows[1:], info, 2.5) and "§" not in markdown(rows[:2], info, 2.5)
+    assert r"PredNet$^\S$" in latex(rows, info, 2.5)
     lines = csv_text(rows).splitlines()
-    assert lines[0].split(",")[4] == "residual" and [r.split(",")[4] for r in lines[1:]] == ["1", "0"]
+    assert lines[0].split(",")[4:6] == ["residual", "residual_base"]
+    assert [r.split(",")[4:6] for r in lines[1:]] == [["1", "fed"], ["0", "n/a"], ["1", "extrapolation"]]
 
 
 def test_paired_allo_minus_ego():

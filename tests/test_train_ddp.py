@@ -7,13 +7,12 @@ import socket
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 import torch.multiprocessing as mp
 import yaml
 
-from allogrid.models.toy import moving_boxes, tiny_params
+from allogrid.models.toy import tiny_params, write_toy_sequences
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -49,8 +48,7 @@ def test_two_gloo_processes_match_one(tmp_path, net):
     params = tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()))
     params["models"][net]["batch_size"] = 4
     params["train"]["epochs"] = 1
-    (tmp_path / "seq" / "allo").mkdir(parents=True)
-    np.save(tmp_path / "seq" / "allo" / "train_16.npy", moving_boxes(10, 7, 16, box_px=3))
+    write_toy_sequences(tmp_path / "seq" / "allo", 10, 7, 16)
 
     os.environ.pop("WORLD_SIZE", None)
     _worker_single = tmp_path / "one"
@@ -78,7 +76,7 @@ def test_two_gloo_processes_match_one(tmp_path, net):
     torch.manual_seed(params["train"]["seed"])
     fresh = registry.create(net, frames_in=3, frames_out=4, **registry.split_config(
         net, {k: v for k, v in params["models"][net].items()
-              if k not in ("input_size", "lr", "batch_size", "epochs")})[0]).state_dict()
+              if k not in ("input_size", "lr", "batch_size", "epochs")}, "allo")[0]).state_dict()
     moved = max(float((fresh[k] - one[k]).abs().max()) for k in one)
     assert moved > 1e-3
 

@@ -16,7 +16,7 @@ import torch
 import yaml
 
 from allogrid.models.predict import load_predictor
-from allogrid.models.toy import moving_boxes, tiny_params
+from allogrid.models.toy import tiny_params, write_toy_sequences
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -26,8 +26,7 @@ def workspace(tmp_path_factory):
     root = tmp_path_factory.mktemp("train")
     params = tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()))
     (root / "params.yaml").write_text(yaml.safe_dump(params))
-    (root / "seq" / "allo").mkdir(parents=True)
-    np.save(root / "seq" / "allo" / "train_16.npy", moving_boxes(12, 7, 16, box_px=3))
+    write_toy_sequences(root / "seq" / "allo", 12, 7, 16)
     return root
 
 
@@ -67,7 +66,11 @@ def test_predictor_loads_a_trained_model(workspace, tmp_path):
     p = load_predictor("prednet", "allo", models_dir=models)
     assert p.input_size == 16 and p.frames_out == 4
     x = np.load(workspace / "seq" / "allo" / "train_16.npy")[:3, :3]
-    y = p.predict(x)
+    # the allo network's residual head starts from the filter's extrapolation (params.yaml):
+    # it reads the velocity at the last input frame (m/s = pixels per frame in the toy folder)
+    assert p.needs_velocity
+    velocity = np.load(workspace / "seq" / "allo" / "train_velocity_16.npy")[:3, 2].astype(np.float32)
+    y = p.predict(x, velocity=velocity)
     assert y.shape == (3, 4, 3, 16, 16) and 0 <= y.min() and y.max() <= 1
 
 

@@ -10,6 +10,16 @@ $defs:
   posnum: {type: number, exclusiveMinimum: 0}
   prob: {type: number, minimum: 0, maximum: 1}
   sha256: {type: [string, "null"], pattern: "^[0-9a-f]{64}$"}
+  # the residual head's base: one for both frame kinds, or one per frame kind
+  residual_base:
+    oneOf:
+      - {enum: [fed, extrapolation]}
+      - type: object
+        additionalProperties: false
+        required: [allo, ego]
+        properties:
+          allo: {enum: [fed, extrapolation]}
+          ego: {enum: [fed, extrapolation]}
 properties:
   dataset:
     type: object
@@ -192,7 +202,9 @@ properties:
           loss: {enum: [l1, l2]}
           output: {enum: [linear, sigmoid, satlu]}
           residual: {type: boolean}
+          residual_base: {$ref: "#/$defs/residual_base"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
+          static_weight: {$ref: "#/$defs/posnum"}
       predrnn:
         type: object
         additionalProperties: false
@@ -216,7 +228,9 @@ properties:
           rss_end: {$ref: "#/$defs/prob"}
           rss_exp: {$ref: "#/$defs/posnum"}
           residual: {type: boolean}
+          residual_base: {$ref: "#/$defs/residual_base"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
+          static_weight: {$ref: "#/$defs/posnum"}
       lmc:
         type: object
         additionalProperties: false
@@ -239,7 +253,9 @@ properties:
           warmup_out_len: {$ref: "#/$defs/posint"}
           l1_weight: {type: number, minimum: 0}
           residual: {type: boolean}
+          residual_base: {$ref: "#/$defs/residual_base"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
+          static_weight: {$ref: "#/$defs/posnum"}
     additionalProperties:
       type: object
       required: [input_size, lr, batch_size, alpha, beta]

@@ -322,6 +322,34 @@ def build_sequences(
     return meta
 
 
+def load_last_input_velocity(frame_dir: Path, split: str, size: int, frames_in: int, frames_shape) -> np.ndarray:
+    """The filter's velocity at the last input frame of every ``split`` window, (N, 2, size, size)
+    float32 pixels per frame (v_col, v_row), checked against the windows' ``frames_shape``
+    (N, T, 3, size, size): what the ``extrapolation`` baseline and the networks with
+    ``residual_base: extrapolation`` read."""
+    from allogrid.npy import open_npy
+
+    frame_dir = Path(frame_dir)
+    path, meta_path = frame_dir / f"{split}_velocity_{size}.npy", frame_dir / "meta.json"
+    if not path.is_file():
+        raise AllogridError(f"missing {path}: the sequences stage writes it from grid files of format 2 "
+                            "(rerun `allogrid grids` and `allogrid sequences` if yours predate it)")
+    meta = read_meta(frame_dir, frame_dir.name)
+    if not isinstance(meta.get("size_m"), int | float) or not isinstance(meta.get("dt_s"), int | float):
+        raise AllogridError(f"{meta_path}: needs the views' size_m and dt_s to turn {path.name} into pixels per frame "
+                            "(written by `allogrid sequences`)")
+    velocity = open_npy(path, f"float16 (N, T, 2, {size}, {size}), written by `allogrid sequences`")
+    want = (frames_shape[0], frames_shape[1], 2, size, size)
+    if velocity.dtype != np.float16 or velocity.shape != want:
+        raise AllogridError(f"{path}: expected float16 {want} (beside {split}_{size}.npy), "
+                            f"got {velocity.dtype} {velocity.shape}")
+    out = velocity_pixels_per_frame(velocity[:, frames_in - 1], meta["size_m"], meta["dt_s"], size)
+    if not np.isfinite(out).all():
+        bad = np.flatnonzero(~np.isfinite(out).all(axis=(1, 2, 3)))[:5].tolist()
+        raise AllogridError(f"{path}: velocities of windows {bad} are not finite (expected m/s from the grid filter)")
+    return out
+
+
 def read_meta(folder: Path, frame: str) -> dict:
     """The ``meta.json`` of a sequences folder, checked to describe ``frame`` sequences."""
     path = Path(folder) / "meta.json"

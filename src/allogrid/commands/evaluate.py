@@ -89,30 +89,6 @@ def load_test_set(frame_dir: Path, size: int):
     return frames, masks, pose
 
 
-def load_test_velocity(frame_dir: Path, size: int, frames_in: int, frames_shape):
-    """The filter's velocity at the last input frame of every test sequence, (N, 2, size, size)
-    float32 pixels per frame, for the baselines that move cells along it."""
-    import numpy as np
-
-    from allogrid.errors import AllogridError
-    from allogrid.npy import open_npy
-    from allogrid.sequences import read_meta, velocity_pixels_per_frame
-
-    path, meta_path = frame_dir / f"test_velocity_{size}.npy", frame_dir / "meta.json"
-    if not path.is_file():
-        raise AllogridError(f"missing {path}: the sequences stage writes it from grid files of format 2 "
-                            "(rerun `allogrid grids` and `allogrid sequences` if yours predate it)")
-    meta = read_meta(frame_dir, frame_dir.name)
-    if not isinstance(meta.get("size_m"), int | float) or not isinstance(meta.get("dt_s"), int | float):
-        raise AllogridError(f"{meta_path}: needs the views' size_m and dt_s to turn {path.name} into pixels per frame "
-                            "(written by `allogrid sequences`)")
-    velocity = open_npy(path, f"float16 (N, T, 2, {size}, {size}), written by `allogrid sequences`")
-    want = (frames_shape[0], frames_shape[1], 2, size, size)
-    if velocity.dtype != np.float16 or velocity.shape != want:
-        raise AllogridError(f"{path}: expected float16 {want}, got {velocity.dtype} {velocity.shape}")
-    return velocity_pixels_per_frame(velocity[:, frames_in - 1], meta["size_m"], meta["dt_s"], size)
-
-
 def json_default(obj):
     import numpy as np
 
@@ -133,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.models.predict import load_predictor
     from allogrid.params import load
     from allogrid.report.selection import heading_change_rad, qualitative_indices
-    from allogrid.sequences import read_meta
+    from allogrid.sequences import load_last_input_velocity, read_meta
     from allogrid.writable import check_outputs
 
     params = load(args.params)
@@ -177,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
         raise AllogridError(f"{frame_dir / f'test_{size}.npy'} holds {len(frames)} test sequences but "
                             f"{frame_dir / 'meta.json'} lists {listed}: the folder mixes two runs of `allogrid sequences`")
     keep = qualitative_indices(len(frames), ev["qualitative_sequences"], pose)
-    velocity = (load_test_velocity(frame_dir, int(size), frames_in, frames.shape)
+    velocity = (load_last_input_velocity(frame_dir, "test", int(size), frames_in, frames.shape)
                 if predictor.needs_velocity else None)
     lpips_net = load_lpips(args.lpips, device)
     torch.manual_seed(ev["seed"])

@@ -4,6 +4,14 @@ Training methods reach a network's training entry points (PredRNN's masked rollo
 LMC-Memory's phases) through ``forward(..., entry=name)`` rather than by calling the method
 directly, because DistributedDataParallel only synchronises gradients of calls that go
 through the wrapped module's ``__call__``.
+
+A network with a residual head predicts, at each step, a change added to a base frame:
+``residual_base: fed`` (the frame it was fed at that step) or ``extrapolation`` (at the
+output steps, the grid filter's own prediction of that frame from the last input frame and
+the filter's velocity there; at the input steps still the frame fed). With
+``extrapolation`` the network ``needs_velocity``: ``forward(inputs, velocity)`` takes the
+filter's velocity at the last input frame, (B, 2, H, W) pixels per frame, as the
+``extrapolation`` baseline does.
 """
 
 from __future__ import annotations
@@ -11,15 +19,46 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+RESIDUAL_BASES = ("fed", "extrapolation")
+
 
 class Network(nn.Module):
     frames_in: int
     frames_out: int
+    residual: bool = False
+    residual_base: str = "fed"
 
-    def forward(self, inputs: torch.Tensor, entry: str | None = None, **kwargs):
+    def set_residual(self, residual: bool, residual_base: str) -> None:
+        if residual_base not in RESIDUAL_BASES:
+            raise ValueError(f"residual_base must be one of {list(RESIDUAL_BASES)}, got {residual_base!r}")
+        if residual_base != "fed" and not residual:
+            raise ValueError(f"residual_base: {residual_base} needs residual: true (it is the base of the residual head)")
+        self.residual, self.residual_base = residual, residual_base
+
+    @property
+    def needs_velocity(self) -> bool:
+        return self.residual_base == "extrapolation"
+
+    def forward(self, inputs: torch.Tensor, velocity: torch.Tensor | None = None, *, entry: str | None = None,
+                **kwargs):
         if entry is None:
-            return self.infer(inputs)
-        return getattr(self, entry)(inputs, **kwargs)
+            return self.infer(inputs, velocity)
+        return getattr(self, entry)(inputs, velocity=velocity, **kwargs)
 
-    def infer(self, inputs: torch.Tensor) -> torch.Tensor:  # (B, Tin, 3, H, W) -> (B, Tout, 3, H, W)
-        raise NotImplementedError
+    def infer(self, inputs: torch.Tensor, velocity: torch.Tensor | None = None) -> torch.Tensor:
+        raise NotImplementedError  # (B, Tin, 3, H, W) -> (B, Tout, 3, H, W)
+
+    def output_bases(self, frames: torch.Tensor, velocity: torch.Tensor | None) -> torch.Tensor | None:
+        """The residual head's base at the output steps, (B, frames_out, C, H, W), from the last
+        input frame of ``frames`` (B, T >= frames_in, C, H, W); ``None`` where the base is the
+        frame fed."""
+        if not self.needs_velocity:
+            return None
+        if velocity is None:
+            raise ValueError(f"{type(self).__name__} with residual_base: extrapolation needs the filter's velocity "
+                             "at the last input frame (B, 2, H, W)")
+        from allogrid.models.baselines import filter_extrapolation
+
+        last = frames[:, self.frames_in - 1]
+        with torch.no_grad():
+            return filter_extrapolation(last.detach().float(), velocity.float(), self.frames_out).to(last.dtype)

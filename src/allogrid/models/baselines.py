@@ -125,21 +125,31 @@ def splat(images: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
     return out.view(n, h, w)
 
 
+def filter_extrapolation(last: torch.Tensor, velocity: torch.Tensor, steps: int) -> torch.Tensor:
+    """The filter's prediction of the next ``steps`` frames from the ``last`` one.
+
+    last (B, C, H, W) in [0, 1]; velocity (B, 2, H, W) pixels per frame (v_col, v_row).
+    Returns (B, steps, C, H, W): step k moves the dynamic channel (G) of ``last`` by k times
+    each cell's displacement (forward splatting, mass conserved), static and unknown held.
+    Also the base of the networks' residual head with ``residual_base: extrapolation``.
+    """
+    b, c, h, w = last.shape
+    if velocity.shape != (b, 2, h, w):
+        raise ValueError(f"velocity must be (B, 2, H, W) = {(b, 2, h, w)}, got {tuple(velocity.shape)}")
+    k = torch.arange(1, steps + 1, device=last.device, dtype=velocity.dtype)
+    # every horizon at once: step k moves each cell by k times its per-frame displacement
+    flows = (k[None, :, None, None, None] * velocity[:, None]).reshape(b * steps, 2, h, w)
+    dynamic = last[:, None, 1].expand(-1, steps, -1, -1).reshape(b * steps, h, w)
+    moved = splat(dynamic.float(), flows.float()).view(b, steps, h, w)
+    out = last[:, None].expand(-1, steps, -1, -1, -1).clone()
+    # agents converging on one cell may sum past one; a probability cannot
+    out[:, :, 1] = moved.clamp(max=1.0).to(out.dtype)
+    return out
+
+
 @register("extrapolation", trainable=False)
 class FilterExtrapolation(_Baseline):
     needs_velocity = True
 
     def forward(self, inputs: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
-        b, _, c, h, w = inputs.shape
-        if velocity.shape != (b, 2, h, w):
-            raise ValueError(f"velocity must be (B, 2, H, W) = {(b, 2, h, w)}, got {tuple(velocity.shape)}")
-        last = inputs[:, -1]
-        k = torch.arange(1, self.frames_out + 1, device=inputs.device, dtype=velocity.dtype)
-        # every horizon at once: step k moves each cell by k times its per-frame displacement
-        flows = (k[None, :, None, None, None] * velocity[:, None]).reshape(b * self.frames_out, 2, h, w)
-        dynamic = last[:, None, 1].expand(-1, self.frames_out, -1, -1).reshape(b * self.frames_out, h, w)
-        moved = splat(dynamic.float(), flows.float()).view(b, self.frames_out, h, w)
-        out = last[:, None].expand(-1, self.frames_out, -1, -1, -1).clone()
-        # agents converging on one cell may sum past one; a probability cannot
-        out[:, :, 1] = moved.clamp(max=1.0).to(out.dtype)
-        return out
+        return filter_extrapolation(inputs[:, -1], velocity, self.frames_out)

@@ -74,10 +74,10 @@ class MotionMemory(nn.Module):
 class LMCMemory(Network):
     def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 128,
                  encoder_width: int = 64, motion_width: int = 64, slots: int = 100, residual: bool = False,
-                 channels: int = 3):
+                 residual_base: str = "fed", channels: int = 3):
         super().__init__()
         self.frames_in, self.frames_out = frames_in, frames_out
-        self.residual = residual
+        self.set_residual(residual, residual_base)
         w = encoder_width
         self.encoder = nn.Sequential(
             nn.Conv2d(channels, w, 3, stride=2, padding=1), nn.ELU(),
@@ -106,10 +106,13 @@ class LMCMemory(Network):
             nn.init.zeros_(self.decoder[-1].weight)
             nn.init.zeros_(self.decoder[-1].bias)
 
-    def predict(self, short: torch.Tensor, context_clip: torch.Tensor, out_len: int, phase: int) -> torch.Tensor:
-        """short (B, Tin, C, H, W) inputs; context_clip: the long clip (phase 1) or the inputs."""
+    def predict(self, short: torch.Tensor, context_clip: torch.Tensor, out_len: int, phase: int,
+                velocity: torch.Tensor | None = None) -> torch.Tensor:
+        """short (B, Tin, C, H, W) inputs; context_clip: the long clip (phase 1) or the inputs;
+        velocity: the filter's at the last input frame (``residual_base: extrapolation``)."""
         feature, _ = self.memory(context_clip, phase)
         b, tin = short.shape[:2]
+        bases = self.output_bases(short, velocity)
         h_size, w_size = feature.shape[-2:]
         state = [cell.zero_state(feature, h_size, w_size) for cell in self.cells]
         outs: list[torch.Tensor] = []
@@ -121,9 +124,10 @@ class LMCMemory(Network):
             if t >= tin - 1:
                 att = self.attention(torch.cat([state[-1][1], feature], dim=1))[:, :, None, None]
                 out = self.decoder(torch.cat([state[-1][0], feature * att], dim=1))
-                outs.append(fed + out if self.residual else out)
+                base = bases[:, len(outs)] if bases is not None else fed
+                outs.append(base + out if self.residual else out)
         return torch.stack(outs, dim=1)
 
-    def infer(self, inputs: torch.Tensor) -> torch.Tensor:
+    def infer(self, inputs: torch.Tensor, velocity: torch.Tensor | None = None) -> torch.Tensor:
         short = inputs[:, -self.frames_in:]
-        return self.predict(short, short, self.frames_out, phase=2)
+        return self.predict(short, short, self.frames_out, phase=2, velocity=velocity)

@@ -22,7 +22,8 @@ from allogrid.models.registry import register
 @register("prednet")
 class PredNet(Network):
     def __init__(self, frames_in: int, frames_out: int, channels: tuple[int, ...] | list[int] = (48, 96, 192),
-                 kernel: int = 3, output: str = "linear", residual: bool = False, image_channels: int = 3):
+                 kernel: int = 3, output: str = "linear", residual: bool = False, residual_base: str = "fed",
+                 image_channels: int = 3):
         super().__init__()
         if output not in ("linear", "sigmoid", "satlu"):
             raise ValueError(f"PredNet output must be linear, sigmoid or satlu, got {output!r}")
@@ -30,7 +31,7 @@ class PredNet(Network):
             # a change added to the last frame is signed: a SatLU or sigmoid of it makes no sense
             raise ValueError(f"PredNet residual output needs output: linear, got {output!r}")
         self.output = output
-        self.residual = residual
+        self.set_residual(residual, residual_base)
         self.frames_in, self.frames_out = frames_in, frames_out
         stack = [image_channels, *channels]  # A_l and R_l widths, equal as in the original
         self.stack = stack
@@ -57,15 +58,18 @@ class PredNet(Network):
         # a linear output keeps learning (measured, docs/models.md). Clamped for feedback.
         return x
 
-    def rollout(self, frames: torch.Tensor, extrap_start: int, total: int | None = None) -> torch.Tensor:
+    def rollout(self, frames: torch.Tensor, extrap_start: int, total: int | None = None,
+                velocity: torch.Tensor | None = None) -> torch.Tensor:
         """Ahat_0(t) for t = 0..total-1, shape (B, total, C, H, W).
 
         frames (B, T, C, H, W); from ``extrap_start`` on (and past T) the input frame is the
         network's own prediction, so E_0 is zero there and the loss compares Ahat_0 with the
-        true frame instead (the original's extrapolation fine-tuning).
+        true frame instead (the original's extrapolation fine-tuning). velocity: the filter's
+        at frame frames_in - 1 (``residual_base: extrapolation``).
         """
         b, _, _, height, width = frames.shape
         total = total or frames.shape[1]
+        bases = self.output_bases(frames, velocity)
         n = len(self.stack)
         sizes = [(height >> i, width >> i) for i in range(n)]
         r = [frames.new_zeros(b, self.stack[i], *sizes[i]) for i in range(n)]
@@ -82,7 +86,11 @@ class PredNet(Network):
             for i in range(n):
                 ahat = self.ahat[i](r[i])
                 if i == 0:
-                    ahat = fed + ahat if self.residual else self._pixels(ahat)
+                    if self.residual:
+                        base = bases[:, t - self.frames_in] if bases is not None and t >= self.frames_in else fed
+                        ahat = base + ahat
+                    else:
+                        ahat = self._pixels(ahat)
                     preds.append(ahat)
                     a = frames[:, t] if t < min(extrap_start, frames.shape[1]) else ahat.clamp(0.0, 1.0)
                     fed = a
@@ -93,6 +101,7 @@ class PredNet(Network):
                     a = F.max_pool2d(F.relu(self.a_conv[i](e[i])), 2)
         return torch.stack(preds, dim=1)
 
-    def infer(self, inputs: torch.Tensor) -> torch.Tensor:
-        preds = self.rollout(inputs[:, -self.frames_in:], self.frames_in, total=self.frames_in + self.frames_out)
+    def infer(self, inputs: torch.Tensor, velocity: torch.Tensor | None = None) -> torch.Tensor:
+        preds = self.rollout(inputs[:, -self.frames_in:], self.frames_in, total=self.frames_in + self.frames_out,
+                             velocity=velocity)
         return preds[:, self.frames_in:]

@@ -99,11 +99,11 @@ class STLSTMCell(nn.Module):
 class PredRNN(Network):
     def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 64,
                  patch: int = 4, kernel: int = 5, layer_norm: bool = False, residual: bool = False,
-                 channels: int = 3):
+                 residual_base: str = "fed", channels: int = 3):
         super().__init__()
         self.frames_in, self.frames_out = frames_in, frames_out
         self.patch = patch
-        self.residual = residual
+        self.set_residual(residual, residual_base)
         patch_channels = channels * patch * patch
         self.cells = nn.ModuleList(
             STLSTMCell(patch_channels if i == 0 else hidden, hidden, kernel, layer_norm) for i in range(layers)
@@ -116,17 +116,23 @@ class PredRNN(Network):
         # shared 1x1 projection before the decoupling cosine (TPAMI 2022, Eq. 8)
         self.adapter = nn.Conv2d(hidden, hidden, 1, bias=False)
 
-    def rollout(self, frames: torch.Tensor, mask: torch.Tensor | None, total: int | None = None):
+    def rollout(self, frames: torch.Tensor, mask: torch.Tensor | None, total: int | None = None,
+                velocity: torch.Tensor | None = None):
         """One-step-ahead predictions of frames 1..total-1 and the decoupling loss.
 
         frames: (B, T, C, H, W), T >= number of frames the mask asks for as ground truth.
         mask: (B, total - 2) float, 1 = feed the true frame t, 0 = feed the prediction
         (entry t-1 decides frame t); ``None`` = true frames while there are any.
+        velocity: the filter's at frame frames_in - 1 (``residual_base: extrapolation``).
         Returns (B, total - 1, C, H, W) and a scalar.
         """
         b = frames.shape[0]
         total = total or frames.shape[1]
         x = F.pixel_unshuffle(frames.flatten(0, 1), self.patch).unflatten(0, (b, -1))  # (B, T, C p^2, h, w)
+        bases = self.output_bases(frames, velocity)
+        if bases is not None:
+            bases = F.pixel_unshuffle(bases.flatten(0, 1), self.patch).unflatten(0, (b, -1))
+        first_out = self.frames_in - 1  # step t predicts frame t + 1: the outputs start here
         hidden = self.cells[0].hidden
         zeros = x.new_zeros(b, hidden, x.shape[-2], x.shape[-1])
         h = [zeros] * len(self.cells)
@@ -151,12 +157,14 @@ class PredRNN(Network):
                 decouple.append(torch.cosine_similarity(dc, dm, dim=2).abs().mean())
             x_gen = self.conv_last(h[-1])
             if self.residual:
-                x_gen = net + x_gen
+                base = bases[:, t - first_out] if bases is not None and t >= first_out else net
+                x_gen = base + x_gen
             preds.append(x_gen)
         out = torch.stack(preds, dim=1)  # (B, total-1, C p^2, h, w)
         out = F.pixel_shuffle(out.flatten(0, 1), self.patch).unflatten(0, (b, -1))
         return out, torch.stack(decouple).mean()
 
-    def infer(self, inputs: torch.Tensor) -> torch.Tensor:
-        out, _ = self.rollout(inputs[:, -self.frames_in:], None, total=self.frames_in + self.frames_out)
+    def infer(self, inputs: torch.Tensor, velocity: torch.Tensor | None = None) -> torch.Tensor:
+        out, _ = self.rollout(inputs[:, -self.frames_in:], None, total=self.frames_in + self.frames_out,
+                              velocity=velocity)
         return out[:, self.frames_in - 1:]

@@ -69,11 +69,25 @@ def network_keys(name: str) -> set[str]:
     return {p for p in sig.parameters if p not in ("self", "frames_in", "frames_out")}
 
 
-def split_config(name: str, block: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``models.<net>`` -> (network kwargs, method kwargs)."""
+# network keys that a block may give per frame kind, as {allo: ..., ego: ...}
+PER_FRAME_KEYS = ("residual_base",)
+
+
+def split_config(name: str, block: dict[str, Any], frame: str | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``models.<net>`` -> (network kwargs, method kwargs) for a network trained on ``frame``.
+
+    A key of ``PER_FRAME_KEYS`` given per frame kind resolves to the ``frame``'s value, so the
+    network (and the ``model.pt`` that records its kwargs) holds the one it used.
+    """
     keys = network_keys(name)
     net = {k: v for k, v in block.items() if k in keys}
     method = {k: v for k, v in block.items() if k not in keys}
+    for key in PER_FRAME_KEYS:
+        if isinstance(net.get(key), dict):
+            if frame not in net[key]:
+                raise AllogridError(f"models.{name}.{key} has no entry for the {frame!r} frame "
+                                    f"(got {sorted(net[key])}; expected keys allo and ego)")
+            net[key] = net[key][frame]
     return net, method
 
 

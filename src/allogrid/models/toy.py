@@ -3,6 +3,8 @@
 Static blocks in B, boxes moving at constant velocity in G, R = unknown outside a view cone
 whose apex is the ego position (bottom centre, heading up, like the allo grid's first
 frame). Values are uint8 x255, shape (N, T, 3, size, size), as in ``train_<size>.npy``.
+With ``with_velocity``, also the boxes' true velocity on their cells, float32
+(N, T, 2, size, size) pixels per frame (v_col, v_row), as the filter estimates it.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import numpy as np
 
 def moving_boxes(n: int, frames: int, size: int, *, boxes: int = 3, blocks: int = 4,
                  box_px: int | None = None, max_speed_px: float = 1.5, fov_deg: float = 120.0,
-                 seed: int = 0) -> np.ndarray:
+                 seed: int = 0, with_velocity: bool = False):
     rng = np.random.default_rng(seed)
     box_px = box_px or max(2, size // 10)
     yy, xx = np.mgrid[0:size, 0:size]  # (size, size) row, column of every cell
@@ -23,6 +25,7 @@ def moving_boxes(n: int, frames: int, size: int, *, boxes: int = 3, blocks: int 
 
     out = np.zeros((n, frames, 3, size, size), np.float32)
     out[:, :, 0] = unknown
+    flow = np.zeros((n, frames, 2, size, size), np.float32)
     for i in range(n):  # a handful of sequences; the cells themselves are array operations
         static = np.zeros((size, size), np.float32)
         corners = rng.integers(0, size - box_px * 2, size=(blocks, 2))
@@ -39,9 +42,14 @@ def moving_boxes(n: int, frames: int, size: int, *, boxes: int = 3, blocks: int 
         inside = ((yy[None, None] >= pos[..., 0, None, None]) & (yy[None, None] < pos[..., 0, None, None] + box_px)
                   & (xx[None, None] >= pos[..., 1, None, None]) & (xx[None, None] < pos[..., 1, None, None] + box_px))
         dynamic = inside.any(axis=1).astype(np.float32)                # (T, size, size)
+        # each cell takes the velocity of the (last drawn) box covering it
+        covering = inside.shape[1] - 1 - np.argmax(inside[:, ::-1], axis=1)  # (T, size, size)
+        cell_v = velocity[covering] * inside.any(axis=1)[..., None]         # (T, size, size, 2) y, x
+        flow[i] = cell_v[..., ::-1].transpose(0, 3, 1, 2) * (1 - unknown)   # (T, 2, size, size) col, row
         out[i, :, 1] = dynamic * (1 - unknown)
         out[i, :, 2] *= 1 - dynamic
-    return np.round(out * 255).astype(np.uint8)
+    frames_u8 = np.round(out * 255).astype(np.uint8)
+    return (frames_u8, flow) if with_velocity else frames_u8
 
 
 # the smallest configurations that still exercise every part of each network (tests, probes)
@@ -65,3 +73,21 @@ def tiny_params(params: dict, size: int = 16, frames_in: int = 3, frames_out: in
     # fp32: bf16 rounding differs between a batch and its halves, which the DDP test compares
     p["train"].update(epochs=2, threads=1, val_fraction=0.2, checkpoint_steps=0, amp="off")
     return p
+
+
+def write_toy_sequences(folder, n: int, frames: int, size: int, *, seed: int = 0, box_px: int = 3) -> None:
+    """A sequences-stage folder of moving-box training windows: ``train_<size>.npy``,
+    ``train_velocity_<size>.npy`` (float16 m/s) and the ``meta.json`` keys the readers check.
+
+    The views are ``size`` metres wide and one second a frame, so a velocity in m/s is also
+    one in pixels per frame. ``folder``'s name is the frame kind (``.../allo``).
+    """
+    import json
+    from pathlib import Path
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    x, v = moving_boxes(n, frames, size, box_px=box_px, seed=seed, with_velocity=True)
+    np.save(folder / f"train_{size}.npy", x)
+    np.save(folder / f"train_velocity_{size}.npy", v.astype(np.float16))
+    (folder / "meta.json").write_text(json.dumps({"frame": folder.name, "size_m": float(size), "dt_s": 1.0}))

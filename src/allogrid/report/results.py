@@ -46,6 +46,12 @@ class Entry:
         return bool(self.result and self.result.get("net_config", {}).get("residual"))
 
     @property
+    def residual_base(self) -> str | None:
+        """What the residual head adds its change to: ``fed`` (the frame fed at that step) or
+        ``extrapolation`` (the grid filter's prediction); None without a residual head."""
+        return self.result["net_config"].get("residual_base", "fed") if self.residual else None
+
+    @property
     def n_seeds(self) -> int:
         return len(self.results)
 

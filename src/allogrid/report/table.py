@@ -10,10 +10,14 @@ from __future__ import annotations
 import csv
 import io
 
+from allogrid.models.base import RESIDUAL_BASES
 from allogrid.report.paper import FRAME_NAMES, TABLE_I, display_name
 from allogrid.report.results import Entry
 
 NA = "n/a"
+# the mark after a network's name: which residual head it used (none: the original output)
+MARKS = {"fed": " ‡", "extrapolation": " §"}
+TEX_MARKS = {"fed": r"$^\ddagger$", "extrapolation": r"$^\S$"}
 # (metric key in the evaluate JSON, column title, scale, paper column index or None)
 COLUMNS = (
     ("mse", "MSE x10^-2 (↓)", 100.0, 0),
@@ -77,29 +81,33 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
         lines += [f"**{FRAME_NAMES.get(frame, frame)}**", "", "| " + " | ".join(titles) + " |",
                   "|" + "|".join(["---"] + ["---:"] * (len(titles) - 1)) + "|"]
         for e in (e for e in entries if e.frame == frame):
-            row = [display_name(e.net) + (" (baseline)" if e.baseline else "") + (" ‡" if e.residual else "")]
+            row = [display_name(e.net) + (" (baseline)" if e.baseline else "") + MARKS.get(e.residual_base, "")]
             for metric, _, scale, paper in COLUMNS:
                 row.append(_shown(e, metric, scale))
                 if paper is not None:
                     row.append(_fmt(paper_value(e, paper)))
             lines.append("| " + " | ".join(row) + " |")
         lines.append("")
-    if any(e.residual for e in entries):
-        lines += ["‡ residual head: the network predicts the change to the frame it was fed (not in the paper; "
-                  "docs/models.md); rows without ‡ use the networks' original outputs.", ""]
+    bases = {e.residual_base for e in entries} - {None}
+    if bases:
+        notes = {"fed": "‡ residual head: the network predicts the change to the frame it was fed",
+                 "extrapolation": "§ residual head on the filter's extrapolation: at each output step the network "
+                                  "predicts a change to the filter's own prediction of that frame"}
+        lines += ["; ".join(notes[b] for b in RESIDUAL_BASES if b in bases)
+                  + " (not in the paper; docs/models.md). Rows without a mark use the networks' original outputs.", ""]
     return "\n".join(lines)
 
 
 def csv_text(entries: list[Entry]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    head = ["frame", "net", "name", "baseline", "residual", "n_sequences", "n_seeds"]
+    head = ["frame", "net", "name", "baseline", "residual", "residual_base", "n_sequences", "n_seeds"]
     for metric, _, _scale, paper in COLUMNS:
         name = "mse_x100" if metric == "mse" else metric
         head += [name, f"{name}_lo", f"{name}_hi", f"{name}_seed_sd"] + ([f"{name}_paper"] if paper is not None else [])
     w.writerow(head)
     for e in entries:
-        row = [e.frame, e.net, display_name(e.net), int(e.baseline), int(e.residual),
+        row = [e.frame, e.net, display_name(e.net), int(e.baseline), int(e.residual), e.residual_base or NA,
                NA if e.result is None else e.result["n_sequences"], e.n_seeds]
         for metric, _, scale, paper in COLUMNS:
             row += [NA if v is None else f"{v:.6g}" for v in (*cell(e, metric, scale), spread(e, metric, scale))]
@@ -128,7 +136,7 @@ def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None) -
     for frame in dict.fromkeys(e.frame for e in entries):
         out.append(rf"\multicolumn{{{n_cols}}}{{c}}{{\textbf{{{FRAME_NAMES.get(frame, frame)}}}}} \\ \hline")
         for e in (e for e in entries if e.frame == frame):
-            row = [_tex_escape(display_name(e.net)) + (r"$^\ddagger$" if e.residual else "")]
+            row = [_tex_escape(display_name(e.net)) + TEX_MARKS.get(e.residual_base, "")]
             for metric, _, scale, paper in COLUMNS:
                 sd = spread(e, metric, scale)
                 row.append(_fmt(cell(e, metric, scale)[0]) + ("" if sd is None else rf" $\pm$ {sd:.3f}"))

@@ -3,7 +3,9 @@
 A method turns a batch of whole sequences (B, frames_in + frames_out, 3, H, W) into one
 optimiser update (two for LMC-Memory) with the network's own loss terms weighted per
 channel as in the paper (Eq. 1, Sec. IV-B). ``net`` may be wrapped in DDP: every call goes
-through ``net(...)`` so that gradients are synchronised.
+through ``net(...)`` so that gradients are synchronised. ``velocity`` is the filter's at the
+last input frame of each window, (B, 2, H, W) pixels per frame, for networks whose residual
+head starts from the filter's extrapolation (``None`` for the others).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ class Method:
     common_keys = ("input_size", "lr", "batch_size")
 
     def __init__(self, net: nn.Module, frames_in: int, frames_out: int, total_steps: int,
-                 alpha: float, beta: float, dynamic_weight: float = 1.0, **extra):
+                 alpha: float, beta: float, dynamic_weight: float = 1.0, static_weight: float = 1.0, **extra):
         self.net, self.frames_in, self.frames_out = net, frames_in, frames_out
         # evaluation bypasses DDP: it runs on rank 0 only and must not wait for the others
         self.module = getattr(net, "module", net)
@@ -39,28 +41,29 @@ class Method:
         self.rank, self.world = 0, 1
         self.total_steps = max(int(total_steps), 1)
         self.alpha, self.beta = alpha, beta
-        self.dynamic_weight = dynamic_weight
+        self.dynamic_weight, self.static_weight = dynamic_weight, static_weight
         unknown = set(extra) - set(self.common_keys)
         if unknown:
             raise AllogridError(f"unexpected keys {sorted(unknown)} for the {type(self).__name__} method")
 
     def weighted(self, kind: str, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """The training loss term of Eq. 1 (with the profile's dynamic-channel weight)."""
-        return channel_weighted(kind, pred, target, self.alpha, self.beta, self.dynamic_weight)
+        return channel_weighted(kind, pred, target, self.alpha, self.beta, self.dynamic_weight, self.static_weight)
 
     def optimize(self, loss: torch.Tensor, optimizer: torch.optim.Optimizer) -> None:
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
 
-    def train_step(self, frames: torch.Tensor, step: int, optimizer, generator: torch.Generator) -> dict[str, float]:
+    def train_step(self, frames: torch.Tensor, step: int, optimizer, generator: torch.Generator,
+                   velocity: torch.Tensor | None = None) -> dict[str, float]:
         raise NotImplementedError
 
     @torch.no_grad()
-    def evaluate(self, frames: torch.Tensor) -> dict[str, float]:
+    def evaluate(self, frames: torch.Tensor, velocity: torch.Tensor | None = None) -> dict[str, float]:
         """Validation on the task itself: predict frames_out from frames_in."""
         target = frames[:, self.frames_in:]
-        pred = self.module(frames[:, :self.frames_in]).float().clamp(0, 1)
+        pred = self.module(frames[:, :self.frames_in], velocity).float().clamp(0, 1)
         last = frames[:, self.frames_in - 1:self.frames_in]
         return {
             "loss": float(channel_weighted("l2", pred, target, self.alpha, self.beta)),
@@ -85,14 +88,14 @@ class PredRNNMethod(Method):
             r_eta, eta = 1.0, 0.0
         return reverse_sampling_mask(batch, self.frames_in, self.frames_out, r_eta, eta, generator)
 
-    def loss(self, frames, step, generator):
+    def loss(self, frames, step, generator, velocity=None):
         mask = self.mask(frames.shape[0] * self.world, step, generator)[self.rank::self.world].to(frames.device)
-        pred, decouple = self.net(frames, entry="rollout", mask=mask)
+        pred, decouple = self.net(frames, velocity, entry="rollout", mask=mask)
         l2 = self.weighted("l2", pred, frames[:, 1:])
         return l2 + self.decouple_beta * decouple, {"l2": float(l2.detach()), "decouple": float(decouple.detach())}
 
-    def train_step(self, frames, step, optimizer, generator):
-        loss, logs = self.loss(frames, step, generator)
+    def train_step(self, frames, step, optimizer, generator, velocity=None):
+        loss, logs = self.loss(frames, step, generator, velocity)
         self.optimize(loss, optimizer)
         return {"loss": float(loss.detach()), **logs}
 
@@ -119,9 +122,9 @@ class PredNetMethod(Method):
         # the true frame at every step, the rest their own predictions past the inputs
         return self.extrapolate and step >= self.one_step_frac * self.total_steps
 
-    def train_step(self, frames, step, optimizer, generator):
+    def train_step(self, frames, step, optimizer, generator, velocity=None):
         start = self.frames_in if self.extrapolates_at(step) else frames.shape[1]
-        pred = self.net(frames, entry="rollout", extrap_start=start)
+        pred = self.net(frames, velocity, entry="rollout", extrap_start=start)
         # layer-0 error only, time weight 0 at t = 0 where nothing can be predicted (Sec. 3)
         loss = self.weighted(self.loss_kind, pred[:, 1:], frames[:, 1:])
         self.optimize(loss, optimizer)
@@ -144,7 +147,7 @@ class LMCMethod(Method):
     def _loss(self, pred, target):
         return self.l1_weight * self.weighted("l1", pred, target) + self.weighted("l2", pred, target)
 
-    def train_step(self, frames, step, optimizer, generator):
+    def train_step(self, frames, step, optimizer, generator, velocity=None):
         total = frames.shape[1]
         short = frames[:, :self.frames_in]
         if step < self.warmup * self.total_steps:
@@ -157,9 +160,9 @@ class LMCMethod(Method):
             long = frames[:, start:start + self.long_len]
         target = frames[:, self.frames_in:self.frames_in + out_len]
         # phase 1 writes the memory from the long clip; phase 2 learns to recall it from the inputs
-        loss1 = self._loss(self.net(short, entry="predict", context_clip=long, out_len=out_len, phase=1), target)
+        loss1 = self._loss(self.net(short, velocity, entry="predict", context_clip=long, out_len=out_len, phase=1), target)
         self.optimize(loss1, optimizer)
-        loss2 = self._loss(self.net(short, entry="predict", context_clip=short, out_len=out_len, phase=2), target)
+        loss2 = self._loss(self.net(short, velocity, entry="predict", context_clip=short, out_len=out_len, phase=2), target)
         self.optimize(loss2, optimizer)
         return {"loss": float(loss1.detach() + loss2.detach()), "phase1": float(loss1.detach()), "phase2": float(loss2.detach())}
 

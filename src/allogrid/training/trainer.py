@@ -108,6 +108,11 @@ def _batch(arr: np.ndarray, rows: np.ndarray, frames: int, device: torch.device)
     return torch.from_numpy(x).to(device).float().div_(255.0)
 
 
+def _velocity_batch(velocity: np.ndarray | None, rows: np.ndarray, device: torch.device) -> torch.Tensor | None:
+    """The filter's velocity at the last input frame of the batch's windows (networks that need it)."""
+    return None if velocity is None else torch.from_numpy(velocity[rows]).to(device)
+
+
 def write_dvclive(dvclive_dir: Path, history: list[dict[str, float]]) -> None:
     """Rewrite the DVCLive logs from the whole history, so a resumed run logs each epoch once."""
     from dvclive import Live
@@ -147,6 +152,9 @@ class Session:
     keep: str = "last"
     # the weights of the epoch with the lowest validation MSE so far (keep: best_val), on the CPU
     best_weights: dict[str, torch.Tensor] | None = None
+    # (N, 2, S, S) pixels per frame at each window's last input frame, for a network whose
+    # residual head starts from the filter's extrapolation; None for the others
+    velocity: np.ndarray | None = None
 
     @property
     def ckpt_path(self) -> Path:
@@ -175,7 +183,7 @@ def network_block(job: Job) -> tuple[dict[str, Any], dict[str, Any], dict[str, A
     if trainer["keep"] not in KEEP_CHOICES:
         raise AllogridError(f"models.{job.net}.keep must be one of {list(KEEP_CHOICES)}, got {trainer['keep']!r}")
     rest = {k: v for k, v in block.items() if k not in TRAINER_KEYS}
-    net_cfg, method_cfg = registry.split_config(job.net, rest)
+    net_cfg, method_cfg = registry.split_config(job.net, rest, job.frame)
     return trainer, net_cfg, method_cfg
 
 
@@ -216,6 +224,12 @@ def set_up(job: Job) -> Session:
         optimizer, lr_lambda(train.get("lr_schedule", "constant"), total_steps, train.get("warmup_frac", 0.0)))
     method = create_method(job.net, wrapped, fin, fout, total_steps, **method_cfg)
     method.rank, method.world = world.rank, world.size
+    velocity, velocity_sha = None, None
+    if model.needs_velocity:
+        from allogrid.sequences import load_last_input_velocity
+
+        velocity = load_last_input_velocity(job.sequences_dir, "train", size, fin, arr.shape)
+        velocity_sha = file_sha256(job.sequences_dir / f"train_velocity_{size}.npy")
     config = {
         "net": job.net, "frame": job.frame, "frames_in": fin, "frames_out": fout, "input_size": size,
         "lr": keys["lr"], "batch_size": global_batch, "epochs": keys["epochs"], "keep": keys["keep"],
@@ -227,11 +241,14 @@ def set_up(job: Job) -> Session:
         # new grids of the same shape must not resume an old run's checkpoint
         "data_sha256": file_sha256(data_path),
     }
+    if velocity_sha is not None:
+        config["velocity_sha256"] = velocity_sha
     return Session(job=job, arr=arr, train_rows=train_rows, val_rows=val_rows, global_batch=global_batch,
                    steps_per_epoch=steps_per_epoch, epochs=keys["epochs"], frames=fin + fout, model=model,
                    wrapped=wrapped, optimizer=optimizer, scheduler=scheduler, method=method,
                    generator=torch.Generator().manual_seed(seed + 1), device=device, world=world,
-                   use_amp=use_amp, config=config, net_cfg=net_cfg, seed=seed, keep=keys["keep"])
+                   use_amp=use_amp, config=config, net_cfg=net_cfg, seed=seed, keep=keys["keep"],
+                   velocity=velocity)
 
 
 def resume(run_: Session) -> dict[str, Any]:
@@ -287,8 +304,9 @@ def train_epoch(run_: Session, state: dict[str, Any], bar, started: float) -> No
     for s in range(state["step_in_epoch"], run_.steps_per_epoch):
         rows = perm[s * gb:(s + 1) * gb][world.rank::world.size]
         frames = _batch(run_.arr, rows, run_.frames, run_.device)
+        velocity = _velocity_batch(run_.velocity, rows, run_.device)
         with autocast(run_.device, run_.use_amp):
-            logs = run_.method.train_step(frames, state["step"], run_.optimizer, run_.generator)
+            logs = run_.method.train_step(frames, state["step"], run_.optimizer, run_.generator, velocity)
         run_.scheduler.step()
         if not math.isfinite(logs["loss"]):
             raise AllogridError(f"{job.net}_{job.frame}: loss became {logs['loss']} at step {state['step']}; "
@@ -310,7 +328,8 @@ def validate(run_: Session) -> dict[str, float]:
     for start in range(0, len(run_.val_rows), run_.global_batch):
         rows = run_.val_rows[start:start + run_.global_batch]
         with autocast(run_.device, run_.use_amp):
-            vals.append((run_.method.evaluate(_batch(run_.arr, rows, run_.frames, run_.device)), len(rows)))
+            frames = _batch(run_.arr, rows, run_.frames, run_.device)
+            vals.append((run_.method.evaluate(frames, _velocity_batch(run_.velocity, rows, run_.device)), len(rows)))
     return {f"val/{key}": sum(v[key] * n for v, n in vals) / len(run_.val_rows)
             for key in ("loss", "mse", "mse_persistence")}
 

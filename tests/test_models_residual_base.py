@@ -1,0 +1,142 @@
+"""``residual_base: extrapolation``: the residual head adds its change to the grid filter's own
+prediction at the output steps, so an untrained network is the ``extrapolation`` baseline and
+training learns a correction to it. Checked on every network, in training and inference, and
+through ``allogrid train`` with the sequences stage's velocity file."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from allogrid.errors import AllogridError
+from allogrid.models import registry
+from allogrid.models.baselines import filter_extrapolation
+from allogrid.models.predict import load_predictor
+from allogrid.models.toy import TINY_CONFIGS, moving_boxes, tiny_params, write_toy_sequences
+from allogrid.training.methods import create_method
+
+REPO = Path(__file__).resolve().parents[1]
+NETS = ("predrnn", "prednet", "lmc")
+torch.set_num_threads(1)
+
+
+def _toy(n: int, seed: int, frames: int = 6):
+    x, v = moving_boxes(n, frames, 16, box_px=3, max_speed_px=1.0, seed=seed, with_velocity=True)
+    return torch.from_numpy(x).float() / 255, torch.from_numpy(v)
+
+
+def _net(name: str, base: str = "extrapolation"):
+    torch.manual_seed(0)
+    return registry.create(name, frames_in=3, frames_out=3, residual=True, residual_base=base, **TINY_CONFIGS[name])
+
+
+@pytest.mark.parametrize("name", NETS)
+def test_untrained_network_is_the_filter_extrapolation(name):
+    x, v = _toy(3, seed=4)
+    net = _net(name).eval()
+    want = filter_extrapolation(x[:, 2], v[:, 2], 3)
+    with torch.no_grad():
+        got = net(x[:, :3], v[:, 2])
+    torch.testing.assert_close(got, want, atol=1e-6, rtol=0)
+    # ...and it is not persistence: the boxes moved
+    assert (want - x[:, 2:3]).abs().max() > 0.5
+
+
+@pytest.mark.parametrize("name", NETS)
+def test_training_entry_points_use_the_extrapolation_at_the_output_steps(name):
+    x, v = _toy(2, seed=5)
+    net = _net(name)
+    want = filter_extrapolation(x[:, 2], v[:, 2], 3)
+    if name == "predrnn":
+        pred, _ = net(x, v[:, 2], entry="rollout", mask=torch.zeros(2, 4))
+        got = pred[:, 2:]  # step t predicts frame t + 1: frames 3..5 are the outputs
+    elif name == "prednet":
+        got = net(x, v[:, 2], entry="rollout", extrap_start=3)[:, 3:]
+    else:
+        got = net(x[:, :3], v[:, 2], entry="predict", context_clip=x, out_len=3, phase=1)
+    torch.testing.assert_close(got.detach(), want, atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("name", NETS)
+def test_missing_velocity_is_refused(name):
+    x, _ = _toy(1, seed=6)
+    with pytest.raises(ValueError, match="velocity"):
+        _net(name)(x[:, :3])
+    assert not _net(name, "fed").needs_velocity and _net(name).needs_velocity
+
+
+def test_extrapolation_base_needs_the_residual_head():
+    with pytest.raises(ValueError, match="needs residual: true"):
+        registry.create("predrnn", frames_in=3, frames_out=3, residual=False, residual_base="extrapolation")
+    with pytest.raises(ValueError, match="residual_base must be one of"):
+        registry.create("lmc", frames_in=3, frames_out=3, residual=True, residual_base="last")
+
+
+@pytest.mark.parametrize("name", NETS)
+def test_training_keeps_the_prior_and_corrects_it(name):
+    """Trained on moving boxes with their velocities, a network starting from the
+    extrapolation stays far below persistence on held-out windows (the prior is not unlearnt)."""
+    train, train_v = _toy(32, seed=1)
+    held, held_v = _toy(8, seed=2)
+    net = _net(name)
+    keys = {"predrnn": {"rss": False}, "prednet": {"loss": "l2"}, "lmc": {"l1_weight": 0.1}}[name]
+    method = create_method(name, net, 3, 3, 60, alpha=0.2, beta=0.8, **keys)
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    gen = torch.Generator().manual_seed(0)
+    before = method.evaluate(held, held_v[:, 2])
+    for step in range(60):
+        rows = torch.randint(0, len(train), (4,), generator=gen)
+        method.train_step(train[rows], step, opt, gen, train_v[rows, 2])
+    after = method.evaluate(held, held_v[:, 2])
+    assert before["mse"] < 0.5 * before["mse_persistence"], before  # the prior itself
+    assert after["mse"] < 1.02 * before["mse"], (before, after)  # measured: 0.49 -> 0.47-0.49 of persistence
+
+
+def test_train_command_reads_the_velocity_file(tmp_path):
+    params = tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()))
+    params["models"]["predrnn"]["residual_base"] = "extrapolation"
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    seq = tmp_path / "seq" / "allo"
+    write_toy_sequences(seq, 8, 7, 16, seed=3)
+    x, v = np.load(seq / "train_16.npy"), np.load(seq / "train_velocity_16.npy").astype(np.float32)
+    (seq / "train_velocity_16.npy").rename(tmp_path / "velocity.npy")
+    env = {**os.environ, "ALLOGRID_NO_PROGRESS": "1", "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "allogrid.cli", "train", "--params", str(tmp_path / "params.yaml"), "--net",
+           "predrnn", "--frame", "allo", "--sequences", str(seq), "--out", str(tmp_path / "m"), "--device", "cpu"]
+
+    missing = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert missing.returncode == 2 and "train_velocity_16.npy" in missing.stderr, missing.stderr
+    assert "Traceback" not in missing.stderr
+
+    (tmp_path / "velocity.npy").rename(seq / "train_velocity_16.npy")
+    subprocess.run(cmd, env=env, check=True, capture_output=True)
+    summary = json.loads((tmp_path / "m" / "train.json").read_text())
+    assert summary["config"]["net_config"]["residual_base"] == "extrapolation"
+    assert len(summary["config"]["velocity_sha256"]) == 64
+    p = load_predictor("predrnn", "allo", model_path=tmp_path / "m" / "model.pt")
+    assert p.needs_velocity and p.net_config["residual_base"] == "extrapolation"
+    y = p.predict(x[:2, :3], velocity=v[:2, 2])
+    assert y.shape == (2, 4, 3, 16, 16)
+    with pytest.raises(AllogridError, match="velocity"):
+        p.predict(x[:2, :3])
+
+
+def test_one_base_per_frame_kind_resolves_for_the_job(tmp_path):
+    from allogrid.training.trainer import Job, network_block
+
+    params = tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()))
+    params["models"]["lmc"]["residual_base"] = {"allo": "extrapolation", "ego": "fed"}
+    for frame, want in (("allo", "extrapolation"), ("ego", "fed")):
+        _, net_cfg, _ = network_block(Job("lmc", frame, params, tmp_path, tmp_path / frame))
+        assert net_cfg["residual_base"] == want
+    params["models"]["lmc"]["residual_base"] = {"allo": "extrapolation"}  # the schema refuses it; the code too
+    with pytest.raises(AllogridError, match="no entry for the 'ego' frame"):
+        network_block(Job("lmc", "ego", params, tmp_path, tmp_path / "ego"))
