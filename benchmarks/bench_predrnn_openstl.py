@@ -15,6 +15,11 @@ that the machine's drift hits all alike; the medians and their ratios are printe
 
 ``--compile`` adds a fourth: a copy of ours whose ST-LSTM cells went through ``torch.compile``
 (inductor's generated C++ on the CPU), with the compile time of its first step printed apart.
+
+``--profile`` also runs our step under ``torch.profiler`` and prints where its time goes: the
+share spent in convolutions (forward and backward) and the rate those convolutions reach
+(their FLOPs counted by ``FlopCounterMode``), which says whether a step is bound by
+arithmetic or by the operations around it.
 """
 
 from __future__ import annotations
@@ -75,6 +80,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--compile", action="store_true", help="also time torch.compile'd ST-LSTM cells")
+    ap.add_argument("--profile", action="store_true", help="also print where our step's time goes")
     args = ap.parse_args()
 
     from allogrid.models import registry
@@ -159,6 +165,31 @@ def main() -> None:
     if compile_s is not None:
         print(f"torch.compile'd cells (eager / compiled): {med['ours'] / med[steps[-1][0]]:.2f}x, "
               f"first step with compilation {compile_s:.1f} s")
+    if args.profile:
+        profile_step(step_ours, repeats=3)
+
+
+def profile_step(step, repeats: int) -> None:
+    """Share of the step's time in convolutions, and the rate they run at."""
+    from torch.profiler import ProfilerActivity, profile
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    with counter:
+        step()
+    conv_flops = sum(v for op, v in counter.get_flop_counts()["Global"].items() if "convolution" in str(op))
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(repeats):
+            step()
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events)
+    conv = sum(e.self_cpu_time_total for e in events if "conv" in e.key)
+    conv_s = conv / 1e6 / repeats
+    print(f"profile of our step: {total / 1e3 / repeats:.0f} ms a step, {100 * conv / total:.0f} % of it in "
+          f"convolutions ({conv_s * 1e3:.0f} ms), {conv_flops / 1e9:.1f} GFLOP of convolution a step: "
+          f"{conv_flops / conv_s / 1e9:.0f} GFLOP/s on {torch.get_num_threads()} thread(s)")
+    for e in sorted(events, key=lambda e: -e.self_cpu_time_total)[:6]:
+        print(f"  {e.key:40s} {e.self_cpu_time_total / 1e3 / repeats:7.1f} ms a step, {e.count // repeats} calls")
 
 
 if __name__ == "__main__":
