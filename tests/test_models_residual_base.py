@@ -116,6 +116,17 @@ def test_train_command_reads_the_velocity_file(tmp_path):
     assert missing.returncode == 2 and "train_velocity_16.npy" in missing.stderr, missing.stderr
     assert "Traceback" not in missing.stderr
 
+    # a damaged velocity file is refused by name before any training
+    good = (tmp_path / "velocity.npy").read_bytes()
+    (seq / "train_velocity_16.npy").write_bytes(good[: len(good) // 2])
+    cut = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert cut.returncode == 2 and "train_velocity_16.npy" in cut.stderr and "Traceback" not in cut.stderr, cut.stderr
+    bad = v.astype(np.float16)
+    bad[5, 2, 0, 3, 3] = np.nan
+    np.save(seq / "train_velocity_16.npy", bad)
+    nan = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert nan.returncode == 2 and "windows [5]" in nan.stderr and "not finite" in nan.stderr, nan.stderr
+    assert not (tmp_path / "m").exists()  # refused before the output folder was made
     (tmp_path / "velocity.npy").rename(seq / "train_velocity_16.npy")
     subprocess.run(cmd, env=env, check=True, capture_output=True)
     summary = json.loads((tmp_path / "m" / "train.json").read_text())
