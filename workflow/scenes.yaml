@@ -13,3 +13,7 @@ scenes:
   - synth-test-0001
   - synth-test-0002
   - synth-test-0003
+  - synth-test-0004
+  - synth-test-0005
+  - synth-test-0006
+  - synth-test-0007
