@@ -13,7 +13,7 @@ dataset:
 synth:
   seed: 0
   scenes_train: 8
-  scenes_test: 8           # 24 test windows: with 4 scenes (12) the 95 % intervals of Table I were +-12 %, with 8 +-7 % (docs/models.md)
+  scenes_test: 8           # 24 test windows: with 4 scenes (12) the networks' 95 % intervals against persistence were ~+-12 %, with 8 ~+-7 % (benchmarks/error_budget.py)
   duration_s: 20.0         # like nuScenes' scenes
   world_size_m: 400.0      # side of the square world a scene is generated in
   agent_density: 1.0       # multiplier on the number of agents per km of road

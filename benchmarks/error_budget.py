@@ -1,0 +1,98 @@
+"""Where the test error of each predictor lies: per channel, against persistence, and what is left.
+
+    python benchmarks/error_budget.py --data resources/sequences --models results/models --frame allo
+
+Scores the trained networks in ``--models`` (``<net>_<frame>/model.pt``) and the three
+baselines on the test windows of one frame kind, inside the common region, and prints:
+
+- MSE of the dynamic (G) and static (B) channel (pooled over cell-frames), the evaluation's
+  MSE relative to persistence's with a 95 % paired bootstrap interval over test windows
+  (the ablation's scoring, ``benchmarks/ablate_models.py``), static IoU (B > 0.5), and the
+  cell-frames a predictor calls static that are not, split by whether
+  the last input already called them static;
+- for the filter's extrapolation: the share of its G error where the target holds dynamic
+  mass (> 0.1) and the prediction none, the share of the target's dynamic mass in cells
+  unknown (R > 0.5) at the last input, and the share of the G error in the three worst windows;
+- for persistence: the share of its B error where static evidence grows.
+
+Reads the sequences stage's ``test_<size>.npy``, ``test_mask_<size>.npy`` and
+``test_velocity_<size>.npy``; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from ablate_models import paired_ratio_ci, score  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", default="resources/sequences")
+    ap.add_argument("--models", default="results/models")
+    ap.add_argument("--frame", default="allo", choices=["allo", "ego"])
+    ap.add_argument("--size", type=int, default=64)
+    ap.add_argument("--nets", nargs="+", default=["prednet", "predrnn", "lmc"])
+    args = ap.parse_args()
+
+    from allogrid.models.predict import load_predictor
+    from allogrid.sequences import load_last_input_velocity
+
+    fin, fout = 10, 25
+    folder = Path(args.data) / args.frame
+    frames = np.load(folder / f"test_{args.size}.npy")
+    mask = np.load(folder / f"test_mask_{args.size}.npy")[:, fin:fin + fout] > 0  # (N, Tout, H, W)
+    velocity = load_last_input_velocity(folder, "test", args.size, fin, frames.shape)
+    target = frames[:, fin:fin + fout].astype(np.float32) / 255
+    last = frames[:, fin - 1].astype(np.float32) / 255
+    cells = mask.sum(axis=(1, 2, 3)).astype(np.float64)  # per window
+
+    def sq_err(pred, c):  # (N,) summed squared error of channel c inside the mask
+        return (((pred[:, :, c] - target[:, :, c]) ** 2) * mask).sum(axis=(1, 2, 3))
+
+    predictions, terms = {}, {}
+    for name in ("persistence", "cv", "extrapolation", *args.nets):
+        if name in args.nets:
+            predictor = load_predictor(name, args.frame, models_dir=args.models)
+        else:
+            predictor = load_predictor(name, args.frame, frames_in=fin, frames_out=fout)
+        v = velocity if predictor.needs_velocity else None
+        predictions[name] = predictor.predict(frames[:, :fin], velocity=v).numpy()
+        terms[name] = score(predictor, folder, args.size, fin, fout)
+
+    pers = predictions["persistence"]
+    truth_static = (target[:, :, 2] > 0.5) & mask
+    was_static = np.broadcast_to(last[:, None, 2] > 0.5, truth_static.shape)
+    print(f"{args.frame}: {len(frames)} test windows of {folder}, MSE inside the common region")
+    print("| predictor | MSE G | MSE B | (G+B) / persistence [95% CI] | static IoU | false static (last static / not) |")
+    print("|---|---:|---:|---|---:|---|")
+    for name, pred in predictions.items():
+        g, b = sq_err(pred, 1), sq_err(pred, 2)
+        rel, lo, hi = paired_ratio_ci(*terms[name]["mse"], *terms["persistence"]["mse"])
+        static = (pred[:, :, 2] > 0.5) & mask
+        iou = (static & truth_static).sum() / max((static | truth_static).sum(), 1)
+        false = static & ~truth_static
+        print(f"| {name} | {g.sum() / cells.sum():.5f} | {b.sum() / cells.sum():.5f} | {rel:.3f} [{lo:.3f}, {hi:.3f}] "
+              f"| {iou:.3f} | {(false & was_static).sum()} / {(false & ~was_static).sum()} |")
+
+    ex = predictions["extrapolation"][:, :, 1]
+    err = ((ex - target[:, :, 1]) ** 2) * mask
+    missed = (target[:, :, 1] > 0.1) & (ex < 0.1)
+    unknown = np.broadcast_to(last[:, None, 0] > 0.5, mask.shape)
+    mass = target[:, :, 1] * mask
+    worst = np.sort(err.sum(axis=(1, 2, 3)))[::-1][:3].sum()
+    print(f"extrapolation: {err[missed].sum() / err.sum():.0%} of its G error where the target has dynamic mass "
+          f"and it has none; {mass[unknown].sum() / mass.sum():.0%} of the target's dynamic mass in cells unknown at "
+          f"the last input; {worst / err.sum():.0%} of its G error in the 3 worst windows")
+    b_err = ((pers[:, :, 2] - target[:, :, 2]) ** 2) * mask
+    grows = target[:, :, 2] > pers[:, :, 2]
+    print(f"persistence: {b_err[grows].sum() / b_err.sum():.0%} of its B error where static evidence grows")
+
+
+if __name__ == "__main__":
+    main()
