@@ -8,6 +8,13 @@
   weights (the previous code), counting draws per particle and ``repeat_interleave``, and
   the linear pass of ``particles.systematic_indices`` (first draw of each entry, running
   maximum), plain and through ``torch.compile`` (as ``grids.fused`` runs it);
+- per-particle access to the cells (1 M particles, 1200 x 1200 cells): gathering a cell value
+  by advanced indexing (the previous code) against ``index_select`` (``particles.gather``),
+  per-cell sums with ``index_add_`` (previous) against ``scatter_add_`` (``particles.cell_sum``),
+  a particle-state row gather both ways (``Particles.take``), and a speed as
+  ``linalg.vector_norm`` over the (N, 2) velocities (previous) against the two squares
+  summed by hand (``particles._clip_speed``; they differ in the last bit of some speeds,
+  which moves a particle only when its speed is clipped at ``max_speed_mps``);
 - rendering a view: pixel centres built on the filter's device (``views.render``) against
   building them on the host in numpy and uploading them (the previous code).
 
@@ -98,6 +105,39 @@ def main() -> None:
     print(f"    searchsorted {median_ms(by_search, args.repeats):6.2f} ms, counts + repeat_interleave "
           f"{median_ms(by_counts, args.repeats):6.2f} ms, linear pass {median_ms(by_pass, args.repeats):6.2f} ms, "
           f"linear pass compiled {median_ms(compiled_pass, args.repeats):6.2f} ms")
+
+    cells, count = 1200 * 1200, 1_000_000
+    values = torch.rand(cells, generator=gen)
+    flat = torch.randint(0, cells, (count,), generator=gen)
+    weight = torch.rand(count, generator=gen)
+    state = torch.rand((count + count // 10, 2), generator=gen)
+    pick = torch.randint(0, state.shape[0], (count,), generator=gen)
+    speed_of = torch.randn((count, 2), generator=gen) * 10
+
+    def summed_by_index_add():
+        return torch.zeros(cells).index_add_(0, flat, weight)
+
+    def speed_by_norm():
+        return torch.linalg.vector_norm(speed_of, dim=1, keepdim=True)
+
+    def speed_by_hand():
+        return torch.sqrt(speed_of[:, 0] * speed_of[:, 0] + speed_of[:, 1] * speed_of[:, 1])[:, None]
+
+    same = (torch.equal(values[flat], particles.gather(values, flat)),
+            torch.equal(summed_by_index_add(), particles.cell_sum(flat, weight, cells)),
+            torch.equal(state[pick], state.index_select(0, pick)))
+    # the norm kernel rounds differently (and differently again on a transposed input)
+    speed_rel = float(((speed_by_norm() - speed_by_hand()).abs() / speed_by_norm().clamp_min(1e-12)).max())
+    print(f"particles and cells, {count:,} particles, {cells:,} cells (bit for bit the same: gather, sum, "
+          f"take = {same}; speeds within a relative {speed_rel:.1e}):")
+    print(f"    gather: advanced indexing {median_ms(lambda: values[flat], args.repeats):6.2f} ms, "
+          f"index_select {median_ms(lambda: particles.gather(values, flat), args.repeats):6.2f} ms")
+    print(f"    per-cell sum: index_add_ {median_ms(summed_by_index_add, args.repeats):6.2f} ms, "
+          f"scatter_add_ {median_ms(lambda: particles.cell_sum(flat, weight, cells), args.repeats):6.2f} ms")
+    print(f"    state rows (N, 2): advanced indexing {median_ms(lambda: state[pick], args.repeats):6.2f} ms, "
+          f"index_select {median_ms(lambda: state.index_select(0, pick), args.repeats):6.2f} ms")
+    print(f"    speed of (N, 2): vector_norm {median_ms(speed_by_norm, args.repeats):6.2f} ms, "
+          f"by hand {median_ms(speed_by_hand, args.repeats):6.2f} ms")
 
     base = default_grids_config(PARAMS)
     cfg = replace(base, resolution_m=0.1, filter=replace(base.filter, particles=200_000),

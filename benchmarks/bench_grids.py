@@ -10,7 +10,9 @@ profile's resolution and at the paper's.
 
 Paths, interleaved frame by frame: ``before`` (the code of commit d450395, bitwise the same
 grids as ``plain``: a binary search per draw in resampling, each view's image and velocity
-rendered on its own), ``plain`` (``grids.fused: false``, the reference), ``fused`` (the
+rendered on its own, the gathers and sums of ``indexing``), ``indexing`` (the code of commit
+afaee50: ``plain`` with particles' cell values gathered by advanced indexing and summed
+with ``index_add_``, the same grids bit for bit), ``plain`` (``grids.fused: false``, the reference), ``fused`` (the
 step after the measurement compiled, ``grids.fused: true``; its first step, which compiles
 or loads the compiled code, is printed apart). Both views are rendered with their
 velocity, as ``allogrid grids`` stores them.
@@ -46,7 +48,7 @@ COPY_MIB = 200  # well beyond any cache
 STAGES = ("grids.measure", "grids.predict", "grids.update", "grids.motion", "grids.resample",
           "grids.velocity")
 
-PATHS = ("before", "plain", "fused")
+PATHS = ("before", "indexing", "plain", "fused")
 PROFILES = {
     # name: (resolution_m, particles, azimuth_bins)
     "default (0.5 m)": (0.5, 100_000, 720),
@@ -78,16 +80,39 @@ def searchsorted_indices(weight: torch.Tensor, count: int, offset: torch.Tensor)
     return torch.searchsorted(cum, u, right=True).clamp_(max=weight.shape[0] - 1)
 
 
+def indexing_gather(cells: torch.Tensor, flat: torch.Tensor) -> torch.Tensor:
+    """The previous ``particles.gather``: advanced indexing."""
+    return cells.reshape(-1)[flat]
+
+
+def indexing_cell_sum(flat: torch.Tensor, values: torch.Tensor, n_cells: int) -> torch.Tensor:
+    """The previous ``particles.cell_sum``: ``index_add_``."""
+    out = torch.zeros(n_cells, device=values.device, dtype=values.dtype)
+    out.index_add_(0, flat, values)
+    return out
+
+
+def indexing_take(self: particles.Particles, index: torch.Tensor) -> particles.Particles:
+    """The previous ``Particles.take``: advanced indexing."""
+    return particles.Particles(self.xy_m[index], self.v_mps[index], self.weight[index], self.age[index],
+                               self.evidence[index])
+
+
 @contextlib.contextmanager
-def previous_resampling(active: bool):
-    """Within it (when ``active``), the filter resamples with :func:`searchsorted_indices`."""
-    linear = particles.systematic_indices
-    if active:
+def previous_code(path: str):
+    """Within it, the filter runs the code of ``path`` (``before``: the resampling of
+    :func:`searchsorted_indices`, and for ``before`` and ``indexing`` the gathers and sums
+    by advanced indexing and ``index_add_``); other paths run the present code."""
+    saved = (particles.systematic_indices, particles.gather, particles.cell_sum, particles.Particles.take)
+    if path == "before":
         particles.systematic_indices = searchsorted_indices
+    if path in ("before", "indexing"):
+        particles.gather, particles.cell_sum = indexing_gather, indexing_cell_sum
+        particles.Particles.take = indexing_take
     try:
         yield
     finally:
-        particles.systematic_indices = linear
+        (particles.systematic_indices, particles.gather, particles.cell_sum, particles.Particles.take) = saved
 
 
 def bench(profile: str, device: torch.device, frames: list, warmup: int, paths: list[str]) -> dict[str, tuple]:
@@ -109,7 +134,7 @@ def bench(profile: str, device: torch.device, frames: list, warmup: int, paths: 
             if device.type == "cuda":
                 torch.cuda.synchronize()
             t0 = time.perf_counter()
-            with previous_resampling(path == "before"):
+            with previous_code(path):
                 filt.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, 0.1)
             if device.type == "cuda":
                 torch.cuda.synchronize()
@@ -174,8 +199,9 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--profiles", nargs="+", default=list(PROFILES), choices=list(PROFILES))
     parser.add_argument("--paths", nargs="+", default=list(PATHS), choices=PATHS,
-                        help="plain: grids.fused false; fused: true; before: the code before either (plain, "
-                             "binary-search resampling, each view rendered on its own); ratios are against the first")
+                        help="plain: grids.fused false; fused: true; indexing: plain with the gathers and sums of "
+                             "afaee50; before: the code of d450395 (binary-search resampling, each view rendered on "
+                             "its own, indexing's gathers); ratios are against the first")
     parser.add_argument("--stages", action="store_true",
                         help="also print where a step's time goes (the plain path's, if timed)")
     args = parser.parse_args()

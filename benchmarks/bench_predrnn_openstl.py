@@ -13,7 +13,11 @@ their own predictions), fp32. Also timed: our cell's separate-convolution refere
 convolutions gain. The three are timed in alternation (ours, theirs, reference, ours, ...) so
 that the machine's drift hits all alike; the medians and their ratios are printed. Asserts nothing.
 
-``--compile`` adds a fourth: a copy of ours whose ST-LSTM cells went through ``torch.compile``
+``--channels-last`` adds two more: ours and OpenSTL's with every convolution weight in
+``torch.channels_last`` (the trainer's ``train.channels_last``; the activations follow the
+weights' layout), so that the gain of the layout is shown for both implementations.
+
+``--compile`` adds another: a copy of ours whose ST-LSTM cells went through ``torch.compile``
 (inductor's generated C++ on the CPU), with the compile time of its first step printed apart.
 
 ``--profile`` also runs our step under ``torch.profiler`` and prints where its time goes: the
@@ -80,6 +84,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--compile", action="store_true", help="also time torch.compile'd ST-LSTM cells")
+    ap.add_argument("--channels-last", action="store_true",
+                    help="also time ours and OpenSTL's with channels-last convolution weights")
     ap.add_argument("--profile", action="store_true", help="also print where our step's time goes")
     args = ap.parse_args()
 
@@ -129,6 +135,28 @@ def main() -> None:
         method.train_step(frames, 0, opt_ours, gen)
 
     steps = [("ours", step_ours), ("openstl", step_theirs), ("ours, separate convolutions", step_reference)]
+    if args.channels_last:
+        import copy
+
+        ours_cl = copy.deepcopy(ours).to(memory_format=torch.channels_last)
+        theirs_cl = copy.deepcopy(theirs).to(memory_format=torch.channels_last)
+        method_cl = create_method("predrnn", ours_cl, fin, fout, total_steps=10_000, alpha=1.0, beta=1.0)
+        opt_ours_cl = torch.optim.Adam(ours_cl.parameters(), lr=1e-4)
+        opt_theirs_cl = torch.optim.Adam(theirs_cl.parameters(), lr=1e-4)
+
+        def step_ours_cl():
+            method_cl.train_step(frames, 0, opt_ours_cl, gen)
+
+        def step_theirs_cl():
+            x = frames.reshape(args.batch, total, 3, hp, p, hp, p).permute(0, 1, 3, 5, 4, 6, 2)
+            x = x.reshape(args.batch, total, hp, hp, p * p * 3)
+            mask = method.mask(args.batch, 0, gen)[:, :, None, None, None].expand(-1, -1, hp, hp, p * p * 3)
+            _, loss = theirs_cl(x, mask)
+            opt_theirs_cl.zero_grad(set_to_none=True)
+            loss.backward()
+            opt_theirs_cl.step()
+
+        steps += [("ours, channels-last", step_ours_cl), ("openstl, channels-last", step_theirs_cl)]
     compile_s = None
     if args.compile:
         import copy
@@ -162,6 +190,11 @@ def main() -> None:
         print(f"{k:28s} median {med[k] * 1e3:8.1f} ms/step  (min {v[0] * 1e3:.1f}, max {v[-1] * 1e3:.1f}, n={len(v)})")
     print(f"speed-up (OpenSTL / ours): {med['openstl'] / med['ours']:.2f}x")
     print(f"regrouped gate convolutions (separate / regrouped): {med['ours, separate convolutions'] / med['ours']:.2f}x")
+    if args.channels_last:
+        print(f"channels-last: ours {med['ours'] / med['ours, channels-last']:.2f}x, OpenSTL "
+              f"{med['openstl'] / med['openstl, channels-last']:.2f}x its own NCHW step; OpenSTL (NCHW) / ours "
+              f"(channels-last): {med['openstl'] / med['ours, channels-last']:.2f}x, both channels-last: "
+              f"{med['openstl, channels-last'] / med['ours, channels-last']:.2f}x")
     if compile_s is not None:
         print(f"torch.compile'd cells (eager / compiled): {med['ours'] / med[steps[-1][0]]:.2f}x, "
               f"first step with compilation {compile_s:.1f} s")

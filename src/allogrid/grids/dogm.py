@@ -242,7 +242,7 @@ def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: t
             # out the spread that the noise adds: it would only carry a hidden
             # agent's mass off it
             was, was_inside = cell_index(p.xy_m, origin_m, n, res)
-            silent = cells.silent.reshape(-1)[was] & was_inside
+            silent = particles.gather(cells.silent, was) & was_inside
             scale = torch.where(silent, fc.silent_noise_scale, 1.0)
             # a hypothesis confirmed velocity_min_age steps in a row has found its
             # motion; full noise would keep its spread wide until it is hidden
@@ -252,12 +252,12 @@ def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: t
         s_aged = cells.static * fc.static_keep
         # nothing moves into static structure: a particle predicted into a cell is
         # discounted by the static mass there (so walls do not collect dynamic mass)
-        blocked = (1.0 - s_aged).reshape(-1)[flat]
+        blocked = particles.gather(1.0 - s_aged, flat)
         p.weight = torch.where(inside, p.weight * blocked, torch.zeros_like(p.weight))
         d_sum = particles.cell_sum(flat, p.weight, n * n).view(n, n)
         d_cap = torch.minimum((1.0 - s_aged), torch.full_like(s_aged, fc.max_dynamic))
         cap = torch.clamp(d_cap / d_sum.clamp_min(EPS), max=1.0)
-        p.weight = p.weight * cap.reshape(-1)[flat]
+        p.weight = p.weight * particles.gather(cap, flat)
         d_pred = torch.minimum(d_sum, d_cap)
 
         # prediction of the cell's own mass, split by where it came from (see module doc)
@@ -277,14 +277,14 @@ def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: t
         # occupancy appearing where free space was known is evidence of motion; particles
         # whose prediction lands on it carry that evidence from now on
         evidence = from_free > fc.evidence_min_mass
-        p.evidence = p.evidence | (evidence.reshape(-1)[flat] & inside)
+        p.evidence = p.evidence | (particles.gather(evidence, flat) & inside)
         # a wrong velocity survives a few steps on an extended object (sliding along its
         # side); only a run of confirmed predictions singles out the right one
-        confirmed = (o > 0).reshape(-1)[flat] & inside
+        confirmed = particles.gather(o > 0, flat) & inside
         if fc.streak_holds_unobserved:
             # no measurement neither confirms nor refutes: a hidden agent's particles
             # keep their run (and so their tight noise) until they meet evidence again
-            silent = ((o <= 0) & (f <= 0)).reshape(-1)[flat] & inside
+            silent = particles.gather((o <= 0) & (f <= 0), flat) & inside
             p.age = torch.where(confirmed, p.age + 1, torch.where(silent, p.age, torch.zeros_like(p.age)))
         else:
             p.age = torch.where(confirmed, p.age + 1, torch.zeros_like(p.age))
@@ -304,7 +304,7 @@ def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: t
         dyn_kept = d_pred * keep + persistent
         # the persistent gain goes to the evident particles only
         gain_evident = (d_evident * keep + persistent) / (d_evident * keep).clamp_min(EPS)
-        gain = torch.where(p.evidence, gain_evident.reshape(-1)[flat], keep.reshape(-1)[flat])
+        gain = torch.where(p.evidence, particles.gather(gain_evident, flat), particles.gather(keep, flat))
         p.weight = p.weight * gain
         if fc.streak_bonus > 0:
             # within a cell, a hypothesis confirmed for longer is likelier right: shift the
@@ -312,7 +312,7 @@ def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: t
             bonus = 1.0 + fc.streak_bonus * (p.age.clamp(max=10.0) / 10.0)
             before = particles.cell_sum(flat, p.weight, n * n)
             after = particles.cell_sum(flat, p.weight * bonus, n * n)
-            p.weight = p.weight * bonus * (before / after.clamp_min(EPS))[flat]
+            p.weight = p.weight * bonus * particles.gather(before / after.clamp_min(EPS), flat)
 
     with record_function("grids.motion"):
         # motion confirmation: static mass joins particles that agree on a speed
@@ -329,7 +329,7 @@ def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: t
         handed = torch.where(moving, static * fc.motion_transfer, torch.zeros_like(static))
         static = static - handed
         ev_mass = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
-        gain = ((ev_mass + handed) / ev_mass.clamp_min(EPS)).reshape(-1)[flat]
+        gain = particles.gather((ev_mass + handed) / ev_mass.clamp_min(EPS), flat)
         p.weight = torch.where(p.evidence, p.weight * gain, p.weight)
         dynamic = dyn_kept + handed + born
 
@@ -375,7 +375,7 @@ def cell_velocity(p: particles.Particles, observed: torch.Tensor, origin_m: torc
     # the velocity of a cell is that of its hypotheses whose last ``velocity_min_age``
     # predictions were all confirmed by returns and that met evidence of motion
     # (newborns' velocities are guesses; in shadows nothing weeds out wrong ones)
-    voters = inside & (p.age >= min_age) & p.evidence & observed.reshape(-1)[flat]
+    voters = inside & (p.age >= min_age) & p.evidence & particles.gather(observed, flat)
     w = torch.where(voters, p.weight, torch.zeros_like(p.weight))
     w_sum = particles.cell_sum(flat, w, n * n)
     velocity_mass = w_sum.view(n, n)

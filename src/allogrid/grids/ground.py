@@ -56,7 +56,7 @@ def classify_points(
     h = torch.cat([torch.full((n_sec, 1), cfg.ego_ground_z_m, dtype=xyz.dtype, device=xyz.device),
                    lowest - cfg.max_slope * r_centre], dim=1)
     envelope = torch.cummin(h, dim=1).values[:, 1:] + cfg.max_slope * r_centre
-    ground_z = envelope.reshape(-1)[flat]
+    ground_z = envelope.reshape(-1).index_select(0, flat)
 
     height = xyz[:, 2] - ground_z
     obstacle = usable & (height > cfg.obstacle_min_m) & (height < cfg.obstacle_max_m)

@@ -50,8 +50,8 @@ class Particles:
                    torch.zeros((n,), dtype=torch.bool, device=device))
 
     def take(self, index: torch.Tensor) -> Particles:
-        return Particles(self.xy_m[index], self.v_mps[index], self.weight[index], self.age[index],
-                         self.evidence[index])
+        return Particles(*(a.index_select(0, index) for a in
+                           (self.xy_m, self.v_mps, self.weight, self.age, self.evidence)))
 
     @staticmethod
     def cat(a: Particles, b: Particles) -> Particles:
@@ -61,7 +61,9 @@ class Particles:
 
 
 def _clip_speed(v: torch.Tensor, max_speed: float) -> torch.Tensor:
-    speed = torch.linalg.vector_norm(v, dim=1, keepdim=True)
+    # the two components' squares summed by hand: a norm over a dimension of size 2 is a
+    # reduction kernel, 3x slower on the CPU (and 10x on the newborns' transposed (B, 2))
+    speed = torch.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])[:, None]
     return v * torch.clamp(max_speed / speed.clamp_min(1e-6), max=1.0)
 
 
@@ -78,11 +80,23 @@ def predict(p: Particles, dt_s: float, cfg: FilterConfig, noise: torch.Tensor,
     p.weight *= cfg.survival
 
 
+def gather(cells: torch.Tensor, flat: torch.Tensor) -> torch.Tensor:
+    """The value of a per-cell array (any shape, flattened) at each particle's flat cell index.
+
+    ``index_select`` rather than ``cells.reshape(-1)[flat]``: the same values, but the
+    advanced-indexing kernel is 3-4x slower on the CPU (1e6 indices into 1.44e6 cells:
+    13 against 46 ms on one thread, ``benchmarks/bench_grid_kernels.py``).
+    """
+    return cells.reshape(-1).index_select(0, flat)
+
+
 def cell_sum(flat: torch.Tensor, values: torch.Tensor, n_cells: int) -> torch.Tensor:
-    """Sum of ``values`` per flat cell index (unsorted scatter-add)."""
+    """Sum of ``values`` per flat cell index (unsorted scatter-add).
+
+    ``scatter_add_`` rather than ``index_add_``: on the CPU both add in index order (the
+    same sums, bit for bit), the first about 1.5x faster."""
     out = torch.zeros(n_cells, device=values.device, dtype=values.dtype)
-    out.index_add_(0, flat, values)
-    return out
+    return out.scatter_add_(0, flat, values)
 
 
 def uniform_offset(gen: torch.Generator, device) -> torch.Tensor:
@@ -186,11 +200,11 @@ def birth(
     v = torch.stack([speed * torch.cos(angle), speed * torch.sin(angle)], dim=1)
     if prior is not None:
         prior_v, has = prior
-        near = prior_v.reshape(2, -1)[:, cell].T
+        near = prior_v.reshape(2, -1).index_select(1, cell).T
         near = near + cfg.birth_velocity_noise_mps * draws.prior_noise
         # the rest stay uniform: a second agent next to the first, or a wrong prior, must
         # still be found
-        informed = has.reshape(-1)[cell] & (draws.informed < cfg.birth_velocity_share)
+        informed = gather(has, cell) & (draws.informed < cfg.birth_velocity_share)
         v = torch.where(informed[:, None], _clip_speed(near, cfg.max_speed_mps), v)
     w = (total / count).expand(count).clone()
-    return Particles(xy, v, w, torch.zeros((count,), device=device), evidence.reshape(-1)[cell])
+    return Particles(xy, v, w, torch.zeros((count,), device=device), gather(evidence, cell))
