@@ -41,7 +41,7 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
     import yaml
 
     from allogrid.models import registry
-    from allogrid.training.devices import autocast, resolve_device
+    from allogrid.training.devices import autocast, resolve_device, to_channels_last
     from allogrid.training.methods import create_method
     from allogrid.training.trainer import TRAINER_KEYS
 
@@ -57,12 +57,7 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
     torch.manual_seed(0)
     model = registry.create(net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
     if channels_last:
-        # 2-D convolutions follow their weight's layout, so NHWC weights carry the layout
-        # through every step's activations (the 5-D inputs themselves stay contiguous)
-        # (LMC-Memory's 3-D convolutions have no channels-last form and stay as they are)
-        for module in model.modules():
-            if isinstance(module, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
-                module.weight.data = module.weight.data.to(memory_format=torch.channels_last)
+        to_channels_last(model)  # as the trainer does with train.channels_last
     method = create_method(net, model, fin, fout, 10**6, **method_cfg)
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
     gen = torch.Generator().manual_seed(0)

@@ -138,8 +138,10 @@ def main() -> None:
     if args.channels_last:
         import copy
 
-        ours_cl = copy.deepcopy(ours).to(memory_format=torch.channels_last)
-        theirs_cl = copy.deepcopy(theirs).to(memory_format=torch.channels_last)
+        from allogrid.training.devices import to_channels_last
+
+        ours_cl = to_channels_last(copy.deepcopy(ours))
+        theirs_cl = to_channels_last(copy.deepcopy(theirs))
         method_cl = create_method("predrnn", ours_cl, fin, fout, total_steps=10_000, alpha=1.0, beta=1.0)
         opt_ours_cl = torch.optim.Adam(ours_cl.parameters(), lr=1e-4)
         opt_theirs_cl = torch.optim.Adam(theirs_cl.parameters(), lr=1e-4)

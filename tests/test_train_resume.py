@@ -142,3 +142,23 @@ def test_keep_best_val_keeps_the_epoch_with_the_lowest_validation_mse(workspace)
     same = all(torch.equal(a, b) for a, b in zip(_weights(workspace / "keep_best_val").values(),
                                                    _weights(workspace / "keep_last").values(), strict=True))
     assert same == (best["kept_epoch"] == 4)
+
+
+def test_channels_last_trains_the_same_weights_to_rounding(workspace):
+    """`train.channels_last` is a layout: the weights agree with an NCHW run's to float
+    rounding, model.pt holds them in the standard layout, and train.json says which ran."""
+    params = yaml.safe_load((workspace / "params.yaml").read_text())
+    for name, value in (("nchw.yaml", False), ("nhwc.yaml", True)):
+        params["train"]["channels_last"] = value
+        (workspace / name).write_text(yaml.safe_dump(params))
+    for net in ("predrnn", "prednet"):
+        for name in ("nchw", "nhwc"):
+            subprocess.run(_cmd(workspace, net, f"{net}_{name}", f"{name}.yaml"), check=True, env=_env(),
+                           capture_output=True)
+        a, b = _weights(workspace / f"{net}_nchw"), _weights(workspace / f"{net}_nhwc")
+        assert a.keys() == b.keys()
+        assert all(v.is_contiguous() for v in b.values())
+        worst = max(float((a[k] - b[k]).abs().max()) for k in a)
+        assert worst < 1e-4, f"{net}: max |dw| {worst} between the layouts"
+        assert json.loads((workspace / f"{net}_nhwc" / "train.json").read_text())["channels_last"] is True
+        assert json.loads((workspace / f"{net}_nchw" / "train.json").read_text())["channels_last"] is False

@@ -92,3 +92,23 @@ def test_plain_snakemake_reads_the_default_workflow_profile():
     assert "Using workflow specific profile profiles/default" in out.stdout + out.stderr
     profile = (ROOT / "profiles/default/config.yaml").read_text()
     assert "rerun-incomplete: true" in profile
+
+
+def test_longest_trainings_are_scheduled_first():
+    """Snakemake starts the trainings in order of expected length (PredNet's 9 epochs, then
+    PredRNN's, then LMC-Memory's 3), so the last one does not run alone at the end."""
+    import re
+
+    import yaml
+
+    from allogrid.workflow import training_priority
+
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    assert training_priority(params, "prednet") > training_priority(params, "predrnn") > training_priority(params, "lmc")
+    assert training_priority(params, "a_new_net") >= training_priority(params, "prednet")
+    out = subprocess.run(["snakemake", "-n", "--forceall", "--cores", "2"], cwd=ROOT,
+                         capture_output=True, text=True, check=True).stdout
+    jobs = re.findall(r"rule train:\n(?:    .*\n)*?    wildcards: net=(\w+), frame=\w+\n    priority: ([\d.]+)", out)
+    assert {net for net, _ in jobs} == set(params["train"]["nets"])
+    for net, priority in jobs:
+        assert float(priority) == training_priority(params, net)

@@ -172,12 +172,15 @@ def test_snakemake_one_model_alone(project):
 def test_snakemake_interrupted_training_leaves_nothing_complete(project):
     model = project / "results/models/lmc_allo/model.pt"
     model.unlink()
+    log = project / "logs/train/lmc_allo.log"
+    # the complete run's log already says "training lmc": without it gone, the wait below
+    # could end (and the Ctrl-C come) before this run's training has started
+    log.unlink(missing_ok=True)
     proc = subprocess.Popen(
         ["snakemake", "--cores", "1", str(model.relative_to(project))], cwd=project,
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
         env=project_env(project),
     )
-    log = project / "logs/train/lmc_allo.log"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and "training lmc" not in (log.read_text() if log.exists() else ""):
         time.sleep(0.1)
@@ -185,7 +188,9 @@ def test_snakemake_interrupted_training_leaves_nothing_complete(project):
     proc.wait(timeout=60)
     assert proc.returncode != 0
     assert not model.exists(), "an interrupted training must not leave model.pt"
-    assert not [p for p in model.parent.iterdir() if ".partial-" in p.name]
+    # Snakemake removes the interrupted job's outputs, and with them their emptied folder
+    leftovers = [p for p in model.parent.iterdir() if ".partial-" in p.name] if model.parent.exists() else []
+    assert not leftovers
     run(["snakemake", "--cores", "2", str(model.relative_to(project))], project)
     assert model.is_file()
     run(["snakemake", "--cores", "2"], project)  # the newer model reruns its evaluation and the report

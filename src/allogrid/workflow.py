@@ -19,6 +19,7 @@ RUN_ONLY = frozenset({
     "grids.device",            # the same torch code on either; where it runs, not what it gives
     "train.device",
     "train.threads",
+    "train.channels_last",     # a memory layout: the same values, weights equal to float rounding (as threads)
     "train.checkpoint_steps",  # resume is exact (tests/test_train_resume.py): only how much a kill loses
     "evaluate.device",
 })
@@ -37,6 +38,22 @@ def lookup(params: dict[str, Any], dotted: str) -> Any:
 def input_size_keys(params: dict[str, Any]) -> list[str]:
     """``models.<net>.input_size`` of every block that has one: the sizes the sequences stage writes."""
     return [f"models.{net}.input_size" for net, block in params["models"].items() if "input_size" in block]
+
+
+# Training time per sequence of each network, relative (fp32, one thread, the default
+# profile's configuration: 1.00, 0.53 and 0.67 s, `benchmarks/bench_models.py --amp fp32
+# --threads 1`, 2026-12-15). A scheduling hint only: it changes no result.
+TRAIN_COST_HINT = {"prednet": 1.0, "predrnn": 0.53, "lmc": 0.67}
+
+
+def training_priority(params: dict[str, Any], net: str) -> float:
+    """Snakemake priority of a training: its expected length (epochs x the net's cost per
+    sequence), so that the longest trainings start first and the last one to finish does not
+    run alone on an otherwise idle machine (longest-processing-time-first scheduling). A net
+    without a hint counts as the costliest, so it starts early."""
+    block = params["models"].get(net, {})
+    epochs = block.get("epochs") or params["train"]["epochs"]
+    return round(float(epochs) * TRAIN_COST_HINT.get(net, max(TRAIN_COST_HINT.values())), 3)
 
 
 def declared_values(params: dict[str, Any], keys: Iterable[str]) -> str:

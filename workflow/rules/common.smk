@@ -5,7 +5,13 @@ import os
 from snakemake.utils import validate
 
 from allogrid.scenes import scene_names
-from allogrid.workflow import declared_values, input_size_keys, record_in_dvc, whole_dag
+from allogrid.workflow import (
+    declared_values,
+    input_size_keys,
+    record_in_dvc,
+    training_priority,
+    whole_dag,
+)
 
 # The command line reads the same file Snakemake read, so both see one set of values.
 # `--config key=value` overrides would not reach it, so they are refused, before the schema

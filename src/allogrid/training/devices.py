@@ -49,6 +49,33 @@ def amp_enabled(amp: str, device: torch.device) -> bool:
     return device.type == "cuda" or (device.type == "cpu" and cpu_has_amx())
 
 
+def channels_last_enabled(choice: str | bool, device: torch.device, amp: bool) -> bool:
+    """``train.channels_last``: true, false, or "auto" = on for fp32 training on a CPU.
+
+    There oneDNN's NHWC convolutions train PredNet 1.17x and PredRNN 1.27x faster on the
+    2-core machine without AMX (LMC-Memory, whose 3-D encoders have no NHWC form, 0.95x;
+    ``benchmarks/bench_models.py --layout both``, docs/models.md); with bf16 on AMX the
+    measured change ranged from -8 % to +25 % and flipped sign between runs, and on GPUs it
+    is unmeasured, so auto leaves both as they are.
+    """
+    if choice == "auto":
+        return device.type == "cpu" and not amp
+    if not isinstance(choice, bool):
+        raise AllogridError(f"train.channels_last is {choice!r}: expected auto, true or false")
+    return choice
+
+
+def to_channels_last(model: torch.nn.Module) -> torch.nn.Module:
+    """``model`` with its 2-D convolution weights in NHWC (in place). A 2-D convolution
+    follows its weight's layout, so the layout carries through every step's activations
+    (the 5-D inputs themselves stay contiguous); 3-D convolutions have no channels-last
+    form and stay as they are."""
+    for module in model.modules():
+        if isinstance(module, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
+            module.weight.data = module.weight.data.to(memory_format=torch.channels_last)
+    return model
+
+
 def autocast(device: torch.device, enabled: bool):
     if not enabled:
         return contextlib.nullcontext()

@@ -26,7 +26,14 @@ from allogrid.models import registry
 from allogrid.models.predict import MODEL_FORMAT
 from allogrid.progress import progress
 from allogrid.training import distributed
-from allogrid.training.devices import amp_enabled, autocast, resolve_device, set_threads
+from allogrid.training.devices import (
+    amp_enabled,
+    autocast,
+    channels_last_enabled,
+    resolve_device,
+    set_threads,
+    to_channels_last,
+)
 from allogrid.training.methods import create_method
 
 log = logging.getLogger(__name__)
@@ -155,6 +162,7 @@ class Session:
     # (N, 2, S, S) pixels per frame at each window's last input frame, for a network whose
     # residual head starts from the filter's extrapolation; None for the others
     velocity: np.ndarray | None = None
+    channels_last: bool = False
 
     @property
     def ckpt_path(self) -> Path:
@@ -218,6 +226,11 @@ def set_up(job: Job) -> Session:
 
     torch.manual_seed(seed)
     model = registry.create(job.net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
+    channels_last = channels_last_enabled(train.get("channels_last", "auto"), device, use_amp)
+    if channels_last:
+        # 2-D convolution weights in NHWC; the activations follow their layout. The values
+        # are the same; the weights agree with an NCHW run's to float rounding only
+        to_channels_last(model)
     wrapped = distributed.wrap(model, world, device)
     optimizer = torch.optim.Adam(model.parameters(), lr=keys["lr"])
     scheduler = torch.optim.lr_scheduler.LambdaLR(
@@ -248,7 +261,7 @@ def set_up(job: Job) -> Session:
                    wrapped=wrapped, optimizer=optimizer, scheduler=scheduler, method=method,
                    generator=torch.Generator().manual_seed(seed + 1), device=device, world=world,
                    use_amp=use_amp, config=config, net_cfg=net_cfg, seed=seed, keep=keys["keep"],
-                   velocity=velocity)
+                   velocity=velocity, channels_last=channels_last)
 
 
 def resume(run_: Session) -> dict[str, Any]:
@@ -345,14 +358,14 @@ def remember_if_best(run_: Session, state: dict[str, Any], row: dict[str, float]
         return
     if state["best_val_mse"] is None or row["val/mse"] < state["best_val_mse"]:
         state.update(best_epoch=row["epoch"], best_val_mse=row["val/mse"])
-        run_.best_weights = {k: v.detach().float().cpu().clone() for k, v in run_.model.state_dict().items()}
+        run_.best_weights = {k: v.detach().float().cpu().contiguous().clone() for k, v in run_.model.state_dict().items()}
 
 
 def save_model(run_: Session, state: dict[str, Any]) -> dict[str, Any]:
     """model.pt, train.json and the DVCLive logs; the checkpoint goes (a finished run is not resumed)."""
     job = run_.job
     summary = {"config": run_.config, "device": str(run_.device), "processes": run_.world.size,
-               "threads": torch.get_num_threads(), "torch": torch.__version__,
+               "threads": torch.get_num_threads(), "channels_last": run_.channels_last, "torch": torch.__version__,
                "wall_time_s": state["elapsed_s"], "steps": state["step"], "history": state["history"],
                "kept_epoch": (state.get("best_epoch") if run_.keep == "best_val" and run_.best_weights is not None
                               else len(state["history"])),
@@ -361,7 +374,7 @@ def save_model(run_: Session, state: dict[str, Any]) -> dict[str, Any]:
         return summary
     cfg = run_.config
     weights = run_.best_weights if run_.keep == "best_val" and run_.best_weights is not None else {
-        k: v.detach().float().cpu() for k, v in run_.model.state_dict().items()}
+        k: v.detach().float().cpu().contiguous() for k, v in run_.model.state_dict().items()}
     blob = {"format": MODEL_FORMAT, "net": job.net, "frame": job.frame, "frames_in": cfg["frames_in"],
             "frames_out": cfg["frames_out"], "input_size": cfg["input_size"], "net_config": run_.net_cfg,
             "state_dict": weights}
@@ -382,9 +395,9 @@ def run(job: Job) -> dict[str, Any]:
     world = run_.world
     job.out_dir.mkdir(parents=True, exist_ok=True)
     log.info("training %s on %s frames: %d train / %d val windows of %d px, %d epochs x %d steps, batch %d, "
-             "device %s%s, %d process(es)", job.net, job.frame, len(run_.train_rows), len(run_.val_rows),
+             "device %s%s%s, %d process(es)", job.net, job.frame, len(run_.train_rows), len(run_.val_rows),
              run_.config["input_size"], run_.epochs, run_.steps_per_epoch, run_.global_batch, run_.device,
-             " bf16" if run_.use_amp else "", world.size)
+             " bf16" if run_.use_amp else "", " channels-last" if run_.channels_last else "", world.size)
     bar = progress(total=run_.total_steps, initial=state["step"], desc=f"{job.net}_{job.frame}", unit="step",
                    disable=None if world.is_main else True)
     started = time.perf_counter() - state["elapsed_s"]
