@@ -199,9 +199,9 @@ train:
   device: auto             # auto | cpu | cuda | mps (auto: CUDA, then MPS, then CPU); where it runs: reruns nothing
   amp: auto                # auto: bf16 autocast on CUDA (and AMX CPUs) | bf16: also on CPU | off. Changes results
                            # (bf16 and fp32 give different weights), so a change retrains
-  channels_last: auto      # auto: NHWC convolution weights when training in fp32 on a CPU (PredNet 1.17x, PredRNN
-                           # 1.27x a step without AMX) | true | false. Reruns nothing: the weights agree with
-                           # NCHW's to float rounding, as across thread counts (docs/models.md, "Channels-last")
+  channels_last: false     # true: NHWC convolution weights (a layout: reruns nothing; the weights agree with NCHW's
+                           # to float rounding, as across thread counts). On the 2-core CPUs measured it gained
+                           # 0-27 % a step and lost LMC-Memory 5-14 % (docs/models.md, "Channels-last"); GPUs: unmeasured
   threads: 1               # torch threads per process; 0 = torch's default (all cores, or OMP_NUM_THREADS). Reruns
                            # nothing, but on CPU the weights agree across thread counts only to float rounding
                            # (LMC, micro: max |dw| 7e-5 at 1 vs 2 threads); 1 is what Snakemake gives a training

@@ -195,7 +195,7 @@ train:
   seed: 0
   device: auto
   amp: auto
-  channels_last: auto      # fp32 on a CPU: NHWC convolution weights (a layout: reruns nothing)
+  channels_last: false     # true: NHWC convolution weights (a layout: reruns nothing)
   threads: 0
   max_train_sequences: 2
   val_fraction: 0.1

@@ -282,7 +282,7 @@ properties:
       seed: {$ref: "#/$defs/nonnegint"}
       device: {enum: [auto, cpu, cuda, mps]}
       amp: {enum: [auto, bf16, "off"]}
-      channels_last: {enum: [auto, true, false]}
+      channels_last: {type: boolean}
       threads: {$ref: "#/$defs/nonnegint"}
       max_train_sequences: {$ref: "#/$defs/nonnegint"}
       val_fraction: {type: number, minimum: 0, maximum: 0.5}

@@ -49,19 +49,17 @@ def amp_enabled(amp: str, device: torch.device) -> bool:
     return device.type == "cuda" or (device.type == "cpu" and cpu_has_amx())
 
 
-def channels_last_enabled(choice: str | bool, device: torch.device, amp: bool) -> bool:
-    """``train.channels_last``: true, false, or "auto" = on for fp32 training on a CPU.
+def channels_last_enabled(choice: bool) -> bool:
+    """``train.channels_last``: NHWC convolution weights, or the standard layout.
 
-    There oneDNN's NHWC convolutions train PredNet 1.17x and PredRNN 1.27x faster on the
-    2-core machine without AMX (LMC-Memory, whose 3-D encoders have no NHWC form, 0.95x;
-    ``benchmarks/bench_models.py --layout both``, docs/models.md); with bf16 on AMX the
-    measured change ranged from -8 % to +25 % and flipped sign between runs, and on GPUs it
-    is unmeasured, so auto leaves both as they are.
+    A speed choice only. On the 2-core CPU without AMX it was measured at 1.00-1.27x a
+    PredRNN step, 1.07-1.17x PredNet's and 0.86-0.95x LMC-Memory's (whose 3-D encoders have
+    no NHWC form) in two runs, and 0.99-1.01x in the interleaved PredRNN benchmark; with bf16
+    on AMX -8 % to +25 % (docs/models.md, "Channels-last"). So every profile keeps it off;
+    on a GPU it is the first thing to measure.
     """
-    if choice == "auto":
-        return device.type == "cpu" and not amp
     if not isinstance(choice, bool):
-        raise AllogridError(f"train.channels_last is {choice!r}: expected auto, true or false")
+        raise AllogridError(f"train.channels_last is {choice!r}: expected true or false")
     return choice
 
 

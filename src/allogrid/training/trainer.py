@@ -226,7 +226,7 @@ def set_up(job: Job) -> Session:
 
     torch.manual_seed(seed)
     model = registry.create(job.net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
-    channels_last = channels_last_enabled(train.get("channels_last", "auto"), device, use_amp)
+    channels_last = channels_last_enabled(train.get("channels_last", False))
     if channels_last:
         # 2-D convolution weights in NHWC; the activations follow their layout. The values
         # are the same; the weights agree with an NCHW run's to float rounding only
