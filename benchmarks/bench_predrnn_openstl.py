@@ -114,15 +114,19 @@ def main() -> None:
     p = args.patch
     hp = args.size // p
 
-    def step_theirs():
-        # OpenSTL's method reshapes to (B, T, H/p, W/p, C p^2) and builds a mask of that shape
-        x = frames.reshape(args.batch, total, 3, hp, p, hp, p).permute(0, 1, 3, 5, 4, 6, 2)
-        x = x.reshape(args.batch, total, hp, hp, p * p * 3)
-        mask = method.mask(args.batch, 0, gen)[:, :, None, None, None].expand(-1, -1, hp, hp, p * p * 3)
-        _, loss = theirs(x, mask)
-        opt_theirs.zero_grad(set_to_none=True)
-        loss.backward()
-        opt_theirs.step()
+    def openstl_step(model, opt):
+        def step():
+            # OpenSTL's method reshapes to (B, T, H/p, W/p, C p^2) and builds a mask of that shape
+            x = frames.reshape(args.batch, total, 3, hp, p, hp, p).permute(0, 1, 3, 5, 4, 6, 2)
+            x = x.reshape(args.batch, total, hp, hp, p * p * 3)
+            mask = method.mask(args.batch, 0, gen)[:, :, None, None, None].expand(-1, -1, hp, hp, p * p * 3)
+            _, loss = model(x, mask)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        return step
+
+    step_theirs = openstl_step(theirs, opt_theirs)
 
     def step_ours():
         for cell in ours.cells:
@@ -144,21 +148,12 @@ def main() -> None:
         theirs_cl = to_channels_last(copy.deepcopy(theirs))
         method_cl = create_method("predrnn", ours_cl, fin, fout, total_steps=10_000, alpha=1.0, beta=1.0)
         opt_ours_cl = torch.optim.Adam(ours_cl.parameters(), lr=1e-4)
-        opt_theirs_cl = torch.optim.Adam(theirs_cl.parameters(), lr=1e-4)
 
         def step_ours_cl():
             method_cl.train_step(frames, 0, opt_ours_cl, gen)
 
-        def step_theirs_cl():
-            x = frames.reshape(args.batch, total, 3, hp, p, hp, p).permute(0, 1, 3, 5, 4, 6, 2)
-            x = x.reshape(args.batch, total, hp, hp, p * p * 3)
-            mask = method.mask(args.batch, 0, gen)[:, :, None, None, None].expand(-1, -1, hp, hp, p * p * 3)
-            _, loss = theirs_cl(x, mask)
-            opt_theirs_cl.zero_grad(set_to_none=True)
-            loss.backward()
-            opt_theirs_cl.step()
-
-        steps += [("ours, channels-last", step_ours_cl), ("openstl, channels-last", step_theirs_cl)]
+        steps += [("ours, channels-last", step_ours_cl),
+                  ("openstl, channels-last", openstl_step(theirs_cl, torch.optim.Adam(theirs_cl.parameters(), lr=1e-4)))]
     compile_s = None
     if args.compile:
         import copy
