@@ -7,7 +7,7 @@ tensors so that every step is a handful of whole-array operations:
 - prediction: constant velocity with white acceleration noise (position noise
   ``position_noise_m``, velocity noise ``velocity_noise_mps`` per step), speeds clipped at
   ``max_speed_mps``, weights times the survival probability;
-- per-cell sums with ``index_add`` on unsorted particles (the issue measured sorting by
+- per-cell sums with ``scatter_add_`` on unsorted particles (the issue measured sorting by
   cell to cost more than it saves);
 - systematic resampling (one uniform draw, a linear pass over the cumulative weights;
   the issue measured ``torch.multinomial`` 6x slower);
@@ -85,7 +85,7 @@ def gather(cells: torch.Tensor, flat: torch.Tensor) -> torch.Tensor:
 
     ``index_select`` rather than ``cells.reshape(-1)[flat]``: the same values, but the
     advanced-indexing kernel is 3-4x slower on the CPU (1e6 indices into 1.44e6 cells:
-    13 against 46 ms on one thread, ``benchmarks/bench_grid_kernels.py``).
+    12 against 41 ms on one thread, ``benchmarks/bench_grid_kernels.py``).
     """
     return cells.reshape(-1).index_select(0, flat)
 
@@ -94,7 +94,8 @@ def cell_sum(flat: torch.Tensor, values: torch.Tensor, n_cells: int) -> torch.Te
     """Sum of ``values`` per flat cell index (unsorted scatter-add).
 
     ``scatter_add_`` rather than ``index_add_``: on the CPU both add in index order (the
-    same sums, bit for bit), the first about 1.5x faster."""
+    same sums, bit for bit), the first 1.5-2.6x faster (1 M particles into 1.44 M cells:
+    21 against 55 ms on one thread, ``benchmarks/bench_grid_kernels.py``)."""
     out = torch.zeros(n_cells, device=values.device, dtype=values.dtype)
     return out.scatter_add_(0, flat, values)
 
