@@ -54,3 +54,8 @@ def load(path: str | Path = "params.yaml") -> dict[str, Any]:
     if not isinstance(params, dict):
         raise AllogridError(f"params file {path} must hold a mapping of sections, got {type(params).__name__}")
     return validate(params, source=str(path))
+
+
+def model_epochs(params: dict[str, Any], net: str) -> int:
+    """Epochs of ``net``'s training: ``models.<net>.epochs``, or ``train.epochs`` where that is null."""
+    return params["models"].get(net, {}).get("epochs") or params["train"]["epochs"]

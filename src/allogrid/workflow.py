@@ -13,6 +13,8 @@ import json
 from collections.abc import Iterable
 from typing import Any
 
+from allogrid.params import model_epochs
+
 # Keys no stage declares because they change no output. Every other leaf key of params.yaml
 # is declared by some stage (tests/test_workflow_agree.py checks that none is forgotten).
 RUN_ONLY = frozenset({
@@ -51,8 +53,7 @@ def training_priority(params: dict[str, Any], net: str) -> float:
     sequence), so that the longest trainings start first and the last one to finish does not
     run alone on an otherwise idle machine (longest-processing-time-first scheduling). A net
     without a hint counts as the costliest, so it starts early."""
-    block = params["models"].get(net, {})
-    epochs = block.get("epochs") or params["train"]["epochs"]
+    epochs = model_epochs(params, net)
     return round(float(epochs) * TRAIN_COST_HINT.get(net, max(TRAIN_COST_HINT.values())), 3)
 
 

@@ -49,20 +49,6 @@ def amp_enabled(amp: str, device: torch.device) -> bool:
     return device.type == "cuda" or (device.type == "cpu" and cpu_has_amx())
 
 
-def channels_last_enabled(choice: bool) -> bool:
-    """``train.channels_last``: NHWC convolution weights, or the standard layout.
-
-    A speed choice only. On the 2-core CPU without AMX it was measured at 1.00-1.27x a
-    PredRNN step, 1.07-1.17x PredNet's and 0.86-0.95x LMC-Memory's (whose 3-D encoders have
-    no NHWC form) in two runs, and 0.99-1.01x in the interleaved PredRNN benchmark; with bf16
-    on AMX -8 % to +25 % (docs/models.md, "Channels-last"). So every profile keeps it off;
-    on a GPU it is the first thing to measure.
-    """
-    if not isinstance(choice, bool):
-        raise AllogridError(f"train.channels_last is {choice!r}: expected true or false")
-    return choice
-
-
 def to_channels_last(model: torch.nn.Module) -> torch.nn.Module:
     """``model`` with its 2-D convolution weights in NHWC (in place). A 2-D convolution
     follows its weight's layout, so the layout carries through every step's activations

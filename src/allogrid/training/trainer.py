@@ -24,12 +24,12 @@ from allogrid.atomic import atomic_path, write_text_atomic
 from allogrid.errors import AllogridError
 from allogrid.models import registry
 from allogrid.models.predict import MODEL_FORMAT
+from allogrid.params import model_epochs
 from allogrid.progress import progress
 from allogrid.training import distributed
 from allogrid.training.devices import (
     amp_enabled,
     autocast,
-    channels_last_enabled,
     resolve_device,
     set_threads,
     to_channels_last,
@@ -187,7 +187,7 @@ def network_block(job: Job) -> tuple[dict[str, Any], dict[str, Any], dict[str, A
         raise AllogridError(f"params: models.{job.net} missing (the block of the network to train)")
     block = dict(params["models"][job.net])
     trainer = {"input_size": block["input_size"], "lr": block["lr"], "batch_size": block["batch_size"],
-               "epochs": block.get("epochs") or job.train["epochs"], "keep": block.get("keep", "last")}
+               "epochs": model_epochs(params, job.net), "keep": block.get("keep", "last")}
     if trainer["keep"] not in KEEP_CHOICES:
         raise AllogridError(f"models.{job.net}.keep must be one of {list(KEEP_CHOICES)}, got {trainer['keep']!r}")
     rest = {k: v for k, v in block.items() if k not in TRAINER_KEYS}
@@ -226,10 +226,12 @@ def set_up(job: Job) -> Session:
 
     torch.manual_seed(seed)
     model = registry.create(job.net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
-    channels_last = channels_last_enabled(train.get("channels_last", False))
+    # train.channels_last: NHWC 2-D convolution weights, the activations following their
+    # layout; the weights agree with an NCHW run's to float rounding only. Off in every
+    # profile: on the CPUs measured its gain was within the noise between runs, and
+    # LMC-Memory lost (docs/models.md, "Channels-last")
+    channels_last = bool(train.get("channels_last", False))
     if channels_last:
-        # 2-D convolution weights in NHWC; the activations follow their layout. The values
-        # are the same; the weights agree with an NCHW run's to float rounding only
         to_channels_last(model)
     wrapped = distributed.wrap(model, world, device)
     optimizer = torch.optim.Adam(model.parameters(), lr=keys["lr"])
@@ -358,7 +360,8 @@ def remember_if_best(run_: Session, state: dict[str, Any], row: dict[str, float]
         return
     if state["best_val_mse"] is None or row["val/mse"] < state["best_val_mse"]:
         state.update(best_epoch=row["epoch"], best_val_mse=row["val/mse"])
-        run_.best_weights = {k: v.detach().float().cpu().contiguous().clone() for k, v in run_.model.state_dict().items()}
+        run_.best_weights = {k: v.detach().float().cpu().clone(memory_format=torch.contiguous_format)
+                             for k, v in run_.model.state_dict().items()}
 
 
 def save_model(run_: Session, state: dict[str, Any]) -> dict[str, Any]:
