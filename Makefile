@@ -34,8 +34,9 @@ endif
 	$(BIN)/allogrid scenes --write workflow/scenes.yaml
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/allogrid reproduce --cores $(CORES)
 
-# DVC's per-scene stages iterate over workflow/scenes.yaml: regenerate it after changing the
-# dataset or the number of scenes in params.yaml.
+# DVC's per-scene stages iterate over workflow/scenes.yaml, and its report reads the set of
+# networks there: regenerate it after changing the dataset, the number of scenes or the
+# members of train.nets in params.yaml.
 scenes: $(STAMP)
 	$(BIN)/allogrid scenes --write workflow/scenes.yaml
 
@@ -45,8 +46,12 @@ dvc-repro: scenes
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/dvc repro
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/snakemake --touch --cores 1 --quiet
 
+# Two pytest-xdist workers, each test file whole on one of them (the end-to-end files share
+# a project copy between their tests): the workflow runs wait on their jobs' start-up much
+# of the time, and the unit tests fill those gaps. TEST_WORKERS=0 runs in one process.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	PATH=$(CURDIR)/$(BIN):$$PATH ALLOGRID_NO_PROGRESS=1 $(BIN)/python -m pytest $(PYTEST_ARGS)
+	PATH=$(CURDIR)/$(BIN):$$PATH ALLOGRID_NO_PROGRESS=1 $(BIN)/python -m pytest $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder) $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

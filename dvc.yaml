@@ -1,7 +1,7 @@
 # The same DAG as the Snakefile (tests/test_workflow_agree.py checks it), for `dvc repro`.
 # Every stage calls the `allogrid` command line and declares the params.yaml keys it reads.
 # Per-scene stages iterate over workflow/scenes.yaml (`allogrid scenes --write` keeps it in
-# step with params.yaml). Source folders are declared as deps so a code change reruns.
+# step with params.yaml), and the report reads the set of networks there. Source folders are declared as deps so a code change reruns.
 vars:
   - workflow/scenes.yaml
 
@@ -207,9 +207,11 @@ stages:
       - report
       - dataset.source
       - dataset.version
-      - train.nets
       - train.frames
       - evaluate.baselines
+      # train.nets as a set (its order changes no row: the table follows Table I's order)
+      - workflow/scenes.yaml:
+          - nets
     outs:
       - results/table.md:
           cache: false

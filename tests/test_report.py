@@ -260,3 +260,18 @@ def test_paired_allo_minus_ego():
     assert "PredRNN" in text and "in 2 of 3 comparisons" in text
     # no pair without both frames
     assert allo_minus_ego([Entry("predrnn", "allo", False, (result(0.9, 1),))]) == []
+
+
+def test_rows_follow_table_i_whatever_the_order_of_train_nets():
+    """Reordering train.nets changes no output (both tools then rerun nothing): the rows
+    are the paper's networks in its order, then any other network by name, then baselines."""
+    from allogrid.report.results import expected_models
+
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    orders = []
+    for nets in (["lmc", "predrnn", "prednet"], ["prednet", "lmc", "predrnn"], ["mynet", "predrnn", "abc"]):
+        params["train"]["nets"] = nets
+        orders.append(expected_models(params)[0])
+    assert orders[0] == orders[1] == ["prednet", "predrnn", "lmc"]
+    assert orders[2] == ["predrnn", "abc", "mynet"]
+    assert expected_models(params)[1] == params["evaluate"]["baselines"]

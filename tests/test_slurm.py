@@ -12,6 +12,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import yaml
 
 from micro_project import make_project, run
 
@@ -36,6 +37,14 @@ def cluster():
 
 def test_micro_profile_runs_through_the_slurm_executor(cluster, tmp_path):
     project = make_project(tmp_path)
+    # every kind of job once: one network on one frame kind beside one baseline. The whole
+    # micro DAG runs locally in tests/test_workflow_e2e.py; through SLURM each wave of jobs
+    # costs the executor's status-check interval (it grows by 10 s while nothing finishes),
+    # so the full DAG took 4-5 minutes here for nothing more that could fail.
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    params["train"]["nets"], params["train"]["frames"] = ["predrnn"], ["allo"]
+    params["evaluate"]["baselines"] = ["persistence"]
+    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     # the CI node has 2 CPUs, ~23 GB and no GPU: shrink the profile's requests to fit it
     fit = []
     for rule in ("data", "grids", "train", "evaluate", "evaluate_baseline"):
@@ -47,7 +56,8 @@ def test_micro_profile_runs_through_the_slurm_executor(cluster, tmp_path):
          "--set-resources", *fit, "--set-threads", "data=1", "train=1", "--default-resources", "mem_mb=1000", "runtime=30"],
         project, timeout=1200,
     )
-    assert (project / "results/table.md").is_file()
+    assert "PredRNN" in (project / "results/table.md").read_text()
     slurm_logs = list(Path(project, ".snakemake/slurm_logs").rglob("*"))
     assert any("rule_train" in str(p) for p in slurm_logs), "training must have run as SLURM jobs"
     assert any("rule_grids" in str(p) for p in slurm_logs), "each scene's grids must be a SLURM job"
+    assert any("rule_evaluate" in str(p) for p in slurm_logs), "evaluation must have run as a SLURM job"

@@ -112,8 +112,8 @@ EDITS = {
     "train.threads 0 -> 1": ("train.threads", lambda v: 1, [], []),
     "train.device auto -> cpu": ("train.device", lambda v: "cpu", [], []),
     "train.checkpoint_steps 0 -> 2": ("train.checkpoint_steps", lambda v: 2, [], []),
-    # the table's rows follow train.nets: the report alone is rebuilt
-    "order of train.nets": ("train.nets", lambda v: v[::-1], ["report"], ["report"]),
+    # the table follows Table I's order, whatever the order of train.nets
+    "order of train.nets": ("train.nets", lambda v: v[::-1], [], []),
     "evaluate.baselines: []": ("evaluate.baselines", lambda v: [], ["report"], ["report"]),
     "evaluate.device auto -> cpu": ("evaluate.device", lambda v: "cpu", [], []),
 }
@@ -130,6 +130,22 @@ def test_run_only_edits_rerun_what_they_change(project, edit):
         set_param(project, key, old)
     assert planned == snakemake_jobs, f"snakemake -n after {edit}"
     assert changed == dvc_stages, f"dvc status after {edit}"
+
+
+def test_a_network_left_out_reruns_the_report_alone(project):
+    """Membership of train.nets does change the table: both tools rebuild the report (DVC
+    once workflow/scenes.yaml is regenerated, as `make dvc-repro` and `make reproduce` do)."""
+    nets = get_param(project, "train.nets")
+    set_param(project, "train.nets", nets[:-1])
+    try:
+        run(["allogrid", "scenes", "--write", "workflow/scenes.yaml"], project)
+        planned, changed = snakemake_planned(project), dvc_changed(project)
+    finally:
+        set_param(project, "train.nets", nets)
+        run(["allogrid", "scenes", "--write", "workflow/scenes.yaml"], project)
+    assert planned == ["report"]
+    assert changed == ["report"]
+    assert dvc_changed(project) == []
 
 
 def test_snakemake_learning_rate_change_reruns_that_network_only(project):
@@ -176,16 +192,27 @@ def test_snakemake_interrupted_training_leaves_nothing_complete(project):
     # the complete run's log already says "training lmc": without it gone, the wait below
     # could end (and the Ctrl-C come) before this run's training has started
     log.unlink(missing_ok=True)
+    # the micro training is one step (about a second after its first log line): with the
+    # test workers sharing the cores, the Ctrl-C could come after it. Many epochs for the
+    # interrupted run leave no doubt that it comes during the training.
+    epochs = get_param(project, "models.lmc.epochs")
+    set_param(project, "models.lmc.epochs", 1000)
     proc = subprocess.Popen(
         ["snakemake", "--cores", "1", str(model.relative_to(project))], cwd=project,
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
         env=project_env(project),
     )
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and "training lmc" not in (log.read_text() if log.exists() else ""):
-        time.sleep(0.1)
-    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C while the network trains
-    proc.wait(timeout=60)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and "training lmc" not in (log.read_text() if log.exists() else ""):
+            time.sleep(0.1)
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C while the network trains
+        proc.wait(timeout=60)
+    finally:
+        set_param(project, "models.lmc.epochs", epochs)
+        if proc.poll() is None:  # the Ctrl-C failed: no 1000-epoch training left behind
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
     assert proc.returncode != 0
     assert not model.exists(), "an interrupted training must not leave model.pt"
     # Snakemake removes the interrupted job's outputs, and with them their emptied folder

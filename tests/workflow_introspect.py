@@ -102,7 +102,9 @@ def dvc_steps(workdir: Path) -> list[Step]:
             inputs, params = set(), set()
             for dep in stage.deps:
                 if getattr(dep, "params", None) is not None:
-                    params.update(dep.params)
+                    # workflow/scenes.yaml's `nets` is train.nets as a set (allogrid.workflow.ORDER_FREE)
+                    from_vars = str(dep.def_path) == "workflow/scenes.yaml"
+                    params.update("train.nets" if from_vars and key == "nets" else key for key in dep.params)
                 else:
                     inputs.add(str(dep.def_path))
             steps.append(Step(stage.addressing, stage.cmd, frozenset(inputs),

@@ -57,9 +57,21 @@ def training_priority(params: dict[str, Any], net: str) -> float:
     return round(float(epochs) * TRAIN_COST_HINT.get(net, max(TRAIN_COST_HINT.values())), 3)
 
 
+# Lists whose order changes no output: a job that declares one reruns when its members
+# change, not when they are reordered. The report orders its rows itself (Table I's order,
+# allogrid.report.paper.table_order). DVC compares lists in order, so its report stage reads
+# the same set from workflow/scenes.yaml (`nets`, written by `allogrid scenes --write`).
+ORDER_FREE = frozenset({"train.nets"})
+
+
+def declared_value(params: dict[str, Any], key: str) -> Any:
+    value = lookup(params, key)
+    return sorted(set(value)) if key in ORDER_FREE else value
+
+
 def declared_values(params: dict[str, Any], keys: Iterable[str]) -> str:
     """The values of ``keys`` as one JSON string keyed by dotted name (a Snakemake param)."""
-    return json.dumps({key: lookup(params, key) for key in keys}, sort_keys=True)
+    return json.dumps({key: declared_value(params, key) for key in keys}, sort_keys=True)
 
 
 def leaf_keys(params: dict[str, Any], prefix: str = "") -> list[str]:

@@ -23,6 +23,17 @@ DISPLAY = {
 
 FRAME_NAMES = {"allo": "Allo-centric grid", "ego": "Ego-centric grid"}
 
+# Table I's rows: the networks in the paper's order, then any others by name. The report
+# follows this order, not the order of `train.nets`, so that reordering that list changes
+# no output (and reruns nothing, in either tool).
+PAPER_ORDER = ("prednet", "predrnn", "lmc")
+
+
+def table_order(nets) -> list[str]:
+    """``nets`` as Table I's rows: the paper's networks in its order, then the rest sorted."""
+    rank = {net: i for i, net in enumerate(PAPER_ORDER)}
+    return sorted(set(nets), key=lambda net: (rank.get(net, len(PAPER_ORDER)), net))
+
 
 def display_name(net: str) -> str:
     return DISPLAY.get(net, net)

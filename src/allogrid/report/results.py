@@ -20,6 +20,7 @@ import numpy as np
 
 from allogrid.errors import AllogridError
 from allogrid.npy import load_npz
+from allogrid.report.paper import table_order
 
 log = logging.getLogger(__name__)
 
@@ -74,8 +75,9 @@ class Entry:
 
 
 def expected_models(params: dict) -> tuple[list[str], list[str], list[str]]:
-    """(networks, baselines, frames) that a complete run evaluates."""
-    nets = list(params["train"]["nets"])
+    """(networks, baselines, frames) that a complete run evaluates, in table order: the
+    networks in Table I's order (`paper.table_order`), the baselines and frames as listed."""
+    nets = table_order(params["train"]["nets"])
     baselines = [b for b in params["evaluate"]["baselines"] if b not in nets]
     return nets, baselines, list(params["train"]["frames"])
 
