@@ -220,3 +220,26 @@ def test_second_version_folder_holds_the_test_split(dataroot, tmp_path):
     assert reader.scene_names("test") == ["synth-test-0000"]
     frames = list(reader.frames("synth-test-0000"))
     assert len(frames) == 31
+
+
+def test_devkit_loads_without_scikit_learn_until_it_is_used():
+    """allogrid.data.devkit defers the devkit's scikit-learn import (2 s of every job that
+    reads a dataroot); the one devkit helper that uses it still works, and a later
+    `import sklearn` is the real package. In a fresh interpreter: pytest has imported
+    nuscenes here already."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from allogrid.data.devkit import nuscenes_class\n"
+        "assert nuscenes_class().__name__ == 'NuScenes'\n"
+        "assert 'sklearn' not in sys.modules and 'scipy.stats' not in sys.modules\n"
+        "import nuscenes.nuscenes as devkit\n"
+        "d = devkit.sklearn.metrics.pairwise.euclidean_distances([[0, 0], [3, 4]])\n"
+        "assert d[0, 1] == 5.0\n"
+        "import sklearn, sklearn.metrics\n"
+        "assert type(sklearn) is type(sys) and sklearn.metrics.mean_squared_error([1], [3]) == 4.0\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr

@@ -17,6 +17,9 @@ def synth_scene_name(split: str, index: int) -> str:
 
 
 def _nuscenes_splits(params: dict) -> dict[str, list[str]]:
+    from allogrid.data.devkit import nuscenes_class
+
+    nuscenes_class()  # the devkit package, imported with its scikit-learn deferred
     from nuscenes.utils.splits import create_splits_scenes
 
     official = create_splits_scenes()

@@ -123,7 +123,9 @@ def _find_broken_table(table_root: Path) -> str:
 
 
 def _load_nuscenes(dataroot: Path, version: str, param: str = "dataset.version"):
-    from nuscenes.nuscenes import NuScenes
+    from allogrid.data.devkit import nuscenes_class
+
+    NuScenes = nuscenes_class()
 
     table_root = dataroot / version
     _check_tables(table_root, param)
