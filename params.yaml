@@ -191,7 +191,7 @@ models:
     static_weight: 1.0     # x the B term of Eq. 1 (paper: 1); x 50 lowered static IoU (docs/models.md, "Ablation")
 
 train:
-  nets: [prednet, predrnn, lmc]   # which networks run; the order is only the report's row order
+  nets: [prednet, predrnn, lmc]   # which networks run, a set: Table I lists them in the paper's order (DVC: `make scenes` after a change)
   frames: [allo, ego]
   epochs: 9                # paper: 30; with a residual head PredNet and PredRNN first move past persistence after 4-5
                            # epochs and still gain from 6 to 9 (docs/models.md, "Ablation")
