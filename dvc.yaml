@@ -1,7 +1,8 @@
 # The same DAG as the Snakefile (tests/test_workflow_agree.py checks it), for `dvc repro`.
 # Every stage calls the `allogrid` command line and declares the params.yaml keys it reads.
 # Per-scene stages iterate over workflow/scenes.yaml (`allogrid scenes --write` keeps it in
-# step with params.yaml), and the report reads the set of networks there. Source folders are declared as deps so a code change reruns.
+# step with params.yaml), and the report reads the set of networks there. Source folders
+# are declared as deps so a code change reruns.
 vars:
   - workflow/scenes.yaml
 

@@ -65,6 +65,7 @@ ORDER_FREE = frozenset({"train.nets"})
 
 
 def declared_value(params: dict[str, Any], key: str) -> Any:
+    """The value of ``key`` as a job declares it: sorted and without repeats if order-free."""
     value = lookup(params, key)
     return sorted(set(value)) if key in ORDER_FREE else value
 
