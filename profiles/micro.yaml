@@ -124,6 +124,7 @@ models:
     output: linear
     residual: true
     residual_base: {allo: extrapolation, ego: fed}
+    hold_static: {allo: true, ego: false}
     loss: l2
     one_step_frac: 0.0
     dynamic_weight: 50.0
@@ -148,6 +149,7 @@ models:
     rss_exp: 0.0625
     residual: true
     residual_base: {allo: extrapolation, ego: fed}
+    hold_static: {allo: true, ego: false}
     dynamic_weight: 50.0
     static_weight: 1.0
   lmc:
@@ -169,6 +171,7 @@ models:
     l1_weight: 0.1
     residual: true
     residual_base: {allo: extrapolation, ego: fed}
+    hold_static: {allo: true, ego: false}
     dynamic_weight: 50.0
     static_weight: 1.0
 train:

@@ -136,6 +136,7 @@ models:
     output: satlu
     residual: false
     residual_base: {allo: fed, ego: fed}
+    hold_static: {allo: false, ego: false}
     loss: l1
     one_step_frac: 0.0
     dynamic_weight: 1.0
@@ -160,6 +161,7 @@ models:
     rss_exp: 0.0625
     residual: false
     residual_base: {allo: fed, ego: fed}
+    hold_static: {allo: false, ego: false}
     dynamic_weight: 1.0
     static_weight: 1.0
   lmc:
@@ -181,6 +183,7 @@ models:
     l1_weight: 1.0
     residual: false
     residual_base: {allo: fed, ego: fed}
+    hold_static: {allo: false, ego: false}
     dynamic_weight: 1.0
     static_weight: 1.0
 train:

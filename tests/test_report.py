@@ -212,23 +212,25 @@ def test_table_marks_residual_heads():
     from allogrid.report.results import Entry
     from allogrid.report.table import csv_text, latex, markdown
 
-    def result(residual, base=None):
+    def result(residual, base=None, hold=False):
         m = {"mean": 0.01, "ci95": [0.009, 0.011]}
-        cfg = {"residual": residual, **({} if base is None else {"residual_base": base})}
+        cfg = {"residual": residual, "hold_static": hold, **({} if base is None else {"residual_base": base})}
         return {"n_sequences": 3, "net_config": cfg,
                 "metrics": {k: m for k in ("mse", "ssim", "lpips", "dyn_survival", "static_iou")}}
 
     info = {"dataset": "d", "profile": "p", "commit": "c", "test_sequences": "3"}
     rows = [Entry("predrnn", "allo", False, (result(True),)), Entry("lmc", "allo", False, (result(False),)),
-            Entry("prednet", "allo", False, (result(True, "extrapolation"),))]
+            Entry("prednet", "allo", False, (result(True, "extrapolation", hold=True),))]
     md = markdown(rows, info, 2.5)
-    assert "PredRNN ‡" in md and "LMC-Memory |" in md and "PredNet §" in md
+    assert "PredRNN ‡ |" in md and "LMC-Memory |" in md and "PredNet § ¶ |" in md
     assert "‡ residual head" in md and "§ residual head on the filter's extrapolation" in md
+    assert "¶ static channel held" in md
     assert "‡" not in markdown(rows[1:], info, 2.5) and "§" not in markdown(rows[:2], info, 2.5)
-    assert r"PredNet$^\S$" in latex(rows, info, 2.5)
+    assert "¶" not in markdown(rows[:2], info, 2.5)
+    assert r"PredNet$^\S$$^\P$" in latex(rows, info, 2.5)
     lines = csv_text(rows).splitlines()
-    assert lines[0].split(",")[4:6] == ["residual", "residual_base"]
-    assert [r.split(",")[4:6] for r in lines[1:]] == [["1", "fed"], ["0", "n/a"], ["1", "extrapolation"]]
+    assert lines[0].split(",")[4:7] == ["residual", "residual_base", "hold_static"]
+    assert [r.split(",")[4:7] for r in lines[1:]] == [["1", "fed", "0"], ["0", "n/a", "0"], ["1", "extrapolation", "1"]]
 
 
 def test_paired_allo_minus_ego():

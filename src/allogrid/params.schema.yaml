@@ -20,6 +20,16 @@ $defs:
         properties:
           allo: {enum: [fed, extrapolation]}
           ego: {enum: [fed, extrapolation]}
+  # the residual head leaves P(static) at its base's: one for both frame kinds, or one each
+  hold_static:
+    oneOf:
+      - {type: boolean}
+      - type: object
+        additionalProperties: false
+        required: [allo, ego]
+        properties:
+          allo: {type: boolean}
+          ego: {type: boolean}
 properties:
   dataset:
     type: object
@@ -203,6 +213,7 @@ properties:
           output: {enum: [linear, sigmoid, satlu]}
           residual: {type: boolean}
           residual_base: {$ref: "#/$defs/residual_base"}
+          hold_static: {$ref: "#/$defs/hold_static"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
           static_weight: {$ref: "#/$defs/posnum"}
       predrnn:
@@ -229,6 +240,7 @@ properties:
           rss_exp: {$ref: "#/$defs/posnum"}
           residual: {type: boolean}
           residual_base: {$ref: "#/$defs/residual_base"}
+          hold_static: {$ref: "#/$defs/hold_static"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
           static_weight: {$ref: "#/$defs/posnum"}
       lmc:
@@ -254,6 +266,7 @@ properties:
           l1_weight: {type: number, minimum: 0}
           residual: {type: boolean}
           residual_base: {$ref: "#/$defs/residual_base"}
+          hold_static: {$ref: "#/$defs/hold_static"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
           static_weight: {$ref: "#/$defs/posnum"}
     additionalProperties:

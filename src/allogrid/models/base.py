@@ -12,6 +12,11 @@ the filter's velocity there; at the input steps still the frame fed). With
 ``extrapolation`` the network ``needs_velocity``: ``forward(inputs, velocity)`` takes the
 filter's velocity at the last input frame, (B, 2, H, W) pixels per frame, as the
 ``extrapolation`` baseline does.
+
+With ``hold_static`` the change leaves the static channel alone: the prediction's P(static)
+is the base's, so the network predicts the dynamic and unknown channels only. On the
+allo-centric grid the static world stands still, and what changes in its channel is evidence
+that grows as cells are seen again, which the inputs do not predict (docs/models.md).
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ import torch
 from torch import nn
 
 RESIDUAL_BASES = ("fed", "extrapolation")
+# P(static)'s place among the RGB channels (DESIGN.md, Channels)
+STATIC_CHANNEL = 2
 
 
 class Network(nn.Module):
@@ -27,13 +34,28 @@ class Network(nn.Module):
     frames_out: int
     residual: bool = False
     residual_base: str = "fed"
+    hold_static: bool = False
 
-    def set_residual(self, residual: bool, residual_base: str) -> None:
+    def set_residual(self, residual: bool, residual_base: str, hold_static: bool = False) -> None:
         if residual_base not in RESIDUAL_BASES:
             raise ValueError(f"residual_base must be one of {list(RESIDUAL_BASES)}, got {residual_base!r}")
         if residual_base != "fed" and not residual:
             raise ValueError(f"residual_base: {residual_base} needs residual: true (it is the base of the residual head)")
-        self.residual, self.residual_base = residual, residual_base
+        if hold_static and not residual:
+            raise ValueError("hold_static: true needs residual: true (it holds the static channel of the residual "
+                             "head's base)")
+        self.residual, self.residual_base, self.hold_static = residual, residual_base, bool(hold_static)
+
+    def change(self, delta: torch.Tensor, patch: int = 1) -> torch.Tensor:
+        """The residual head's change ``delta`` (..., C p^2, h, w), in image space or, with
+        ``patch`` > 1, in ``pixel_unshuffle``'s patch space (channel c's p^2 sub-cells are
+        contiguous), with the static channel's part zeroed when ``hold_static``."""
+        if not self.hold_static:
+            return delta
+        per_channel = patch * patch
+        keep = torch.ones(delta.shape[-3] // per_channel, device=delta.device, dtype=delta.dtype)
+        keep[STATIC_CHANNEL] = 0
+        return delta * keep.repeat_interleave(per_channel)[:, None, None]
 
     @property
     def needs_velocity(self) -> bool:

@@ -74,10 +74,10 @@ class MotionMemory(nn.Module):
 class LMCMemory(Network):
     def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 128,
                  encoder_width: int = 64, motion_width: int = 64, slots: int = 100, residual: bool = False,
-                 residual_base: str = "fed", channels: int = 3):
+                 residual_base: str = "fed", hold_static: bool = False, channels: int = 3):
         super().__init__()
         self.frames_in, self.frames_out = frames_in, frames_out
-        self.set_residual(residual, residual_base)
+        self.set_residual(residual, residual_base, hold_static)
         w = encoder_width
         self.encoder = nn.Sequential(
             nn.Conv2d(channels, w, 3, stride=2, padding=1), nn.ELU(),
@@ -125,7 +125,7 @@ class LMCMemory(Network):
                 att = self.attention(torch.cat([state[-1][1], feature], dim=1))[:, :, None, None]
                 out = self.decoder(torch.cat([state[-1][0], feature * att], dim=1))
                 base = bases[:, len(outs)] if bases is not None else fed
-                outs.append(base + out if self.residual else out)
+                outs.append(base + self.change(out) if self.residual else out)
         return torch.stack(outs, dim=1)
 
     def infer(self, inputs: torch.Tensor, velocity: torch.Tensor | None = None) -> torch.Tensor:

@@ -23,7 +23,7 @@ from allogrid.models.registry import register
 class PredNet(Network):
     def __init__(self, frames_in: int, frames_out: int, channels: tuple[int, ...] | list[int] = (48, 96, 192),
                  kernel: int = 3, output: str = "linear", residual: bool = False, residual_base: str = "fed",
-                 image_channels: int = 3):
+                 hold_static: bool = False, image_channels: int = 3):
         super().__init__()
         if output not in ("linear", "sigmoid", "satlu"):
             raise ValueError(f"PredNet output must be linear, sigmoid or satlu, got {output!r}")
@@ -31,7 +31,7 @@ class PredNet(Network):
             # a change added to the last frame is signed: a SatLU or sigmoid of it makes no sense
             raise ValueError(f"PredNet residual output needs output: linear, got {output!r}")
         self.output = output
-        self.set_residual(residual, residual_base)
+        self.set_residual(residual, residual_base, hold_static)
         self.frames_in, self.frames_out = frames_in, frames_out
         stack = [image_channels, *channels]  # A_l and R_l widths, equal as in the original
         self.stack = stack
@@ -88,7 +88,7 @@ class PredNet(Network):
                 if i == 0:
                     if self.residual:
                         base = bases[:, t - self.frames_in] if bases is not None and t >= self.frames_in else fed
-                        ahat = base + ahat
+                        ahat = base + self.change(ahat)
                     else:
                         ahat = self._pixels(ahat)
                     preds.append(ahat)

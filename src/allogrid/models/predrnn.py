@@ -99,11 +99,11 @@ class STLSTMCell(nn.Module):
 class PredRNN(Network):
     def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 64,
                  patch: int = 4, kernel: int = 5, layer_norm: bool = False, residual: bool = False,
-                 residual_base: str = "fed", channels: int = 3):
+                 residual_base: str = "fed", hold_static: bool = False, channels: int = 3):
         super().__init__()
         self.frames_in, self.frames_out = frames_in, frames_out
         self.patch = patch
-        self.set_residual(residual, residual_base)
+        self.set_residual(residual, residual_base, hold_static)
         patch_channels = channels * patch * patch
         self.cells = nn.ModuleList(
             STLSTMCell(patch_channels if i == 0 else hidden, hidden, kernel, layer_norm) for i in range(layers)
@@ -158,7 +158,7 @@ class PredRNN(Network):
             x_gen = self.conv_last(h[-1])
             if self.residual:
                 base = bases[:, t - first_out] if bases is not None and t >= first_out else net
-                x_gen = base + x_gen
+                x_gen = base + self.change(x_gen, self.patch)
             preds.append(x_gen)
         out = torch.stack(preds, dim=1)  # (B, total-1, C p^2, h, w)
         out = F.pixel_shuffle(out.flatten(0, 1), self.patch).unflatten(0, (b, -1))

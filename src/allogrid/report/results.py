@@ -53,6 +53,11 @@ class Entry:
         return self.result["net_config"].get("residual_base", "fed") if self.residual else None
 
     @property
+    def hold_static(self) -> bool:
+        """Whether the residual head left P(static) at its base's (docs/models.md)."""
+        return bool(self.residual and self.result["net_config"].get("hold_static"))
+
+    @property
     def n_seeds(self) -> int:
         return len(self.results)
 

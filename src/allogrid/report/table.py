@@ -18,6 +18,8 @@ NA = "n/a"
 # the mark after a network's name: which residual head it used (none: the original output)
 MARKS = {"fed": " ‡", "extrapolation": " §"}
 TEX_MARKS = {"fed": r"$^\ddagger$", "extrapolation": r"$^\S$"}
+# and whether it held the static channel at its base's
+HOLD_MARK, TEX_HOLD_MARK = " ¶", r"$^\P$"
 # (metric key in the evaluate JSON, column title, scale, paper column index or None)
 COLUMNS = (
     ("mse", "MSE x10^-2 (↓)", 100.0, 0),
@@ -81,7 +83,8 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
         lines += [f"**{FRAME_NAMES.get(frame, frame)}**", "", "| " + " | ".join(titles) + " |",
                   "|" + "|".join(["---"] + ["---:"] * (len(titles) - 1)) + "|"]
         for e in (e for e in entries if e.frame == frame):
-            row = [display_name(e.net) + (" (baseline)" if e.baseline else "") + MARKS.get(e.residual_base, "")]
+            row = [display_name(e.net) + (" (baseline)" if e.baseline else "") + MARKS.get(e.residual_base, "")
+                   + (HOLD_MARK if e.hold_static else "")]
             for metric, _, scale, paper in COLUMNS:
                 row.append(_shown(e, metric, scale))
                 if paper is not None:
@@ -93,7 +96,9 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
         notes = {"fed": "‡ residual head: the network predicts the change to the frame it was fed",
                  "extrapolation": "§ residual head on the filter's extrapolation: at each output step the network "
                                   "predicts a change to the filter's own prediction of that frame"}
-        lines += ["; ".join(notes[b] for b in RESIDUAL_BASES if b in bases)
+        held = ["¶ static channel held: the change leaves P(static) at its base's"] if any(
+            e.hold_static for e in entries) else []
+        lines += ["; ".join([notes[b] for b in RESIDUAL_BASES if b in bases] + held)
                   + " (not in the paper; docs/models.md). Rows without a mark use the networks' original outputs.", ""]
     return "\n".join(lines)
 
@@ -101,14 +106,14 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
 def csv_text(entries: list[Entry]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    head = ["frame", "net", "name", "baseline", "residual", "residual_base", "n_sequences", "n_seeds"]
+    head = ["frame", "net", "name", "baseline", "residual", "residual_base", "hold_static", "n_sequences", "n_seeds"]
     for metric, _, _scale, paper in COLUMNS:
         name = "mse_x100" if metric == "mse" else metric
         head += [name, f"{name}_lo", f"{name}_hi", f"{name}_seed_sd"] + ([f"{name}_paper"] if paper is not None else [])
     w.writerow(head)
     for e in entries:
         row = [e.frame, e.net, display_name(e.net), int(e.baseline), int(e.residual), e.residual_base or NA,
-               NA if e.result is None else e.result["n_sequences"], e.n_seeds]
+               int(e.hold_static), NA if e.result is None else e.result["n_sequences"], e.n_seeds]
         for metric, _, scale, paper in COLUMNS:
             row += [NA if v is None else f"{v:.6g}" for v in (*cell(e, metric, scale), spread(e, metric, scale))]
             if paper is not None:
@@ -136,7 +141,8 @@ def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None) -
     for frame in dict.fromkeys(e.frame for e in entries):
         out.append(rf"\multicolumn{{{n_cols}}}{{c}}{{\textbf{{{FRAME_NAMES.get(frame, frame)}}}}} \\ \hline")
         for e in (e for e in entries if e.frame == frame):
-            row = [_tex_escape(display_name(e.net)) + TEX_MARKS.get(e.residual_base, "")]
+            row = [_tex_escape(display_name(e.net)) + TEX_MARKS.get(e.residual_base, "")
+                   + (TEX_HOLD_MARK if e.hold_static else "")]
             for metric, _, scale, paper in COLUMNS:
                 sd = spread(e, metric, scale)
                 row.append(_fmt(cell(e, metric, scale)[0]) + ("" if sd is None else rf" $\pm$ {sd:.3f}"))
