@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import fcntl
+import json
 import os
 import shutil
 import subprocess
+import time
 from pathlib import Path
+
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -52,3 +57,58 @@ def make_project(dest: Path, profile: str = "micro") -> Path:
     return dest
 
 
+
+
+def set_param(project: Path, dotted: str, value) -> None:
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    node = params
+    *head, last = dotted.split(".")
+    for key in head:
+        node = node[key]
+    node[last] = value
+    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+
+
+def get_param(project: Path, dotted: str):
+    node = yaml.safe_load((project / "params.yaml").read_text())
+    for key in dotted.split("."):
+        node = node[key]
+    return node
+
+
+def metrics_of(project: Path) -> dict[str, dict]:
+    return {p.name: json.loads(p.read_text()) for p in sorted((project / "results/metrics").glob("*.json"))}
+
+
+def shared_dir(tmp_path_factory) -> Path:
+    """A folder that every pytest-xdist worker of this session sees (the session's base
+    temporary folder; without xdist, this process's own)."""
+    base = tmp_path_factory.getbasetemp()
+    return (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "micro-reference"
+
+
+def reference_run(tmp_path_factory) -> tuple[Path, dict[str, dict], float | None]:
+    """The micro project after one uninterrupted `snakemake --cores 2`, made once a session.
+
+    Returns the project, the metrics of that run and its wall time (None where an earlier
+    caller made it). The end-to-end tests go on working in the project; the kill test, on
+    another worker, compares its end result with the metrics. An flock makes the first
+    caller build it and the others wait for it; a caller that finds a half-built project
+    (the first one failed) builds it again.
+    """
+    shared = shared_dir(tmp_path_factory)
+    shared.mkdir(parents=True, exist_ok=True)
+    project, done = shared / "project", shared / "reference-metrics.json"
+    with open(shared / "reference.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, or the process dies
+        if done.is_file():
+            return project, json.loads(done.read_text()), None
+        shutil.rmtree(project, ignore_errors=True)
+        project.mkdir()
+        make_project(project)
+        t0 = time.monotonic()
+        run(["snakemake", "--cores", "2"], project)
+        elapsed = time.monotonic() - t0
+        metrics = metrics_of(project)
+        done.write_text(json.dumps(metrics))
+        return project, metrics, elapsed

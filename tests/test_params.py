@@ -20,7 +20,8 @@ def test_default_params_are_valid():
 
 @pytest.mark.parametrize("profile", sorted((ROOT / "profiles").glob("*.yaml")), ids=lambda p: p.stem)
 def test_profiles_are_valid(profile):
-    params.load(profile)
+    # read with libyaml's parser: the same values as PyYAML's pure-Python safe_load
+    assert params.load(profile) == yaml.safe_load(profile.read_text())
 
 
 def test_unknown_key_is_named():

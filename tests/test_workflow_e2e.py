@@ -1,8 +1,9 @@
 """What users do with the workflow, end to end on the micro profile (profiles/micro.yaml).
 
-One project copy is built once per module: Snakemake runs the whole study in it, then the
-tests change parameters and check what each front end reruns. The order of the tests
-matters (they share the copy), so they run top to bottom.
+One project copy is built once per session (micro_project.reference_run): Snakemake runs
+the whole study in it, then the tests change parameters and check what each front end
+reruns. The order of the tests matters (they share the copy), so they run top to bottom.
+The kill test (tests/test_workflow_kill.py) compares its end result with that first run.
 """
 
 from __future__ import annotations
@@ -18,27 +19,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from micro_project import make_project, project_env, run
+from micro_project import get_param, metrics_of, project_env, reference_run, run, set_param
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
-
-def set_param(project: Path, dotted: str, value) -> None:
-    params = yaml.safe_load((project / "params.yaml").read_text())
-    node = params
-    *head, last = dotted.split(".")
-    for key in head:
-        node = node[key]
-    node[last] = value
-    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-
-
-def get_param(project: Path, dotted: str):
-    node = yaml.safe_load((project / "params.yaml").read_text())
-    for key in dotted.split("."):
-        node = node[key]
-    return node
-
 
 def snakemake_planned(project: Path, *targets: str, force: bool = False) -> list[str]:
     """Jobs a dry run would execute, as `rule` or `rule:wildcards` strings."""
@@ -63,27 +47,16 @@ def dvc_changed(project: Path) -> list[str]:
     return sorted(json.loads(run(["dvc", "status", "--json"], project).stdout or "{}"))
 
 
-def metrics_of(project: Path) -> dict[str, dict]:
-    return {p.name: json.loads(p.read_text()) for p in sorted((project / "results/metrics").glob("*.json"))}
-
-
 @pytest.fixture(scope="module")
 def project(tmp_path_factory):
-    return make_project(tmp_path_factory.mktemp("micro"))
+    return reference_run(tmp_path_factory)[0]
 
 
-@pytest.fixture(scope="module")
-def reference(project):
-    """The metrics of the first, uninterrupted run (filled by the first test)."""
-    return {}
-
-
-def test_snakemake_reproduces_everything(project, reference):
-    t0 = time.monotonic()
-    run(["snakemake", "--cores", "2"], project)
-    reference.update(metrics_of(project))
-    elapsed = time.monotonic() - t0
-    print(f"micro profile, snakemake --cores 2: {elapsed:.0f} s")
+def test_snakemake_reproduces_everything(tmp_path_factory):
+    project, reference, elapsed = reference_run(tmp_path_factory)
+    if elapsed is not None:
+        print(f"micro profile, snakemake --cores 2: {elapsed:.0f} s")
+    assert reference == metrics_of(project)
     table = (project / "results/table.md").read_text()
     for net in get_param(project, "train.nets"):
         assert (project / f"results/metrics/{net}_allo.json").is_file()
@@ -284,52 +257,3 @@ def test_dvc_experiments_compare_variants(project):
     run(["dvc", "exp", "run", "-n", "fast-prednet", "-S", f"models.prednet.lr={lr * 3}"], project)
     shown = run(["dvc", "exp", "show", "--json"], project).stdout
     assert "fast-prednet" in shown
-
-
-def _reproduce_until(project: Path, started, what: str) -> None:
-    """Start the documented command (`make reproduce` runs it), SIGKILL its process group
-    as soon as ``started()`` holds."""
-    proc = subprocess.Popen(["allogrid", "reproduce", "--cores", "2"], cwd=project, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=project_env(project))
-    deadline = time.monotonic() + 600
-    while not started() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.005)
-    assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before the kill during {what}"
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=60)
-    assert proc.returncode == -signal.SIGKILL, f"the run ended before the kill during {what}"
-
-
-def test_kill_at_any_point_then_the_documented_command_continues(tmp_path_factory, reference):
-    """SIGKILL during data, grids, Fig. 2, a training (mid-epoch) and an evaluation; each time
-    the same command continues, and the end result equals the uninterrupted run's."""
-    killed = make_project(tmp_path_factory.mktemp("killed"))
-    set_param(killed, "train.checkpoint_steps", 1)  # changes no result: resume is exact
-    checkpoints: list[Path] = []
-
-    def training_mid_epoch() -> bool:
-        # either PredRNN training (3 steps an epoch in micro), whichever writes its first
-        # mid-epoch checkpoint first (Snakemake picks the order)
-        checkpoints[:] = sorted((killed / "results/models").glob("predrnn_*/checkpoint.pt"))
-        return bool(checkpoints)
-
-    # training right after the grids: no training can have run yet (they need every grid and
-    # the sequences), whereas Fig. 2 may be scheduled after the trainings
-    points = {
-        "data": lambda: (killed / "logs/data.log").exists(),
-        "grids": lambda: any((killed / "logs/grids").glob("*.log")),
-        "train": training_mid_epoch,  # the first of its steps is done
-        "grids_figure": lambda: any((killed / "logs/grids_figure").glob("*.log")),
-        "evaluate": lambda: any((killed / "logs/evaluate").glob("*.log")),
-    }
-    for what, started in points.items():
-        _reproduce_until(killed, started, what)
-    out = run(["allogrid", "reproduce", "--cores", "2"], killed)
-    assert "LockException" not in out.stdout + out.stderr
-    model = checkpoints[0].parent.name  # e.g. predrnn_allo
-    resumed = re.search(rf"resuming {model} from .* \(epoch 0, step (\d+)\)",
-                        (killed / f"logs/train/{model}.log").read_text())
-    assert resumed and 0 < int(resumed.group(1)) < 3, "training resumed mid-epoch"
-    assert metrics_of(killed) == reference
-    out = run(["snakemake", "-n", "--cores", "2"], killed)
-    assert "Nothing to be done" in out.stdout + out.stderr

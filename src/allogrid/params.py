@@ -18,9 +18,18 @@ from allogrid.errors import AllogridError
 SCHEMA_RESOURCE = "params.schema.yaml"
 
 
+# libyaml's parser under PyYAML's safe constructors: the same values as yaml.safe_load, about
+# ten times faster on params.yaml and the schema, which every allogrid command reads
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _yaml(text: str) -> Any:
+    return yaml.load(text, Loader=_LOADER)
+
+
 def load_schema() -> dict[str, Any]:
     text = resources.files("allogrid").joinpath(SCHEMA_RESOURCE).read_text()
-    return yaml.safe_load(text)
+    return _yaml(text)
 
 
 def _dotted(path) -> str:
@@ -48,7 +57,7 @@ def load(path: str | Path = "params.yaml") -> dict[str, Any]:
     if not path.is_file():
         raise AllogridError(f"params file not found: {path} (expected a YAML file like params.yaml)")
     try:
-        params = yaml.safe_load(path.read_text())
+        params = _yaml(path.read_text())
     except yaml.YAMLError as exc:
         raise AllogridError(f"params file {path} is not valid YAML: {exc}") from exc
     if not isinstance(params, dict):

@@ -111,8 +111,11 @@ def _animate(arrays, meta, gif, window, ego_v, allo_v) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(6.4, 3.4))
 
     def frame(k):
+        # drop the previous frame's artists: cheaper than ax.clear(), which rebuilds both
+        # axes and their ticks each frame (a quarter of the animation's time)
         for ax in axes:
-            ax.clear()
+            for artist in [*ax.images, *ax.lines, *ax.collections]:
+                artist.remove()
         _draw(axes[0], arrays["allo"][window, k], arrays["common_allo"][window, k],
               _ego_outline(allo_v, anchor, poses[k]), f"allo, t = {k * meta['dt_s']:.1f} s",
               arrays["allo_velocity"][window, k], meta["resolution_m"])

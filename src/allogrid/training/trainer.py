@@ -34,6 +34,7 @@ from allogrid.training.devices import (
     set_threads,
     to_channels_last,
 )
+from allogrid.training.live_log import write_dvclive
 from allogrid.training.methods import create_method
 
 log = logging.getLogger(__name__)
@@ -118,18 +119,6 @@ def _batch(arr: np.ndarray, rows: np.ndarray, frames: int, device: torch.device)
 def _velocity_batch(velocity: np.ndarray | None, rows: np.ndarray, device: torch.device) -> torch.Tensor | None:
     """The filter's velocity at the last input frame of the batch's windows (networks that need it)."""
     return None if velocity is None else torch.from_numpy(velocity[rows]).to(device)
-
-
-def write_dvclive(dvclive_dir: Path, history: list[dict[str, float]]) -> None:
-    """Rewrite the DVCLive logs from the whole history, so a resumed run logs each epoch once."""
-    from dvclive import Live
-
-    with Live(dir=str(dvclive_dir), resume=False, save_dvc_exp=False, dvcyaml=None, report=None) as live:
-        for row in history:
-            for key in ("train/loss", "val/loss", "val/mse", "val/mse_persistence", "lr"):
-                if key in row:
-                    live.log_metric(key, row[key])
-            live.next_step()
 
 
 @dataclass

@@ -1,0 +1,70 @@
+"""After a SIGKILL at any point of a run, the documented command continues it, and the end
+result equals an uninterrupted run's (micro profile). Its own project copy: the kills run
+beside tests/test_workflow_e2e.py, which makes the uninterrupted run they are compared with.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from micro_project import make_project, metrics_of, project_env, reference_run, run, set_param
+
+pytestmark = pytest.mark.slow
+
+
+def _reproduce_until(project: Path, started, what: str) -> None:
+    """Start the documented command (`make reproduce` runs it), SIGKILL its process group
+    as soon as ``started()`` holds."""
+    proc = subprocess.Popen(["allogrid", "reproduce", "--cores", "2"], cwd=project, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=project_env(project))
+    deadline = time.monotonic() + 600
+    while not started() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.005)
+    assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before the kill during {what}"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL, f"the run ended before the kill during {what}"
+
+
+def test_kill_at_any_point_then_the_documented_command_continues(tmp_path_factory):
+    """SIGKILL during data, grids, Fig. 2, a training (mid-epoch) and an evaluation; each time
+    the same command continues, and the end result equals the uninterrupted run's."""
+    killed = make_project(tmp_path_factory.mktemp("killed"))
+    set_param(killed, "train.checkpoint_steps", 1)  # changes no result: resume is exact
+    checkpoints: list[Path] = []
+
+    def training_mid_epoch() -> bool:
+        # either PredRNN training (3 steps an epoch in micro), whichever writes its first
+        # mid-epoch checkpoint first (Snakemake picks the order)
+        checkpoints[:] = sorted((killed / "results/models").glob("predrnn_*/checkpoint.pt"))
+        return bool(checkpoints)
+
+    # training right after the grids: no training can have run yet (they need every grid and
+    # the sequences), whereas Fig. 2 may be scheduled after the trainings
+    points = {
+        "data": lambda: (killed / "logs/data.log").exists(),
+        "grids": lambda: any((killed / "logs/grids").glob("*.log")),
+        "train": training_mid_epoch,  # the first of its steps is done
+        "grids_figure": lambda: any((killed / "logs/grids_figure").glob("*.log")),
+        "evaluate": lambda: any((killed / "logs/evaluate").glob("*.log")),
+    }
+    for what, started in points.items():
+        _reproduce_until(killed, started, what)
+    out = run(["allogrid", "reproduce", "--cores", "2"], killed)
+    assert "LockException" not in out.stdout + out.stderr
+    model = checkpoints[0].parent.name  # e.g. predrnn_allo
+    resumed = re.search(rf"resuming {model} from .* \(epoch 0, step (\d+)\)",
+                        (killed / f"logs/train/{model}.log").read_text())
+    assert resumed and 0 < int(resumed.group(1)) < 3, "training resumed mid-epoch"
+    # the uninterrupted run: tests/test_workflow_e2e.py's, made meanwhile on another worker
+    # (or here, where that file is not in the session)
+    assert metrics_of(killed) == reference_run(tmp_path_factory)[1]
+    out = run(["snakemake", "-n", "--cores", "2"], killed)
+    assert "Nothing to be done" in out.stdout + out.stderr
