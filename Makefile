@@ -46,10 +46,11 @@ dvc-repro: scenes
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/dvc repro
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/snakemake --touch --cores 1 --quiet
 
-# Two pytest-xdist workers, each test file whole on one of them (the end-to-end files share
-# a project copy between their tests): the workflow runs wait on their jobs' start-up much
-# of the time, and the unit tests fill those gaps. TEST_WORKERS=0 runs in one process.
-TEST_WORKERS ?= 2
+# Three pytest-xdist workers on the 2-core machine, each test file whole on one of them (the
+# end-to-end file's tests share a project copy): the SLURM test spends most of its time
+# waiting on the executor's status checks, and the other two workers use the cores
+# meanwhile. TEST_WORKERS=0 runs in one process.
+TEST_WORKERS ?= 3
 test: $(STAMP)
 	PATH=$(CURDIR)/$(BIN):$$PATH ALLOGRID_NO_PROGRESS=1 $(BIN)/python -m pytest $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder) $(PYTEST_ARGS)
 

@@ -16,9 +16,10 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 
 
 def pytest_collection_modifyitems(config, items):
-    """The end-to-end runs (marked slow) first. `make test` spreads the test files over two
-    pytest-xdist workers, each file whole on one worker and in this order (`-n 2 --dist
-    loadfile --no-loadscope-reorder`): started first, the two longest files run beside the
-    many short ones instead of after them. Without xdist the order changes nothing (no file
-    depends on another)."""
+    """The end-to-end runs (marked slow) first. `make test` spreads the test files over three
+    pytest-xdist workers, each file whole on one worker and in this order (`-n 3 --dist
+    loadfile --no-loadscope-reorder`): started first, the SLURM, end-to-end and kill files
+    run side by side and beside the many short ones instead of after them. The kill test
+    compares with the end-to-end file's first run (micro_project.reference_run), which
+    either file makes and the other waits for; without xdist the order changes nothing."""
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)

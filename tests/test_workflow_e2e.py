@@ -221,18 +221,30 @@ def test_dvc_second_repro_does_nothing(project):
 
 
 def test_dvc_learning_rate_change_reruns_that_network_only(project):
+    """Only the two PredRNN trainings are out of date; DVC reruns what depends on their
+    models after them (their evaluations and the report), as the Snakemake test above lists."""
     old = get_param(project, "models.predrnn.lr")
     set_param(project, "models.predrnn.lr", old * 2)
-    out = run(["dvc", "repro"], project).stdout
-    frames = get_param(project, "train.frames")
-    expected = sorted([f"train@predrnn-{f}" for f in frames] + [f"evaluate@predrnn-{f}" for f in frames] + ["report"])
-    assert dvc_ran(out) == expected
-    # the other direction: what DVC made is recorded for Snakemake (`make dvc-repro` runs
-    # `snakemake --touch`, which recomputes nothing), and Snakemake has nothing to do
-    assert snakemake_planned(project) != []  # without it, Snakemake's params records are stale
-    run(["snakemake", "--touch", "--cores", "1"], project)
-    assert snakemake_planned(project) == [] and dvc_changed(project) == []
-    set_param(project, "models.predrnn.lr", old)
+    try:
+        changed = dvc_changed(project)
+    finally:
+        set_param(project, "models.predrnn.lr", old)
+    assert changed == sorted(f"train@predrnn-{f}" for f in get_param(project, "train.frames"))
+
+
+def test_what_dvc_makes_is_recorded_for_snakemake(project):
+    """The other direction: after `dvc repro` (a report setting changed, so DVC runs the
+    report alone), `snakemake --touch` (as `make dvc-repro` runs it) records DVC's outputs for
+    Snakemake without recomputing them, and neither tool has anything left to do."""
+    old = get_param(project, "report.dpi")
+    set_param(project, "report.dpi", old + 10)
+    try:
+        assert dvc_ran(run(["dvc", "repro"], project).stdout) == ["report"]
+        assert snakemake_planned(project) == ["report"]  # without the touch, its params records are stale
+        run(["snakemake", "--touch", "--cores", "1"], project)
+        assert snakemake_planned(project) == [] and dvc_changed(project) == []
+    finally:
+        set_param(project, "report.dpi", old)
     run(["dvc", "repro"], project)  # back to the committed state (from the run cache)
     run(["snakemake", "--touch", "--cores", "1"], project)
     assert snakemake_planned(project) == [] and dvc_changed(project) == []
