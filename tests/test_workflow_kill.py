@@ -55,14 +55,23 @@ def test_kill_at_any_point_then_the_documented_command_continues(tmp_path_factor
         "grids_figure": lambda: any((killed / "logs/grids_figure").glob("*.log")),
         "evaluate": lambda: any((killed / "logs/evaluate").glob("*.log")),
     }
+    # each run rewrites a job's log, and a training resumed in one run may be killed again in
+    # the next (the machine is shared with the other test workers): read the logs after each
+    resumed: set[tuple[str, int]] = set()
+
+    def read_resumes() -> None:
+        for log in (killed / "logs/train").glob("*.log"):
+            found = re.findall(r"resuming (\w+) from .* \(epoch 0, step (\d+)\)", log.read_text())
+            resumed.update((name, int(step)) for name, step in found)
+
     for what, started in points.items():
         _reproduce_until(killed, started, what)
+        read_resumes()
     out = run(["allogrid", "reproduce", "--cores", "2"], killed)
     assert "LockException" not in out.stdout + out.stderr
+    read_resumes()
     model = checkpoints[0].parent.name  # e.g. predrnn_allo
-    resumed = re.search(rf"resuming {model} from .* \(epoch 0, step (\d+)\)",
-                        (killed / f"logs/train/{model}.log").read_text())
-    assert resumed and 0 < int(resumed.group(1)) < 3, "training resumed mid-epoch"
+    assert any(name == model and 0 < step < 3 for name, step in resumed), f"training resumed mid-epoch: {resumed}"
     # the uninterrupted run: tests/test_workflow_e2e.py's, made meanwhile on another worker
     # (or here, where that file is not in the session)
     assert metrics_of(killed) == reference_run(tmp_path_factory)[1]
