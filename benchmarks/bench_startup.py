@@ -1,12 +1,17 @@
-"""Start-up cost of a job that reads a dataroot: importing the nuScenes devkit.
+"""Start-up costs of the jobs: what each fresh interpreter pays before its first frame.
 
-Every `allogrid data` and `allogrid grids` job (one per scene) is a fresh interpreter that
-imports torch and the devkit before its first frame. This times, in fresh interpreters and
-interleaved so that both see the same machine load:
+Every job of the workflow (one per scene, per model, per evaluation) is a fresh interpreter.
+This times, in fresh interpreters and interleaved so that all see the same machine load:
 
 - ``devkit, plain``: ``from nuscenes.nuscenes import NuScenes`` (scikit-learn included);
 - ``devkit, deferred``: ``allogrid.data.devkit.nuscenes_class()``, what the reader uses;
-- ``torch``: ``import torch``, for scale.
+- ``torch``: ``import torch``, for scale;
+- ``torch + Adam``: a training job's first optimiser: PyTorch's optimisers import Dynamo on
+  their first call (``torch._disable_dynamo``), which no setting avoids;
+- ``dvclive``: ``import dvclive``, what writing the training curves cost before
+  ``allogrid.training.live_log`` wrote the same bytes itself;
+- ``params, PyYAML`` and ``params, libyaml``: reading params.yaml and the schema with
+  ``yaml.safe_load`` and with libyaml's parser (``allogrid.params``), ten times each.
 
     python benchmarks/bench_startup.py [--repeats 7]
 
@@ -24,10 +29,17 @@ from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
+ROOT = SRC.parent
+_READ_PARAMS = (f"import yaml; texts = [open({str(ROOT / 'params.yaml')!r}).read(), "
+                f"open({str(SRC / 'allogrid' / 'params.schema.yaml')!r}).read()]; ")
 CASES = {
     "devkit, plain": "from nuscenes.nuscenes import NuScenes",
     "devkit, deferred": "from allogrid.data.devkit import nuscenes_class; nuscenes_class()",
     "torch": "import torch",
+    "torch + Adam": "import torch; torch.optim.Adam(torch.nn.Linear(2, 2).parameters())",
+    "dvclive": "import dvclive",
+    "params, PyYAML": _READ_PARAMS + "[yaml.safe_load(t) for _ in range(10) for t in texts]",
+    "params, libyaml": _READ_PARAMS + "[yaml.load(t, Loader=yaml.CSafeLoader) for _ in range(10) for t in texts]",
 }
 
 
@@ -52,6 +64,12 @@ def main() -> None:
               f"(min {min(values):.2f}, max {max(values):.2f}; {args.repeats} runs, interleaved)")
     plain, deferred = (statistics.median(times[k]) for k in ("devkit, plain", "devkit, deferred"))
     print(f"deferring scikit-learn saves {plain - deferred:.2f} s a job ({plain / deferred:.2f}x)")
+    med = {k: statistics.median(v) for k, v in times.items()}
+    print(f"a training job's first Adam call (Dynamo): {med['torch + Adam'] - med['torch']:.2f} s after torch")
+    print(f"dvclive's import: {med['dvclive'] - statistics.median(empty):.2f} s")
+    base = med["params, PyYAML"], med["params, libyaml"]
+    print(f"reading params.yaml and the schema once: PyYAML {(base[0] - statistics.median(empty)) / 10 * 1000:.0f} ms, "
+          f"libyaml {(base[1] - statistics.median(empty)) / 10 * 1000:.0f} ms (a tenth of the import of yaml included)")
 
 
 if __name__ == "__main__":

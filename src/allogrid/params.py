@@ -19,7 +19,8 @@ SCHEMA_RESOURCE = "params.schema.yaml"
 
 
 # libyaml's parser under PyYAML's safe constructors: the same values as yaml.safe_load, about
-# ten times faster on params.yaml and the schema, which every allogrid command reads
+# seven times faster on params.yaml and the schema, which every allogrid command reads
+# (26 against 182 ms, benchmarks/bench_startup.py)
 _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 

@@ -4,8 +4,9 @@
 curve and the last step) and ``plots/metrics/<curve>.tsv`` (a ``step`` column and one named
 after the curve's last part), which is what ``dvclive.Live`` writes for the same history
 with ``resume=False`` and no report, ``dvc.yaml`` or experiment of its own. Written here
-instead because importing dvclive took 1-2 s of every training job's start-up, for a few
-lines of text; ``tests/test_train_live_log.py`` checks that both write the same bytes.
+instead because importing dvclive took about 1 s of every training job's start-up, for a few
+lines of text (benchmarks/bench_startup.py); ``tests/test_train_live_log.py`` checks that
+both write the same bytes.
 """
 
 from __future__ import annotations
