@@ -18,8 +18,8 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 def pytest_collection_modifyitems(config, items):
     """The end-to-end runs (marked slow) first. `make test` spreads the test files over three
     pytest-xdist workers, each file whole on one worker and in this order (`-n 3 --dist
-    loadfile --no-loadscope-reorder`): started first, the SLURM, end-to-end and kill files
-    run side by side and beside the many short ones instead of after them. The kill test
-    compares with the end-to-end file's first run (micro_project.reference_run), which
-    either file makes and the other waits for; without xdist the order changes nothing."""
+    loadfile --no-loadscope-reorder`): started first, the SLURM, DVC, end-to-end and kill
+    files run side by side and beside the many short ones instead of after them. The last
+    three share one uninterrupted run (micro_project.reference_run), which the first of
+    them to ask makes and the others wait for; without xdist the order changes nothing."""
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)

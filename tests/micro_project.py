@@ -5,6 +5,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import re
 import shutil
 import subprocess
 import time
@@ -76,6 +77,29 @@ def get_param(project: Path, dotted: str):
     return node
 
 
+def snakemake_planned(project: Path, *targets: str, force: bool = False) -> list[str]:
+    """Jobs a dry run would execute, as `rule` or `rule:wildcards` strings."""
+    args = ["snakemake", "-n", "--cores", "2", *targets] + (["--forceall"] if force else [])
+    out = run(args, project).stdout
+    jobs = []
+    for block in re.split(r"\n(?=\[[^\n]*\]\n(?:local)?rule )", out):
+        m = re.search(r"^(?:local)?rule (\w+):", block, re.M)
+        if not m or m.group(1) == "all":
+            continue
+        wc = re.search(r"^    wildcards: (.*)$", block, re.M)
+        jobs.append(m.group(1) + (f":{wc.group(1)}" if wc else ""))
+    return sorted(jobs)
+
+
+def dvc_ran(output: str) -> list[str]:
+    return sorted(set(re.findall(r"Running stage '([^']+)'", output)))
+
+
+def dvc_changed(project: Path) -> list[str]:
+    """Stages `dvc status` reports as changed."""
+    return sorted(json.loads(run(["dvc", "status", "--json"], project).stdout or "{}"))
+
+
 def metrics_of(project: Path) -> dict[str, dict]:
     return {p.name: json.loads(p.read_text()) for p in sorted((project / "results/metrics").glob("*.json"))}
 
@@ -104,11 +128,24 @@ def reference_run(tmp_path_factory) -> tuple[Path, dict[str, dict], float | None
         if done.is_file():
             return project, json.loads(done.read_text()), None
         shutil.rmtree(project, ignore_errors=True)
+        shutil.rmtree(shared / "pristine", ignore_errors=True)
         project.mkdir()
         make_project(project)
         t0 = time.monotonic()
         run(["snakemake", "--cores", "2"], project)
         elapsed = time.monotonic() - t0
         metrics = metrics_of(project)
+        # a copy that no test changes, for the files that work beside the end-to-end file
+        shutil.copytree(project, shared / "pristine", symlinks=True)
         done.write_text(json.dumps(metrics))
         return project, metrics, elapsed
+
+
+def copy_of_reference(tmp_path_factory, name: str) -> Path:
+    """A project of one's own, as the uninterrupted reference run left it (its outputs,
+    Snakemake's and DVC's records, the git history), whatever the end-to-end tests have
+    changed in the reference project since. Times are kept, so both tools see it up to date."""
+    reference_run(tmp_path_factory)
+    dest = tmp_path_factory.mktemp(name) / "project"
+    shutil.copytree(shared_dir(tmp_path_factory) / "pristine", dest, symlinks=True)
+    return dest

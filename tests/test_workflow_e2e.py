@@ -3,49 +3,34 @@
 One project copy is built once per session (micro_project.reference_run): Snakemake runs
 the whole study in it, then the tests change parameters and check what each front end
 reruns. The order of the tests matters (they share the copy), so they run top to bottom.
-The kill test (tests/test_workflow_kill.py) compares its end result with that first run.
+The kill test (tests/test_workflow_kill.py) compares its end result with that first run,
+and the DVC tests (tests/test_workflow_dvc.py) work in a copy of it, beside these.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import re
 import signal
 import subprocess
 import time
 from pathlib import Path
 
 import pytest
-import yaml
 
-from micro_project import get_param, metrics_of, project_env, reference_run, run, set_param
+from micro_project import (
+    dvc_changed,
+    get_param,
+    metrics_of,
+    project_env,
+    reference_run,
+    run,
+    set_param,
+    snakemake_planned,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
-
-def snakemake_planned(project: Path, *targets: str, force: bool = False) -> list[str]:
-    """Jobs a dry run would execute, as `rule` or `rule:wildcards` strings."""
-    args = ["snakemake", "-n", "--cores", "2", *targets] + (["--forceall"] if force else [])
-    out = run(args, project).stdout
-    jobs = []
-    for block in re.split(r"\n(?=\[[^\n]*\]\n(?:local)?rule )", out):
-        m = re.search(r"^(?:local)?rule (\w+):", block, re.M)
-        if not m or m.group(1) == "all":
-            continue
-        wc = re.search(r"^    wildcards: (.*)$", block, re.M)
-        jobs.append(m.group(1) + (f":{wc.group(1)}" if wc else ""))
-    return sorted(jobs)
-
-
-def dvc_ran(output: str) -> list[str]:
-    return sorted(set(re.findall(r"Running stage '([^']+)'", output)))
-
-
-def dvc_changed(project: Path) -> list[str]:
-    """Stages `dvc status` reports as changed."""
-    return sorted(json.loads(run(["dvc", "status", "--json"], project).stdout or "{}"))
-
 
 @pytest.fixture(scope="module")
 def project(tmp_path_factory):
@@ -69,15 +54,6 @@ def test_snakemake_second_run_does_nothing(project):
     out = run(["snakemake", "--cores", "2"], project)
     assert "Nothing to be done" in out.stdout + out.stderr
     assert time.monotonic() - t0 < 30
-
-
-def test_dvc_sees_the_snakemake_run_as_up_to_date(project):
-    """Snakemake's onsuccess handler recorded the run in dvc.lock (allogrid.workflow.record_in_dvc)."""
-    assert (project / "dvc.lock").is_file()
-    assert dvc_changed(project) == []
-    # and recording it changed no time stamp that Snakemake compares
-    out = run(["snakemake", "-n", "--cores", "2"], project)
-    assert "Nothing to be done" in out.stdout + out.stderr
 
 
 # The issue's table: an edit of params.yaml, and what each tool must rerun for it.
@@ -194,78 +170,5 @@ def test_snakemake_interrupted_training_leaves_nothing_complete(project):
     run(["snakemake", "--cores", "2", str(model.relative_to(project))], project)
     assert model.is_file()
     run(["snakemake", "--cores", "2"], project)  # the newer model reruns its evaluation and the report
-
-
-def test_dvc_one_model_alone(project):
-    """One model's evaluation builds just what it needs (a forced dry run: all is up to date)."""
-    ran = dvc_ran(run(["dvc", "repro", "--dry", "--force", "evaluate@predrnn-allo"], project).stdout)
-    scenes = yaml.safe_load((project / "workflow/scenes.yaml").read_text())["scenes"]
-    expected = ["data", "lpips_weights", "sequences@allo", "train@predrnn-allo", "evaluate@predrnn-allo"]
-    assert ran == sorted(expected + [f"grids@{s}" for s in scenes])
-
-
-def test_dvc_repro_after_snakemake_runs_nothing(project):
-    """The retrained lmc_allo and the whole run after it were recorded for DVC too."""
-    assert dvc_ran(run(["dvc", "repro"], project).stdout) == []
-    out = run(["snakemake", "-n", "--cores", "2"], project)
-    assert "Nothing to be done" in out.stdout + out.stderr
-    run(["git", "add", "-A"], project)
-    run(["git", "commit", "-qm", "dvc repro"], project)
-
-
-def test_dvc_second_repro_does_nothing(project):
-    t0 = time.monotonic()
-    out = run(["dvc", "repro"], project).stdout
-    assert dvc_ran(out) == []
-    assert time.monotonic() - t0 < 30
-
-
-def test_dvc_learning_rate_change_reruns_that_network_only(project):
-    """Only the two PredRNN trainings are out of date; DVC reruns what depends on their
-    models after them (their evaluations and the report), as the Snakemake test above lists."""
-    old = get_param(project, "models.predrnn.lr")
-    set_param(project, "models.predrnn.lr", old * 2)
-    try:
-        changed = dvc_changed(project)
-    finally:
-        set_param(project, "models.predrnn.lr", old)
-    assert changed == sorted(f"train@predrnn-{f}" for f in get_param(project, "train.frames"))
-
-
-def test_what_dvc_makes_is_recorded_for_snakemake(project):
-    """The other direction: after `dvc repro` (a report setting changed, so DVC runs the
-    report alone), `snakemake --touch` (as `make dvc-repro` runs it) records DVC's outputs for
-    Snakemake without recomputing them, and neither tool has anything left to do."""
-    old = get_param(project, "report.dpi")
-    set_param(project, "report.dpi", old + 10)
-    try:
-        assert dvc_ran(run(["dvc", "repro"], project).stdout) == ["report"]
-        assert snakemake_planned(project) == ["report"]  # without the touch, its params records are stale
-        run(["snakemake", "--touch", "--cores", "1"], project)
-        assert snakemake_planned(project) == [] and dvc_changed(project) == []
-    finally:
-        set_param(project, "report.dpi", old)
-    run(["dvc", "repro"], project)  # back to the committed state (from the run cache)
-    run(["snakemake", "--touch", "--cores", "1"], project)
-    assert snakemake_planned(project) == [] and dvc_changed(project) == []
-
-
-def test_dvc_resolution_change_reruns_from_grids(project):
-    old = get_param(project, "grids.resolution_m")
-    set_param(project, "grids.resolution_m", old * 1.25)
-    try:
-        status = json.loads(run(["dvc", "status", "--json"], project).stdout)
-    finally:
-        set_param(project, "grids.resolution_m", old)
-    changed = set(status)
-    assert any(s.startswith("grids@") for s in changed)
-    assert "data" not in changed and "lpips_weights" not in changed
-
-
-def test_dvc_experiments_compare_variants(project):
-    lr = get_param(project, "models.prednet.lr")
-    run(["git", "add", "-A"], project)
-    run(["git", "commit", "-qm", "state before experiments", "--allow-empty"], project)
-    run(["dvc", "exp", "run", "-n", "fast-prednet", "-S", f"models.prednet.lr={lr * 3}"], project)
-    shown = run(["dvc", "exp", "show", "--json"], project).stdout
-    assert "fast-prednet" in shown
+    # ...and that whole run was recorded for DVC too (the Snakefile's onsuccess handler)
+    assert dvc_changed(project) == []

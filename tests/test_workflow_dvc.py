@@ -1,0 +1,116 @@
+"""What DVC users do with the workflow, end to end on the micro profile.
+
+The project is a copy of the uninterrupted Snakemake run of tests/test_workflow_e2e.py
+(micro_project.copy_of_reference), so these tests run beside that file's: DVC sees what
+Snakemake made as up to date, reruns what a change affects, records for Snakemake what it
+made, and runs experiments. The tests share the copy and run top to bottom.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+import yaml
+
+from micro_project import (
+    copy_of_reference,
+    dvc_changed,
+    dvc_ran,
+    get_param,
+    run,
+    set_param,
+    snakemake_planned,
+)
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory):
+    return copy_of_reference(tmp_path_factory, "dvc")
+
+
+def test_dvc_sees_the_snakemake_run_as_up_to_date(project):
+    """Snakemake's onsuccess handler recorded the run in dvc.lock (allogrid.workflow.record_in_dvc)."""
+    assert (project / "dvc.lock").is_file()
+    assert dvc_changed(project) == []
+    # and recording it changed no time stamp that Snakemake compares
+    out = run(["snakemake", "-n", "--cores", "2"], project)
+    assert "Nothing to be done" in out.stdout + out.stderr
+
+
+def test_dvc_one_model_alone(project):
+    """One model's evaluation builds just what it needs (a forced dry run: all is up to date)."""
+    ran = dvc_ran(run(["dvc", "repro", "--dry", "--force", "evaluate@predrnn-allo"], project).stdout)
+    scenes = yaml.safe_load((project / "workflow/scenes.yaml").read_text())["scenes"]
+    expected = ["data", "lpips_weights", "sequences@allo", "train@predrnn-allo", "evaluate@predrnn-allo"]
+    assert ran == sorted(expected + [f"grids@{s}" for s in scenes])
+
+
+def test_dvc_repro_after_snakemake_runs_nothing(project):
+    """What the Snakemake run made is not made again."""
+    assert dvc_ran(run(["dvc", "repro"], project).stdout) == []
+    out = run(["snakemake", "-n", "--cores", "2"], project)
+    assert "Nothing to be done" in out.stdout + out.stderr
+    run(["git", "add", "-A"], project)
+    run(["git", "commit", "-qm", "dvc repro"], project)
+
+
+def test_dvc_second_repro_does_nothing(project):
+    t0 = time.monotonic()
+    out = run(["dvc", "repro"], project).stdout
+    assert dvc_ran(out) == []
+    assert time.monotonic() - t0 < 30
+
+
+def test_dvc_learning_rate_change_reruns_that_network_only(project):
+    """Only the two PredRNN trainings are out of date; DVC reruns what depends on their
+    models after them (their evaluations and the report), as the Snakemake test above lists."""
+    old = get_param(project, "models.predrnn.lr")
+    set_param(project, "models.predrnn.lr", old * 2)
+    try:
+        changed = dvc_changed(project)
+    finally:
+        set_param(project, "models.predrnn.lr", old)
+    assert changed == sorted(f"train@predrnn-{f}" for f in get_param(project, "train.frames"))
+
+
+def test_what_dvc_makes_is_recorded_for_snakemake(project):
+    """The other direction: after `dvc repro` (a report setting changed, so DVC runs the
+    report alone), `snakemake --touch` (as `make dvc-repro` runs it) records DVC's outputs for
+    Snakemake without recomputing them, and neither tool has anything left to do."""
+    old = get_param(project, "report.dpi")
+    set_param(project, "report.dpi", old + 10)
+    try:
+        assert dvc_ran(run(["dvc", "repro"], project).stdout) == ["report"]
+        assert snakemake_planned(project) == ["report"]  # without the touch, its params records are stale
+        run(["snakemake", "--touch", "--cores", "1"], project)
+        assert snakemake_planned(project) == [] and dvc_changed(project) == []
+    finally:
+        set_param(project, "report.dpi", old)
+    run(["dvc", "repro"], project)  # back to the committed state (from the run cache)
+    run(["snakemake", "--touch", "--cores", "1"], project)
+    assert snakemake_planned(project) == [] and dvc_changed(project) == []
+
+
+def test_dvc_resolution_change_reruns_from_grids(project):
+    old = get_param(project, "grids.resolution_m")
+    set_param(project, "grids.resolution_m", old * 1.25)
+    try:
+        status = json.loads(run(["dvc", "status", "--json"], project).stdout)
+    finally:
+        set_param(project, "grids.resolution_m", old)
+    changed = set(status)
+    assert any(s.startswith("grids@") for s in changed)
+    assert "data" not in changed and "lpips_weights" not in changed
+
+
+def test_dvc_experiments_compare_variants(project):
+    lr = get_param(project, "models.prednet.lr")
+    run(["git", "add", "-A"], project)
+    run(["git", "commit", "-qm", "state before experiments", "--allow-empty"], project)
+    run(["dvc", "exp", "run", "-n", "fast-prednet", "-S", f"models.prednet.lr={lr * 3}"], project)
+    shown = run(["dvc", "exp", "show", "--json"], project).stdout
+    assert "fast-prednet" in shown
