@@ -9,6 +9,7 @@ import re
 import shutil
 import subprocess
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import yaml
@@ -98,6 +99,18 @@ def dvc_ran(output: str) -> list[str]:
 def dvc_changed(project: Path) -> list[str]:
     """Stages `dvc status` reports as changed."""
     return sorted(json.loads(run(["dvc", "status", "--json"], project).stdout or "{}"))
+
+
+
+@contextmanager
+def edited(project: Path, dotted: str, change):
+    """params.yaml with ``dotted`` set to ``change(old value)`` inside the block, restored after."""
+    old = get_param(project, dotted)
+    set_param(project, dotted, change(old))
+    try:
+        yield old
+    finally:
+        set_param(project, dotted, old)
 
 
 def metrics_of(project: Path) -> dict[str, dict]:

@@ -18,6 +18,7 @@ from micro_project import (
     copy_of_reference,
     dvc_changed,
     dvc_ran,
+    edited,
     get_param,
     run,
     set_param,
@@ -67,13 +68,10 @@ def test_dvc_second_repro_does_nothing(project):
 
 def test_dvc_learning_rate_change_reruns_that_network_only(project):
     """Only the two PredRNN trainings are out of date; DVC reruns what depends on their
-    models after them (their evaluations and the report), as the Snakemake test above lists."""
-    old = get_param(project, "models.predrnn.lr")
-    set_param(project, "models.predrnn.lr", old * 2)
-    try:
+    models after them (their evaluations and the report), as tests/test_workflow_e2e.py's
+    Snakemake test lists."""
+    with edited(project, "models.predrnn.lr", lambda lr: lr * 2):
         changed = dvc_changed(project)
-    finally:
-        set_param(project, "models.predrnn.lr", old)
     assert changed == sorted(f"train@predrnn-{f}" for f in get_param(project, "train.frames"))
 
 

@@ -20,6 +20,7 @@ import pytest
 
 from micro_project import (
     dvc_changed,
+    edited,
     get_param,
     metrics_of,
     project_env,
@@ -98,12 +99,8 @@ def test_a_network_left_out_reruns_the_report_alone(project):
 
 
 def test_snakemake_learning_rate_change_reruns_that_network_only(project):
-    old = get_param(project, "models.predrnn.lr")
-    set_param(project, "models.predrnn.lr", old * 2)
-    try:
+    with edited(project, "models.predrnn.lr", lambda lr: lr * 2):
         planned = snakemake_planned(project)
-    finally:
-        set_param(project, "models.predrnn.lr", old)
     frames = get_param(project, "train.frames")
     expected = sorted(
         [f"train:net=predrnn, frame={f}" for f in frames]
