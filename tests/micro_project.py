@@ -59,8 +59,6 @@ def make_project(dest: Path, profile: str = "micro") -> Path:
     return dest
 
 
-
-
 def set_param(project: Path, dotted: str, value) -> None:
     params = yaml.safe_load((project / "params.yaml").read_text())
     node = params
@@ -101,7 +99,6 @@ def dvc_changed(project: Path) -> list[str]:
     return sorted(json.loads(run(["dvc", "status", "--json"], project).stdout or "{}"))
 
 
-
 @contextmanager
 def edited(project: Path, dotted: str, change):
     """params.yaml with ``dotted`` set to ``change(old value)`` inside the block, restored after."""
@@ -128,8 +125,9 @@ def reference_run(tmp_path_factory) -> tuple[Path, dict[str, dict], float | None
     """The micro project after one uninterrupted `snakemake --cores 2`, made once a session.
 
     Returns the project, the metrics of that run and its wall time (None where an earlier
-    caller made it). The end-to-end tests go on working in the project; the kill test, on
-    another worker, compares its end result with the metrics. An flock makes the first
+    caller made it). The end-to-end tests go on working in the project, the DVC tests in a
+    copy of it (copy_of_reference); the kill test, on another worker, compares its end result
+    with the metrics. An flock makes the first
     caller build it and the others wait for it; a caller that finds a half-built project
     (the first one failed) builds it again.
     """

@@ -24,9 +24,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+# P(static)'s place among the RGB channels, as the metrics name it (DESIGN.md, Channels)
+from allogrid.metrics.masking import STATIC as STATIC_CHANNEL
+
 RESIDUAL_BASES = ("fed", "extrapolation")
-# P(static)'s place among the RGB channels (DESIGN.md, Channels)
-STATIC_CHANNEL = 2
 
 
 class Network(nn.Module):
