@@ -13,14 +13,21 @@ env: $(STAMP)
 
 # torch goes first and with its dependencies (a CUDA build pulls its nvidia-* wheels); the
 # rest comes from the lock without resolution, which keeps lpips from dragging in
-# torchvision (it breaks the torch build, see DESIGN.md).
+# torchvision (it breaks the torch build, see DESIGN.md). pip byte-compiles what it
+# installs one file at a time; compiling the whole environment afterwards on every core is
+# the same bytecode for less of the install's time (116 s against 88 s on 2 cores, README
+# "Tests and CI"), and the environments of CI and of this image do not write it lazily
+# (PYTHONDONTWRITEBYTECODE), so without it every job would recompile torch on import. As
+# pip does, a source that does not compile under this interpreter (a test helper in newer
+# syntax) is skipped: the result of compile_dir is not the build's.
 $(STAMP): requirements/lock.txt pyproject.toml
 	@$(PYTHON) -c "import sys; sys.exit(0 if sys.version_info >= (3, 11, 4) else 'allogrid needs Python >= 3.11.4 (tarfile extraction filters); $(PYTHON) is ' + sys.version.split()[0] + ': run make PYTHON=python3.12 (or another >= 3.11.4)')"
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet --no-deps -r requirements/lock.txt
+	$(BIN)/pip install --quiet --no-compile torch==2.13.0
+	$(BIN)/pip install --quiet --no-compile --no-deps -r requirements/lock.txt
 	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python -c "import compileall as c, sysconfig as s; c.compile_dir(s.get_paths()['purelib'], quiet=2, workers=0)"
 	$(BIN)/python -c "import importlib.util as u, torch, nuscenes, snakemake, dvc, allogrid; assert u.find_spec('lpips'), 'lpips missing'"
 	touch $(STAMP)
 
@@ -41,10 +48,11 @@ scenes: $(STAMP)
 	$(BIN)/allogrid scenes --write workflow/scenes.yaml
 
 # `dvc repro`, then the same state for Snakemake: `snakemake --touch` records what DVC made
+# (and, since dvc.lock is DVC's own and current, does not record the run back in DVC)
 # (Snakemake's parameter records would otherwise still be those of its own last run).
 dvc-repro: scenes
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/dvc repro
-	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/snakemake --touch --cores 1 --quiet
+	PATH=$(CURDIR)/$(BIN):$$PATH ALLOGRID_DVC_LOCK_CURRENT=1 $(BIN)/snakemake --touch --cores 1 --quiet
 
 # Three pytest-xdist workers on the 2-core machine, each test file whole on one of them (the
 # end-to-end file's tests share a project copy): the SLURM test spends most of its time

@@ -79,8 +79,7 @@ stages:
       - dataset.test_version
       - synth.scenes_test
     metrics:
-      - results/grid_accuracy.json:
-          cache: false
+      - results/grid_accuracy.json
 
   sequences:
     foreach: ${train.frames}
@@ -131,11 +130,9 @@ stages:
       - results/models/${item.net}_${item.frame}/train.json:
           cache: false
     metrics:
-      - results/models/${item.net}_${item.frame}/dvclive/metrics.json:
-          cache: false
+      - results/models/${item.net}_${item.frame}/dvclive/metrics.json
     plots:
-      - results/models/${item.net}_${item.frame}/dvclive/plots:
-          cache: false
+      - results/models/${item.net}_${item.frame}/dvclive/plots
 
   evaluate:
     matrix:
@@ -163,8 +160,7 @@ stages:
           cache: false
       - results/predictions/${item.net}_${item.frame}.npz
     metrics:
-      - results/metrics/${item.net}_${item.frame}.json:
-          cache: false
+      - results/metrics/${item.net}_${item.frame}.json
 
   evaluate_baseline:
     matrix:
@@ -194,8 +190,7 @@ stages:
           cache: false
       - results/predictions/${item.baseline}_${item.frame}.npz
     metrics:
-      - results/metrics/${item.baseline}_${item.frame}.json:
-          cache: false
+      - results/metrics/${item.baseline}_${item.frame}.json
 
   report:
     cmd: allogrid report --params params.yaml --metrics results/metrics --predictions results/predictions --data resources/sequences --out results
@@ -220,12 +215,10 @@ stages:
           cache: false
       - results/table.tex:
           cache: false
-      - results/plots:
-          cache: false
+      - results/plots
       - results/figures
     metrics:
-      - results/metrics.json:
-          cache: false
+      - results/metrics.json
 
 # `dvc plots show` / `dvc plots diff`: the Fig. 3 curves (MSE per horizon, one file per model);
 # the training curves are the train stages' dvclive plots.

@@ -30,8 +30,8 @@ def project_env(cwd) -> dict[str, str]:
     return env
 
 
-def run(cmd, cwd, check=True, **kw):
-    env = project_env(cwd)
+def run(cmd, cwd, check=True, env_extra=None, **kw):
+    env = {**project_env(cwd), **(env_extra or {})}
     proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env, **kw)
     if check and proc.returncode != 0:
         raise AssertionError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")

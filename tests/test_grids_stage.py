@@ -181,3 +181,13 @@ def test_generator_scene_semantics(stage):
     interior = binary_erosion(samples.all(0), iterations=3) & near_ego
     assert interior.sum() > 50
     assert (U[interior] > 0.8).mean() > 0.9
+
+
+def test_grid_accuracy_command_needs_no_torch():
+    """`allogrid grid-accuracy` only sums the per-scene JSON files: it imports no torch
+    (0.4 s a job instead of 3 s on the 2-core machine)."""
+    import subprocess
+    import sys
+
+    code = "import sys, allogrid.commands.grid_accuracy as g, allogrid.grids.accuracy, allogrid.commands.grids; sys.exit('torch' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0

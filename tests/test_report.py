@@ -277,3 +277,19 @@ def test_rows_follow_table_i_whatever_the_order_of_train_nets():
     assert orders[0] == orders[1] == ["prednet", "predrnn", "lmc"]
     assert orders[2] == ["predrnn", "abc", "mynet"]
     assert expected_models(params)[1] == params["evaluate"]["baselines"]
+
+
+def test_every_residual_base_has_its_mark_and_the_report_needs_no_torch():
+    """Table I marks each residual base (in the models' order), and the report command
+    imports no torch: each report job saves its 2-3 s import."""
+    import subprocess
+    import sys
+
+    from allogrid.models.base import RESIDUAL_BASES
+    from allogrid.report import table as table_module
+    from allogrid.report.table import MARKS, TEX_MARKS
+
+    assert tuple(MARKS) == RESIDUAL_BASES and tuple(TEX_MARKS) == RESIDUAL_BASES
+    modules = ["allogrid.commands.report"] + [f"allogrid.report.{p.stem}" for p in Path(table_module.__file__).parent.glob("*.py")]
+    code = f"import sys, {', '.join(modules)}; sys.exit('torch' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0

@@ -27,6 +27,9 @@ from micro_project import (
 
 pytestmark = pytest.mark.slow
 
+# what `make dvc-repro` sets for its `snakemake --touch`: dvc.lock is DVC's own and current
+TOUCH_AFTER_DVC = {"ALLOGRID_DVC_LOCK_CURRENT": "1"}
+
 
 @pytest.fixture(scope="module")
 def project(tmp_path_factory):
@@ -84,12 +87,12 @@ def test_what_dvc_makes_is_recorded_for_snakemake(project):
     try:
         assert dvc_ran(run(["dvc", "repro"], project).stdout) == ["report"]
         assert snakemake_planned(project) == ["report"]  # without the touch, its params records are stale
-        run(["snakemake", "--touch", "--cores", "1"], project)
+        run(["snakemake", "--touch", "--cores", "1"], project, env_extra=TOUCH_AFTER_DVC)
         assert snakemake_planned(project) == [] and dvc_changed(project) == []
     finally:
         set_param(project, "report.dpi", old)
     run(["dvc", "repro"], project)  # back to the committed state (from the run cache)
-    run(["snakemake", "--touch", "--cores", "1"], project)
+    run(["snakemake", "--touch", "--cores", "1"], project, env_extra=TOUCH_AFTER_DVC)
     assert snakemake_planned(project) == [] and dvc_changed(project) == []
 
 
@@ -105,10 +108,34 @@ def test_dvc_resolution_change_reruns_from_grids(project):
     assert "data" not in changed and "lpips_weights" not in changed
 
 
+def _exp_metrics(rev: dict, path: str) -> dict:
+    entry = rev["data"]["metrics"][path]
+    assert "data" in entry, f"dvc exp show could not read {path} at {rev.get('name') or rev['rev']}: {entry}"
+    return entry["data"]["metrics"]
+
+
 def test_dvc_experiments_compare_variants(project):
-    lr = get_param(project, "models.prednet.lr")
+    """README's `dvc exp run -S ...` then `dvc exp show`, `dvc metrics diff`, `dvc plots diff`:
+    the metrics and curves of the committed run and of the experiment are both read (they
+    are in DVC's cache, not in git, which ignores results/), and show what changed. One
+    model's evaluation is the target, so the experiment reruns that stage alone."""
+    threshold = get_param(project, "evaluate.static_threshold")
     run(["git", "add", "-A"], project)
     run(["git", "commit", "-qm", "state before experiments", "--allow-empty"], project)
-    run(["dvc", "exp", "run", "-n", "fast-prednet", "-S", f"models.prednet.lr={lr * 3}"], project)
-    shown = run(["dvc", "exp", "show", "--json"], project).stdout
-    assert "fast-prednet" in shown
+    out = run(["dvc", "exp", "run", "-n", "strict-static", "-S", f"evaluate.static_threshold={threshold - 0.2}",
+               "evaluate@predrnn-allo"], project).stdout
+    assert dvc_ran(out) == ["evaluate@predrnn-allo"]
+    shown = json.loads(run(["dvc", "exp", "show", "--json"], project).stdout)
+    base = next(entry for entry in shown if entry["rev"] != "workspace")
+    (exp,) = [rev for group in base["experiments"] for rev in group["revs"] if rev["name"] == "strict-static"]
+    path = "results/metrics/predrnn_allo.json"
+    before, after = _exp_metrics(base, path), _exp_metrics(exp, path)
+    assert exp["data"]["params"]["params.yaml"]["data"]["evaluate"]["static_threshold"] == threshold - 0.2
+    assert after["static_iou"]["mean"] != before["static_iou"]["mean"]
+    assert after["mse"] == before["mse"]  # the threshold scores the static channel only
+    diff = json.loads(run(["dvc", "metrics", "diff", "--json"], project).stdout)
+    assert "metrics.static_iou.mean" in diff[path]
+    plots = json.loads(run(["dvc", "plots", "diff", "--json"], project).stdout)
+    assert not plots.get("errors"), plots["errors"]
+    curves = plots["data"]["results/plots/horizon/predrnn_allo.csv"][0]["revisions"]
+    assert sorted(curves) == ["HEAD", "workspace"]

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from allogrid.errors import AllogridError
-from allogrid.workflow import RUN_LOCK, RUN_MARKER, reproduce
+from allogrid.workflow import RUN_LOCK, RUN_MARKER, record_in_dvc, reproduce
 
 
 @pytest.fixture
@@ -88,3 +88,17 @@ def test_a_live_run_is_never_unlocked(fake):
     assert reproduce(["--cores", "2"], work, snakemake) == 0
     assert calls(work) == ["--unlock", "--cores 2"]
     assert os.path.exists(work / RUN_LOCK)
+
+
+def test_a_touch_after_dvc_repro_does_not_commit_again(tmp_path, monkeypatch):
+    """`make dvc-repro` sets ALLOGRID_DVC_LOCK_CURRENT for its `snakemake --touch`: the
+    onsuccess handler then leaves dvc.lock (DVC's own, current) alone and runs nothing;
+    without it the same call checks the scene list and commits."""
+    (tmp_path / ".dvc").mkdir()
+    ran = []
+    monkeypatch.setattr(subprocess, "run", lambda cmd, **kw: ran.append(cmd[:2]) or subprocess.CompletedProcess(cmd, 0))
+    monkeypatch.setenv("ALLOGRID_DVC_LOCK_CURRENT", "1")
+    assert record_in_dvc(str(tmp_path), dvc=sys.executable) is False and ran == []
+    monkeypatch.delenv("ALLOGRID_DVC_LOCK_CURRENT")
+    assert record_in_dvc(str(tmp_path), dvc=sys.executable) is True
+    assert ran == [["allogrid", "scenes"], [sys.executable, "commit"]]

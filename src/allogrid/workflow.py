@@ -148,6 +148,10 @@ def record_in_dvc(workdir: str = ".", dvc: str = "dvc") -> bool:
     params.yaml (the file dvc.yaml reads): every output then exists and is current with
     its inputs, parameters and code, which is exactly what `dvc commit` records. Nothing is
     recomputed; DVC hashes the outputs and caches those it caches. Returns whether it did.
+
+    Skipped where the caller says dvc.lock is already current (``ALLOGRID_DVC_LOCK_CURRENT``
+    set, as `make dvc-repro` does for the `snakemake --touch` after `dvc repro`): the commit
+    would hash every output again to write the same lock (5-6 s of a 9-11 s touch on micro).
     """
     import os
     import shutil
@@ -156,7 +160,7 @@ def record_in_dvc(workdir: str = ".", dvc: str = "dvc") -> bool:
     from pathlib import Path
 
     root = Path(workdir)
-    if not (root / ".dvc").is_dir() or shutil.which(dvc) is None:
+    if os.environ.get("ALLOGRID_DVC_LOCK_CURRENT") or not (root / ".dvc").is_dir() or shutil.which(dvc) is None:
         return False
     check = subprocess.run(["allogrid", "scenes", "--check", "workflow/scenes.yaml"], cwd=root,
                            capture_output=True, text=True)

@@ -36,11 +36,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from allogrid.grids.config import AccuracyConfig
+
+if TYPE_CHECKING:  # the scorer takes the filter's tensors; `allogrid grid-accuracy` needs no torch
+    import torch
 
 
 @dataclass

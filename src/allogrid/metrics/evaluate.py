@@ -24,15 +24,12 @@ from allogrid.metrics.bootstrap import bootstrap_ratio, ratio
 from allogrid.metrics.lpips import LPIPS, lpips_distance
 from allogrid.metrics.masking import apply_mask, zero_unknown
 from allogrid.metrics.mse import mse
+from allogrid.metrics.names import METRICS
 from allogrid.metrics.occupancy import dynamic_survival_terms, static_counts
 from allogrid.metrics.ssim import ssim
 from allogrid.progress import progress
 
 log = logging.getLogger(__name__)
-
-PAPER_METRICS = ("mse", "ssim", "lpips")
-BEYOND_METRICS = ("dyn_survival", "static_recall", "static_iou")
-METRICS = PAPER_METRICS + BEYOND_METRICS
 
 Predict = Callable[[torch.Tensor], torch.Tensor]
 

@@ -7,7 +7,7 @@ import csv
 import io
 import json
 
-from allogrid.metrics.evaluate import METRICS
+from allogrid.metrics.names import METRICS
 from allogrid.report.results import Entry
 
 
