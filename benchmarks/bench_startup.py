@@ -11,7 +11,9 @@ This times, in fresh interpreters and interleaved so that all see the same machi
 - ``dvclive``: ``import dvclive``, what writing the training curves cost before
   ``allogrid.training.live_log`` wrote the same bytes itself;
 - ``params, PyYAML`` and ``params, libyaml``: reading params.yaml and the schema with
-  ``yaml.safe_load`` and with libyaml's parser (``allogrid.params``), ten times each.
+  ``yaml.safe_load`` and with libyaml's parser (``allogrid.params``), ten times each;
+- ``report modules`` and ``grid-accuracy modules``: what those jobs import, which no longer
+  includes torch (before 2026-12-17 both paid its import; compare with ``torch``).
 
     python benchmarks/bench_startup.py [--repeats 7]
 
@@ -40,6 +42,9 @@ CASES = {
     "dvclive": "import dvclive",
     "params, PyYAML": _READ_PARAMS + "[yaml.safe_load(t) for _ in range(10) for t in texts]",
     "params, libyaml": _READ_PARAMS + "[yaml.load(t, Loader=yaml.CSafeLoader) for _ in range(10) for t in texts]",
+    "report modules": "import allogrid.commands.report, allogrid.report.table, allogrid.report.dvc_outputs, "
+                      "allogrid.report.plots, allogrid.report.figures, allogrid.report.paired",
+    "grid-accuracy modules": "import allogrid.commands.grid_accuracy, allogrid.grids.accuracy",
 }
 
 
@@ -60,7 +65,7 @@ def main() -> None:
             times[name].append(time_once(code))
     print(f"fresh interpreter, nothing imported: {statistics.median(empty):.2f} s (median of 3)")
     for name, values in times.items():
-        print(f"{name:18s} median {statistics.median(values):.2f} s  "
+        print(f"{name:21s} median {statistics.median(values):.2f} s  "
               f"(min {min(values):.2f}, max {max(values):.2f}; {args.repeats} runs, interleaved)")
     plain, deferred = (statistics.median(times[k]) for k in ("devkit, plain", "devkit, deferred"))
     print(f"deferring scikit-learn saves {plain - deferred:.2f} s a job ({plain / deferred:.2f}x)")
@@ -70,6 +75,8 @@ def main() -> None:
     base = med["params, PyYAML"], med["params, libyaml"]
     print(f"reading params.yaml and the schema once: PyYAML {(base[0] - statistics.median(empty)) / 10 * 1000:.0f} ms, "
           f"libyaml {(base[1] - statistics.median(empty)) / 10 * 1000:.0f} ms (a tenth of the import of yaml included)")
+    print(f"a report job's imports {med['report modules']:.2f} s, a grid-accuracy job's {med['grid-accuracy modules']:.2f} s "
+          f"(torch alone {med['torch']:.2f} s)")
 
 
 if __name__ == "__main__":
