@@ -142,6 +142,8 @@ models:
                            # stands still) or the frame fed (ego: the network moves the scene itself); docs/models.md
     hold_static: {allo: true, ego: false}  # not in the paper: P(static) stays at the base's (allo: the static world
                            # stands still; what changes there is evidence that grows); docs/models.md
+    base_spread_px: 0.0    # not in the paper: the extrapolation base spread by a Gaussian of sigma this x k px at
+                           # output step k (0: sharp; docs/models.md, benchmarks/extrapolation_spread.py)
     loss: l2               # paper/original: l1; the L1 optimum (the median) keeps a residual PredNet at persistence
     one_step_frac: 0.0     # share of steps trained one step ahead before extrapolating (original: a separate first run)
     dynamic_weight: 50.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/models.md, "Ablation")
@@ -169,6 +171,8 @@ models:
                            # stands still) or the frame fed (ego: the network moves the scene itself); docs/models.md
     hold_static: {allo: true, ego: false}  # not in the paper: P(static) stays at the base's (allo: the static world
                            # stands still; what changes there is evidence that grows); docs/models.md
+    base_spread_px: 0.0    # not in the paper: the extrapolation base spread by a Gaussian of sigma this x k px at
+                           # output step k (0: sharp; docs/models.md, benchmarks/extrapolation_spread.py)
     dynamic_weight: 50.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/models.md, "Ablation")
     static_weight: 1.0     # x the B term of Eq. 1 (paper: 1); x 50 lowered static IoU (docs/models.md, "Ablation")
   lmc:
@@ -193,6 +197,8 @@ models:
                            # stands still) or the frame fed (ego: the network moves the scene itself); docs/models.md
     hold_static: {allo: true, ego: false}  # not in the paper: P(static) stays at the base's (allo: the static world
                            # stands still; what changes there is evidence that grows); docs/models.md
+    base_spread_px: 0.0    # not in the paper: the extrapolation base spread by a Gaussian of sigma this x k px at
+                           # output step k (0: sharp; docs/models.md, benchmarks/extrapolation_spread.py)
     dynamic_weight: 20.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/models.md, "Ablation")
     static_weight: 1.0     # x the B term of Eq. 1 (paper: 1); x 50 lowered static IoU (docs/models.md, "Ablation")
 

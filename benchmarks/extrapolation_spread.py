@@ -6,8 +6,9 @@ The extrapolation baseline (and the networks' residual base ``extrapolation``) m
 dynamic channel (G) of the last input frame along each cell's mean velocity, sharp: the
 filter's particles in a cell disagree on the velocity, and what they predict spreads with
 the horizon, but the grid files keep only the mean. This scores the extrapolation with its
-moved G blurred by a Gaussian of sigma = ``s`` x k pixels at step k (mass kept) and scaled
-by ``decay`` ** k, for each (s, decay), on the training windows (every cell, where the
+moved G blurred by a Gaussian of sigma = ``s`` x k pixels at step k (mass kept;
+``allogrid.models.baselines.spread``, the networks' ``base_spread_px``) and scaled by
+``decay`` ** k, for each (s, decay), on the training windows (every cell, where the
 choice is made) and the test windows (the common region, as ``allogrid evaluate``): MSE (G
 and B) relative to persistence's with a 95 % paired bootstrap interval over windows
 (``benchmarks/ablate_models.py``'s). It shows whether a correction that a convolution can
@@ -23,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ablate_models import paired_ratio_ci  # noqa: E402
@@ -35,24 +35,14 @@ from allogrid.sequences import load_last_input_velocity  # noqa: E402
 DYNAMIC = 1  # G
 
 
-def gaussian_blur(images: torch.Tensor, sigma: float) -> torch.Tensor:
-    """(N, H, W) blurred by a normalised Gaussian, zero outside the frame (what leaves it is lost)."""
-    if sigma <= 0:
-        return images
-    r = int(np.ceil(3 * sigma))
-    x = torch.arange(-r, r + 1, dtype=images.dtype)
-    k = torch.exp(-0.5 * (x / sigma) ** 2)
-    k = k / k.sum()
-    out = F.conv2d(F.pad(images[:, None], (r, r, 0, 0)), k.view(1, 1, 1, -1))
-    return F.conv2d(F.pad(out, (0, 0, r, r)), k.view(1, 1, -1, 1))[:, 0]
-
-
 def spread_extrapolation(spread_px: float, decay: float, frames_out: int):
+    """The extrapolation with its moved mass spread (``filter_extrapolation``'s ``spread_px``,
+    the networks' ``base_spread_px``) and scaled by ``decay`` ** k at step k."""
+    scale = decay ** torch.arange(1, frames_out + 1, dtype=torch.float32)
+
     def predict(x, velocity=None):
-        out = filter_extrapolation(x[:, -1], velocity, frames_out)
-        for k in range(frames_out):
-            moved = gaussian_blur(out[:, k, DYNAMIC].float(), spread_px * (k + 1)) * decay ** (k + 1)
-            out[:, k, DYNAMIC] = moved.clamp(0, 1).to(out.dtype)
+        out = filter_extrapolation(x[:, -1], velocity, frames_out, spread_px=spread_px)
+        out[:, :, DYNAMIC] = (out[:, :, DYNAMIC] * scale[None, :, None, None].to(out.dtype)).clamp(0, 1)
         return out
     return predict
 

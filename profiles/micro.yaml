@@ -125,6 +125,7 @@ models:
     residual: true
     residual_base: {allo: extrapolation, ego: fed}
     hold_static: {allo: true, ego: false}
+    base_spread_px: 0.0
     loss: l2
     one_step_frac: 0.0
     dynamic_weight: 50.0
@@ -150,6 +151,7 @@ models:
     residual: true
     residual_base: {allo: extrapolation, ego: fed}
     hold_static: {allo: true, ego: false}
+    base_spread_px: 0.0
     dynamic_weight: 50.0
     static_weight: 1.0
   lmc:
@@ -172,6 +174,7 @@ models:
     residual: true
     residual_base: {allo: extrapolation, ego: fed}
     hold_static: {allo: true, ego: false}
+    base_spread_px: 0.0
     dynamic_weight: 50.0
     static_weight: 1.0
 train:

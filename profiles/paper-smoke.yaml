@@ -137,6 +137,7 @@ models:
     residual: false
     residual_base: {allo: fed, ego: fed}
     hold_static: {allo: false, ego: false}
+    base_spread_px: 0.0
     loss: l1
     one_step_frac: 0.0
     dynamic_weight: 1.0
@@ -162,6 +163,7 @@ models:
     residual: false
     residual_base: {allo: fed, ego: fed}
     hold_static: {allo: false, ego: false}
+    base_spread_px: 0.0
     dynamic_weight: 1.0
     static_weight: 1.0
   lmc:
@@ -184,6 +186,7 @@ models:
     residual: false
     residual_base: {allo: fed, ego: fed}
     hold_static: {allo: false, ego: false}
+    base_spread_px: 0.0
     dynamic_weight: 1.0
     static_weight: 1.0
 train:

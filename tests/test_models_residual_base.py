@@ -33,9 +33,10 @@ def _toy(n: int, seed: int, frames: int = 6):
     return torch.from_numpy(x).float() / 255, torch.from_numpy(v)
 
 
-def _net(name: str, base: str = "extrapolation"):
+def _net(name: str, base: str = "extrapolation", **extra):
     torch.manual_seed(0)
-    return registry.create(name, frames_in=3, frames_out=3, residual=True, residual_base=base, **TINY_CONFIGS[name])
+    return registry.create(name, frames_in=3, frames_out=3, residual=True, residual_base=base, **TINY_CONFIGS[name],
+                           **extra)
 
 
 @pytest.mark.parametrize("name", NETS)
@@ -48,6 +49,45 @@ def test_untrained_network_is_the_filter_extrapolation(name):
     torch.testing.assert_close(got, want, atol=1e-6, rtol=0)
     # ...and it is not persistence: the boxes moved
     assert (want - x[:, 2:3]).abs().max() > 0.5
+
+
+def test_spread_keeps_the_mass_and_widens_with_the_horizon():
+    """``base_spread_px``: step k's moved mass blurred by a Gaussian of sigma s x k px; the
+    mass stays (away from the frame's edge), and a point's variance per axis is (s k)^2 once
+    sigma reaches a pixel (a kernel sampled on the cells is narrower below that)."""
+    last = torch.zeros(1, 3, 41, 41)
+    last[0, 1, 20, 20] = 0.8
+    still = torch.zeros(1, 2, 41, 41)
+    sharp = filter_extrapolation(last, still, 25)
+    assert torch.equal(sharp, last[:, None].expand(-1, 25, -1, -1, -1))  # no velocity, no spread: held
+    spread = filter_extrapolation(last, still, 25, spread_px=0.2)
+    g = spread[0, :, 1].double()
+    torch.testing.assert_close(g.sum((1, 2)), torch.full((25,), 0.8, dtype=torch.float64), atol=1e-5, rtol=0)
+    rows = torch.arange(41, dtype=torch.float64) - 20
+    var = (g.sum(2) * rows**2).sum(1) / g.sum((1, 2))
+    sigma = 0.2 * torch.arange(1, 26, dtype=torch.float64)
+    torch.testing.assert_close(var[4:], sigma[4:] ** 2, atol=0, rtol=0.03)  # the kernel ends at 3 sigma
+    assert torch.all(var[:4] <= sigma[:4] ** 2 + 1e-9) and torch.all(var.diff() > 0)
+    assert torch.equal(spread[:, :, [0, 2]], sharp[:, :, [0, 2]])  # static and unknown held as before
+
+
+@pytest.mark.parametrize("name", NETS)
+def test_untrained_network_is_the_spread_extrapolation(name):
+    x, v = _toy(3, seed=4)
+    net = _net(name, base_spread_px=0.3).eval()
+    want = filter_extrapolation(x[:, 2], v[:, 2], 3, spread_px=0.3)
+    with torch.no_grad():
+        got = net(x[:, :3], v[:, 2])
+    torch.testing.assert_close(got, want, atol=1e-6, rtol=0)
+    assert (want - filter_extrapolation(x[:, 2], v[:, 2], 3)).abs().max() > 0.05  # and it is not the sharp one
+
+
+@pytest.mark.parametrize("bad", [{"residual_base": "fed", "base_spread_px": 0.1}, {"base_spread_px": -0.1},
+                                 {"base_spread_px": float("nan")}])
+def test_a_spread_without_an_extrapolation_base_is_refused(bad):
+    config = {"residual_base": "extrapolation", **bad}
+    with pytest.raises(ValueError, match="base_spread_px"):
+        registry.create("predrnn", frames_in=3, frames_out=3, residual=True, **TINY_CONFIGS["predrnn"], **config)
 
 
 @pytest.mark.parametrize("name", NETS)
@@ -151,3 +191,20 @@ def test_one_base_per_frame_kind_resolves_for_the_job(tmp_path):
     params["models"]["lmc"]["residual_base"] = {"allo": "extrapolation"}  # the schema refuses it; the code too
     with pytest.raises(AllogridError, match="no entry for the 'ego' frame"):
         network_block(Job("lmc", "ego", params, tmp_path, tmp_path / "ego"))
+
+
+def test_train_command_names_a_spread_on_a_base_that_is_not_the_extrapolation(tmp_path, capsys):
+    """`base_spread_px` on the frame fed is refused by `allogrid train` (exit 2, the block and
+    the key named) before any output is written."""
+    from allogrid import cli
+
+    params = tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()))
+    params["models"]["predrnn"].update(residual=True, residual_base="fed", base_spread_px=0.1)
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    seq = tmp_path / "seq" / "ego"
+    write_toy_sequences(seq, 8, 7, 16, seed=3)
+    rc = cli.main(["train", "--params", str(tmp_path / "params.yaml"), "--net", "predrnn", "--frame", "ego",
+                   "--sequences", str(seq), "--out", str(tmp_path / "m"), "--device", "cpu"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "models.predrnn (ego frame)" in err and "base_spread_px" in err, err
+    assert not (tmp_path / "m").exists()

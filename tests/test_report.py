@@ -228,6 +228,11 @@ def test_table_marks_residual_heads():
     assert "‡" not in markdown(rows[1:], info, 2.5) and "§" not in markdown(rows[:2], info, 2.5)
     assert "¶" not in markdown(rows[:2], info, 2.5)
     assert r"PredNet$^\S$$^\P$" in latex(rows, info, 2.5)
+    assert "spread" not in md
+    spread = result(True, "extrapolation")
+    spread["net_config"]["base_spread_px"] = 0.06
+    assert "spread by a Gaussian of sigma 0.06 px x the step" in markdown(rows + [Entry("lmc", "ego", False, (spread,))],
+                                                                         info, 2.5)
     lines = csv_text(rows).splitlines()
     assert lines[0].split(",")[4:7] == ["residual", "residual_base", "hold_static"]
     assert [r.split(",")[4:7] for r in lines[1:]] == [["1", "fed", "0"], ["0", "n/a", "0"], ["1", "extrapolation", "1"]]

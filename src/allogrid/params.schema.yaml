@@ -20,6 +20,17 @@ $defs:
         properties:
           allo: {enum: [fed, extrapolation]}
           ego: {enum: [fed, extrapolation]}
+  # the extrapolation base spread with the horizon, pixels of sigma per output step: one
+  # for both frame kinds, or one each (0: the sharp projection)
+  base_spread_px:
+    oneOf:
+      - {type: number, minimum: 0}
+      - type: object
+        additionalProperties: false
+        required: [allo, ego]
+        properties:
+          allo: {type: number, minimum: 0}
+          ego: {type: number, minimum: 0}
   # the residual head leaves P(static) at its base's: one for both frame kinds, or one each
   hold_static:
     oneOf:
@@ -214,6 +225,7 @@ properties:
           residual: {type: boolean}
           residual_base: {$ref: "#/$defs/residual_base"}
           hold_static: {$ref: "#/$defs/hold_static"}
+          base_spread_px: {$ref: "#/$defs/base_spread_px"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
           static_weight: {$ref: "#/$defs/posnum"}
       predrnn:
@@ -241,6 +253,7 @@ properties:
           residual: {type: boolean}
           residual_base: {$ref: "#/$defs/residual_base"}
           hold_static: {$ref: "#/$defs/hold_static"}
+          base_spread_px: {$ref: "#/$defs/base_spread_px"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
           static_weight: {$ref: "#/$defs/posnum"}
       lmc:
@@ -267,6 +280,7 @@ properties:
           residual: {type: boolean}
           residual_base: {$ref: "#/$defs/residual_base"}
           hold_static: {$ref: "#/$defs/hold_static"}
+          base_spread_px: {$ref: "#/$defs/base_spread_px"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
           static_weight: {$ref: "#/$defs/posnum"}
     additionalProperties:

@@ -13,6 +13,11 @@ the filter's velocity there; at the input steps still the frame fed). With
 filter's velocity at the last input frame, (B, 2, H, W) pixels per frame, as the
 ``extrapolation`` baseline does.
 
+With ``base_spread_px`` > 0 the ``extrapolation`` base is spread with the horizon (a
+Gaussian of sigma ``base_spread_px`` x k pixels at output step k,
+``baselines.filter_extrapolation``): the filter's particles in a cell disagree on its
+velocity, and the grid files keep only the mean.
+
 With ``hold_static`` the change leaves the static channel alone: the prediction's P(static)
 is the base's, so the network predicts the dynamic and unknown channels only. On the
 allo-centric grid the static world stands still, and what changes in its channel is evidence
@@ -20,6 +25,8 @@ that grows as cells are seen again, which the inputs do not predict (docs/models
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
@@ -36,8 +43,15 @@ class Network(nn.Module):
     residual: bool = False
     residual_base: str = "fed"
     hold_static: bool = False
+    base_spread_px: float = 0.0
 
-    def set_residual(self, residual: bool, residual_base: str, hold_static: bool = False) -> None:
+    def set_residual(self, residual: bool, residual_base: str, hold_static: bool = False,
+                     base_spread_px: float = 0.0) -> None:
+        if not (math.isfinite(base_spread_px) and base_spread_px >= 0):
+            raise ValueError(f"base_spread_px must be a finite number >= 0 (pixels a step), got {base_spread_px!r}")
+        if base_spread_px > 0 and not (residual and residual_base == "extrapolation"):
+            raise ValueError(f"base_spread_px: {base_spread_px} needs residual: true and residual_base: extrapolation "
+                             "(it spreads the filter's extrapolation, the base of the residual head)")
         if residual_base not in RESIDUAL_BASES:
             raise ValueError(f"residual_base must be one of {list(RESIDUAL_BASES)}, got {residual_base!r}")
         if residual_base != "fed" and not residual:
@@ -46,6 +60,7 @@ class Network(nn.Module):
             raise ValueError("hold_static: true needs residual: true (it holds the static channel of the residual "
                              "head's base)")
         self.residual, self.residual_base, self.hold_static = residual, residual_base, bool(hold_static)
+        self.base_spread_px = float(base_spread_px)
 
     def change(self, delta: torch.Tensor, patch: int = 1) -> torch.Tensor:
         """The residual head's change ``delta`` (..., C p^2, h, w), in image space or, with
@@ -84,4 +99,5 @@ class Network(nn.Module):
 
         last = frames[:, self.frames_in - 1]
         with torch.no_grad():
-            return filter_extrapolation(last.detach().float(), velocity.float(), self.frames_out).to(last.dtype)
+            return filter_extrapolation(last.detach().float(), velocity.float(), self.frames_out,
+                                        self.base_spread_px).to(last.dtype)

@@ -19,7 +19,10 @@ second argument, (B, 2, H, W) pixels per frame (v_col, v_row) at the last input 
 
 from __future__ import annotations
 
+import math
+
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from allogrid.models.registry import register
@@ -125,13 +128,38 @@ def splat(images: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
     return out.view(n, h, w)
 
 
-def filter_extrapolation(last: torch.Tensor, velocity: torch.Tensor, steps: int) -> torch.Tensor:
+def spread(moved: torch.Tensor, spread_px: float) -> torch.Tensor:
+    """(B, steps, H, W) with step k blurred by a Gaussian of sigma = ``spread_px`` x k pixels.
+
+    The kernels are normalised, so a step's mass is kept except what the blur carries out
+    of the frame. Each step is one channel of a grouped convolution, separable (rows, then
+    columns), the kernels of the nearer steps padded with zeros to the widest one's size.
+    """
+    if spread_px <= 0:
+        return moved
+    steps = moved.shape[1]
+    sigma = spread_px * torch.arange(1, steps + 1, dtype=torch.float64)
+    radius = int(math.ceil(3 * float(sigma[-1])))
+    x = torch.arange(-radius, radius + 1, dtype=torch.float64)
+    kernels = torch.exp(-0.5 * (x[None, :] / sigma[:, None]) ** 2)
+    kernels = (kernels / kernels.sum(1, keepdim=True)).to(moved.device, moved.dtype)  # (steps, 2r + 1)
+    out = F.conv2d(F.pad(moved, (radius, radius, 0, 0)), kernels[:, None, None, :], groups=steps)
+    return F.conv2d(F.pad(out, (0, 0, radius, radius)), kernels[:, None, :, None], groups=steps)
+
+
+def filter_extrapolation(last: torch.Tensor, velocity: torch.Tensor, steps: int, spread_px: float = 0.0) -> torch.Tensor:
     """The filter's prediction of the next ``steps`` frames from the ``last`` one.
 
     last (B, C, H, W) in [0, 1]; velocity (B, 2, H, W) pixels per frame (v_col, v_row).
     Returns (B, steps, C, H, W): step k moves the dynamic channel (G) of ``last`` by k times
     each cell's displacement (forward splatting, mass conserved), static and unknown held.
     Also the base of the networks' residual head with ``residual_base: extrapolation``.
+
+    ``spread_px`` > 0 then blurs step k's moved mass by a Gaussian of sigma ``spread_px`` x k
+    pixels (:func:`spread`): the grid files keep each cell's mean velocity, while the
+    filter's particles there disagree on it, so what they predict spreads with the horizon
+    (``benchmarks/extrapolation_spread.py`` measures what that is worth; the networks'
+    ``base_spread_px``). 0, the default and the baseline's, is the sharp projection.
     """
     b, c, h, w = last.shape
     if velocity.shape != (b, 2, h, w):
@@ -140,7 +168,7 @@ def filter_extrapolation(last: torch.Tensor, velocity: torch.Tensor, steps: int)
     # every horizon at once: step k moves each cell by k times its per-frame displacement
     flows = (k[None, :, None, None, None] * velocity[:, None]).reshape(b * steps, 2, h, w)
     dynamic = last[:, None, 1].expand(-1, steps, -1, -1).reshape(b * steps, h, w)
-    moved = splat(dynamic.float(), flows.float()).view(b, steps, h, w)
+    moved = spread(splat(dynamic.float(), flows.float()).view(b, steps, h, w), spread_px)
     out = last[:, None].expand(-1, steps, -1, -1, -1).clone()
     # agents converging on one cell may sum past one; a probability cannot
     out[:, :, 1] = moved.clamp(max=1.0).to(out.dtype)

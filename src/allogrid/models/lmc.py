@@ -74,10 +74,10 @@ class MotionMemory(nn.Module):
 class LMCMemory(Network):
     def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 128,
                  encoder_width: int = 64, motion_width: int = 64, slots: int = 100, residual: bool = False,
-                 residual_base: str = "fed", hold_static: bool = False, channels: int = 3):
+                 residual_base: str = "fed", hold_static: bool = False, base_spread_px: float = 0.0, channels: int = 3):
         super().__init__()
         self.frames_in, self.frames_out = frames_in, frames_out
-        self.set_residual(residual, residual_base, hold_static)
+        self.set_residual(residual, residual_base, hold_static, base_spread_px)
         w = encoder_width
         self.encoder = nn.Sequential(
             nn.Conv2d(channels, w, 3, stride=2, padding=1), nn.ELU(),

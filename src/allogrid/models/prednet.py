@@ -23,7 +23,7 @@ from allogrid.models.registry import register
 class PredNet(Network):
     def __init__(self, frames_in: int, frames_out: int, channels: tuple[int, ...] | list[int] = (48, 96, 192),
                  kernel: int = 3, output: str = "linear", residual: bool = False, residual_base: str = "fed",
-                 hold_static: bool = False, image_channels: int = 3):
+                 hold_static: bool = False, base_spread_px: float = 0.0, image_channels: int = 3):
         super().__init__()
         if output not in ("linear", "sigmoid", "satlu"):
             raise ValueError(f"PredNet output must be linear, sigmoid or satlu, got {output!r}")
@@ -31,7 +31,7 @@ class PredNet(Network):
             # a change added to the last frame is signed: a SatLU or sigmoid of it makes no sense
             raise ValueError(f"PredNet residual output needs output: linear, got {output!r}")
         self.output = output
-        self.set_residual(residual, residual_base, hold_static)
+        self.set_residual(residual, residual_base, hold_static, base_spread_px)
         self.frames_in, self.frames_out = frames_in, frames_out
         stack = [image_channels, *channels]  # A_l and R_l widths, equal as in the original
         self.stack = stack

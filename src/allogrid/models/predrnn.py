@@ -99,11 +99,11 @@ class STLSTMCell(nn.Module):
 class PredRNN(Network):
     def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 64,
                  patch: int = 4, kernel: int = 5, layer_norm: bool = False, residual: bool = False,
-                 residual_base: str = "fed", hold_static: bool = False, channels: int = 3):
+                 residual_base: str = "fed", hold_static: bool = False, base_spread_px: float = 0.0, channels: int = 3):
         super().__init__()
         self.frames_in, self.frames_out = frames_in, frames_out
         self.patch = patch
-        self.set_residual(residual, residual_base, hold_static)
+        self.set_residual(residual, residual_base, hold_static, base_spread_px)
         patch_channels = channels * patch * patch
         self.cells = nn.ModuleList(
             STLSTMCell(patch_channels if i == 0 else hidden, hidden, kernel, layer_norm) for i in range(layers)

@@ -70,7 +70,7 @@ def network_keys(name: str) -> set[str]:
 
 
 # network keys that a block may give per frame kind, as {allo: ..., ego: ...}
-PER_FRAME_KEYS = ("residual_base", "hold_static")
+PER_FRAME_KEYS = ("residual_base", "hold_static", "base_spread_px")
 
 
 def split_config(name: str, block: dict[str, Any], frame: str | None = None) -> tuple[dict[str, Any], dict[str, Any]]:

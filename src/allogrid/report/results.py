@@ -58,6 +58,13 @@ class Entry:
         return bool(self.residual and self.result["net_config"].get("hold_static"))
 
     @property
+    def base_spread_px(self) -> float:
+        """The spread of the extrapolation base, pixels of sigma per step (0: sharp, or no such base)."""
+        if self.residual_base != "extrapolation":
+            return 0.0
+        return float(self.result["net_config"].get("base_spread_px", 0.0))
+
+    @property
     def n_seeds(self) -> int:
         return len(self.results)
 

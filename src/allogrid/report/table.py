@@ -97,6 +97,10 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
         notes = {"fed": "‡ residual head: the network predicts the change to the frame it was fed",
                  "extrapolation": "§ residual head on the filter's extrapolation: at each output step the network "
                                   "predicts a change to the filter's own prediction of that frame"}
+        spreads = sorted({e.base_spread_px for e in entries if e.base_spread_px > 0})
+        if spreads:
+            notes["extrapolation"] += (", spread by a Gaussian of sigma " + " or ".join(f"{s:g}" for s in spreads)
+                                       + " px x the step (`base_spread_px`)")
         held = ["¶ static channel held: the change leaves P(static) at its base's"] if any(
             e.hold_static for e in entries) else []
         lines += ["; ".join([notes[b] for b in MARKS if b in bases] + held)

@@ -214,7 +214,10 @@ def set_up(job: Job) -> Session:
     seed = train["seed"]
 
     torch.manual_seed(seed)
-    model = registry.create(job.net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
+    try:
+        model = registry.create(job.net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
+    except ValueError as exc:  # a combination of network keys the constructor refuses
+        raise AllogridError(f"models.{job.net} ({job.frame} frame): {exc}") from exc
     # train.channels_last: NHWC 2-D convolution weights, the activations following their
     # layout; the weights agree with an NCHW run's to float rounding only. Off in every
     # profile: on the CPUs measured its gain was within the noise between runs, and
