@@ -48,8 +48,8 @@ scenes: $(STAMP)
 	$(BIN)/allogrid scenes --write workflow/scenes.yaml
 
 # `dvc repro`, then the same state for Snakemake: `snakemake --touch` records what DVC made
-# (and, since dvc.lock is DVC's own and current, does not record the run back in DVC)
-# (Snakemake's parameter records would otherwise still be those of its own last run).
+# (Snakemake's parameter records would otherwise still be those of its own last run), and,
+# since dvc.lock is DVC's own and current, does not record the run back in DVC.
 dvc-repro: scenes
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/dvc repro
 	PATH=$(CURDIR)/$(BIN):$$PATH ALLOGRID_DVC_LOCK_CURRENT=1 $(BIN)/snakemake --touch --cores 1 --quiet

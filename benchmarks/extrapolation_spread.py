@@ -54,9 +54,9 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=64)
     ap.add_argument("--frames-in", type=int, default=10)
     ap.add_argument("--frames-out", type=int, default=25)
-    ap.add_argument("--spreads", type=float, nargs="+", default=[0.0, 0.03, 0.06, 0.1, 0.15],
+    ap.add_argument("--spreads", type=float, nargs="+", default=[0.0, 0.04, 0.06, 0.08],
                     help="sigma per predicted step, pixels")
-    ap.add_argument("--decays", type=float, nargs="+", default=[1.0, 0.99, 0.98])
+    ap.add_argument("--decays", type=float, nargs="+", default=[1.0, 0.99])
     args = ap.parse_args()
     d, fin, fout = Path(args.data) / args.frame, args.frames_in, args.frames_out
 

@@ -33,8 +33,7 @@ from torch import nn
 
 # P(static)'s place among the RGB channels, as the metrics name it (DESIGN.md, Channels)
 from allogrid.metrics.masking import STATIC as STATIC_CHANNEL
-
-RESIDUAL_BASES = ("fed", "extrapolation")
+from allogrid.models.registry import RESIDUAL_BASES
 
 
 class Network(nn.Module):

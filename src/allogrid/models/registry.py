@@ -69,6 +69,11 @@ def network_keys(name: str) -> set[str]:
     return {p for p in sig.parameters if p not in ("self", "frames_in", "frames_out")}
 
 
+# what a residual head may add its change to (allogrid.models.base.Network.set_residual);
+# here, with the other names of a models.<net> block, so that the report reads them
+# without importing torch
+RESIDUAL_BASES = ("fed", "extrapolation")
+
 # network keys that a block may give per frame kind, as {allo: ..., ego: ...}
 PER_FRAME_KEYS = ("residual_base", "hold_static", "base_spread_px")
 

@@ -10,13 +10,13 @@ from __future__ import annotations
 import csv
 import io
 
+from allogrid.models.registry import RESIDUAL_BASES
 from allogrid.report.paper import FRAME_NAMES, TABLE_I, display_name
 from allogrid.report.results import Entry
 
 NA = "n/a"
 # the mark after a network's name: which residual head it used (none: the original output),
-# one per allogrid.models.base.RESIDUAL_BASES, in its order (tests/test_report.py checks it;
-# not imported from there, which would cost every report job torch's import)
+# one per residual base (tests/test_report.py checks it)
 MARKS = {"fed": " ‡", "extrapolation": " §"}
 TEX_MARKS = {"fed": r"$^\ddagger$", "extrapolation": r"$^\S$"}
 # and whether it held the static channel at its base's
@@ -103,7 +103,7 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
                                        + " px x the step (`base_spread_px`)")
         held = ["¶ static channel held: the change leaves P(static) at its base's"] if any(
             e.hold_static for e in entries) else []
-        lines += ["; ".join([notes[b] for b in MARKS if b in bases] + held)
+        lines += ["; ".join([notes[b] for b in RESIDUAL_BASES if b in bases] + held)
                   + " (not in the paper; docs/models.md). Rows without a mark use the networks' original outputs.", ""]
     return "\n".join(lines)
 
