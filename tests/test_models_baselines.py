@@ -82,6 +82,27 @@ def test_filter_extrapolation_moves_an_agent_along_its_velocity():
     assert y[0, 5, 1, 10:13, 8:10].max() == 0
 
 
+def test_spread_extrapolation_blurs_the_moved_agent_around_the_same_path():
+    """The spread baseline keeps the sharp projection's centre of mass and mass, widens the
+    agent with the horizon, holds static and unknown, and at spread 0 is the sharp one."""
+    x, v = _blob_scene(1.5, -0.5)
+    sharp = load_predictor("extrapolation", "allo", frames_in=10, frames_out=6).predict(x, velocity=v)
+    blurred = load_predictor("extrapolation_spread", "allo", frames_in=10, frames_out=6,
+                             config={"spread_px": 0.3}).predict(x, velocity=v)
+    assert torch.equal(blurred[:, :, 0::2], sharp[:, :, 0::2])
+    peaks = []
+    for k in range(6):
+        np.testing.assert_allclose(_centroid(blurred[0, k, 1]), _centroid(sharp[0, k, 1]), atol=1e-3)
+        np.testing.assert_allclose(blurred[0, k, 1].sum(), sharp[0, k, 1].sum(), rtol=1e-4)
+        peaks.append(float(blurred[0, k, 1].max()))
+    assert peaks[-1] < peaks[1] < 1.0  # wider and flatter further ahead
+    zero = load_predictor("extrapolation_spread", "allo", frames_in=10, frames_out=6,
+                          config={"spread_px": 0.0}).predict(x, velocity=v)
+    assert torch.equal(zero, sharp)
+    with pytest.raises(AllogridError, match="spread_px must be a finite number >= 0"):
+        load_predictor("extrapolation_spread", "allo", config={"spread_px": float("nan")})
+
+
 def test_splat_conserves_mass_inside_the_frame():
     rng = np.random.default_rng(0)
     g = torch.from_numpy(rng.random((3, 20, 20)).astype(np.float32))
@@ -107,7 +128,7 @@ def test_filter_extrapolation_needs_the_velocity():
 
 
 def test_baselines_registered_as_untrainable():
-    assert {"persistence", "cv", "extrapolation"} <= set(registry.names(trainable=False))
+    assert {"persistence", "cv", "extrapolation", "extrapolation_spread"} <= set(registry.names(trainable=False))
     with pytest.raises(AllogridError, match="unknown network"):
         registry.create("nope")
 

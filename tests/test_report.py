@@ -109,7 +109,7 @@ def test_table_has_every_row_and_na_for_missing_models(run_dir):
     assert "| 0.882 |" in md  # the paper's allo PredRNN MSE stands beside ours
     with open(run_dir / "results" / "table.csv") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 2 * 6  # 3 networks + 3 baselines per frame
+    assert len(rows) == 2 * 7  # 3 networks + 4 baselines per frame
     lmc = next(r for r in rows if r["net"] == "lmc" and r["frame"] == "ego")
     assert lmc["mse_x100"] == "n/a" and float(lmc["mse_x100_paper"]) == 1.302
     pers = next(r for r in rows if r["net"] == "persistence" and r["frame"] == "allo")
@@ -118,15 +118,34 @@ def test_table_has_every_row_and_na_for_missing_models(run_dir):
     assert r"\begin{tabular}" in tex and "LMC-Memory" in tex
 
 
+def test_spread_baseline_records_its_spread_and_the_table_names_it(run_dir):
+    """The spread baseline takes its sigma from evaluate.extrapolation_spread_px, records it
+    with its scores, predicts other frames than the sharp extrapolation, and Table I says what it is."""
+    params = yaml.safe_load((run_dir / "params.yaml").read_text())
+    spread_px = params["evaluate"]["extrapolation_spread_px"]
+    assert spread_px > 0
+    result = json.loads((run_dir / "metrics" / "extrapolation_spread_allo.json").read_text())
+    assert result["baseline"] and result["net_config"] == {"spread_px": spread_px}
+    sharp = np.load(run_dir / "predictions" / "extrapolation_allo.npz")["predictions"]
+    spread = np.load(run_dir / "predictions" / "extrapolation_spread_allo.npz")["predictions"]
+    assert sharp.shape == spread.shape
+    # the blur moves dynamic mass (G) only; static and unknown are held by both
+    assert np.abs(sharp[:, :, 1].astype(int) - spread[:, :, 1]).max() > 0
+    assert np.array_equal(sharp[:, :, [0, 2]], spread[:, :, [0, 2]])
+    md = (run_dir / "results" / "table.md").read_text().split("**Allo − ego, paired")[0]
+    assert md.count("| Filter extrapolation, spread (baseline) |") == 2
+    assert f"sigma {spread_px:g} px x the step (`evaluate.extrapolation_spread_px`" in md
+
+
 def test_dvc_files(run_dir):
     summary = json.loads((run_dir / "results" / "metrics.json").read_text())
-    assert set(summary) == {f"{net}_{frame}" for net in ("persistence", "cv", "extrapolation")
+    assert set(summary) == {f"{net}_{frame}" for net in ("persistence", "cv", "extrapolation", "extrapolation_spread")
                             for frame in ("allo", "ego")}
     assert {"mse_x100", "ssim", "lpips", "dyn_survival", "static_iou"} <= set(summary["cv_ego"])
     with open(run_dir / "results" / "plots" / "horizon.csv") as f:
         rows = list(csv.DictReader(f))
     assert rows[0].keys() >= {"horizon_s", "model", "frame", "mse", "ssim", "lpips"}
-    assert len(rows) == 6 * 25
+    assert len(rows) == 8 * 25
     assert (run_dir / "results" / "plots" / "horizon" / "cv_allo.csv").is_file()
 
 

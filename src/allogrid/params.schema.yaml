@@ -320,7 +320,7 @@ properties:
     type: object
     additionalProperties: false
     required: [baselines, bootstrap_samples, seed, batch_size, device, mse_over, static_threshold,
-               baseline_input_size, qualitative_sequences, lpips_url, lpips_sha256]
+               baseline_input_size, extrapolation_spread_px, qualitative_sequences, lpips_url, lpips_sha256]
     properties:
       baselines: {type: array, items: {type: string}, uniqueItems: true}
       bootstrap_samples: {$ref: "#/$defs/posint"}
@@ -330,6 +330,7 @@ properties:
       mse_over: {enum: [mask, frame]}
       static_threshold: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
       baseline_input_size: {type: [integer, "null"], minimum: 32}
+      extrapolation_spread_px: {type: number, minimum: 0}
       qualitative_sequences: {$ref: "#/$defs/nonnegint"}
       lpips_url: {type: string, minLength: 1}
       lpips_sha256: {type: string, pattern: "^[0-9a-f]{64}$"}

@@ -55,6 +55,7 @@ rule evaluate_baseline:
             "evaluate.static_threshold",
             "evaluate.qualitative_sequences",
             "evaluate.baseline_input_size",
+            "evaluate.extrapolation_spread_px",
             "sequence.frames_in",
             "sequence.frames_out",
             "sequence.dt_s",

@@ -106,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.metrics.evaluate import evaluate_sequences, per_frame_table, summarise
     from allogrid.metrics.lpips import load_lpips
     from allogrid.models import registry
+    from allogrid.models.baselines import baseline_config
     from allogrid.models.predict import load_predictor
     from allogrid.params import load
     from allogrid.report.selection import heading_change_rad, qualitative_indices
@@ -131,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
     # Baselines take no parameters from `models` (only networks have blocks there), so a
     # network's learning rate never reruns a baseline's evaluation.
     predictor = load_predictor(args.net, args.frame, models_dir=args.models, model_path=args.model, device=device,
-                               frames_in=frames_in, frames_out=frames_out)
+                               frames_in=frames_in, frames_out=frames_out, config=baseline_config(args.net, ev))
     # a network predicts the horizon it was trained for: scored against another split of
     # the window, its frames would be compared with the wrong targets
     if (predictor.frames_in, predictor.frames_out) != (frames_in, frames_out):

@@ -12,6 +12,12 @@
   stage's ``test_velocity_<size>.npy``), each agent on its own at constant velocity; static
   and unknown are held, as persistence holds them. Velocities are over the ground, so in
   the ego-centric frame the ego's own motion is not modelled (as persistence does not).
+* ``extrapolation_spread``: the same projection, each step's moved mass blurred by a
+  Gaussian whose sigma grows linearly with the horizon (``evaluate.extrapolation_spread_px``
+  pixels a step): the uncertainty of the filter's own prediction, which the grid files
+  keep only as a mean velocity per cell. It is the base the default networks' residual
+  head adds its change to on the allo grid (``base_spread_px``), so Table I shows what the
+  networks add to it.
 
 Baselines that read the velocity set ``needs_velocity``; ``forward`` then takes it as a
 second argument, (B, 2, H, W) pixels per frame (v_col, v_row) at the last input frame.
@@ -181,3 +187,26 @@ class FilterExtrapolation(_Baseline):
 
     def forward(self, inputs: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
         return filter_extrapolation(inputs[:, -1], velocity, self.frames_out)
+
+
+@register("extrapolation_spread", trainable=False)
+class SpreadExtrapolation(FilterExtrapolation):
+    def __init__(self, frames_in: int, frames_out: int, spread_px: float = 0.0):
+        super().__init__(frames_in, frames_out)
+        if not (math.isfinite(spread_px) and spread_px >= 0):
+            raise ValueError(f"spread_px must be a finite number >= 0 (pixels of sigma a step), got {spread_px!r}")
+        self.spread_px = float(spread_px)
+
+    def forward(self, inputs: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
+        return filter_extrapolation(inputs[:, -1], velocity, self.frames_out, self.spread_px)
+
+
+# A baseline's options come from the evaluate section (`models` holds the networks' blocks,
+# so that a network's setting never reruns a baseline): constructor key -> evaluate key
+BASELINE_OPTIONS = {"extrapolation_spread": {"spread_px": "extrapolation_spread_px"}}
+
+
+def baseline_config(net: str, evaluate: dict) -> dict | None:
+    """The constructor keywords of baseline ``net`` from the ``evaluate`` section (None: none)."""
+    options = BASELINE_OPTIONS.get(net)
+    return {key: evaluate[ev_key] for key, ev_key in options.items()} if options else None

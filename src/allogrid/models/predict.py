@@ -92,13 +92,19 @@ def load_predictor(net: str, frame: str, models_dir: str | Path = "results/model
                    model_path: str | Path | None = None) -> Predictor:
     """A predictor for a registered network (from its ``model.pt``) or baseline (no file).
 
-    For baselines, ``frames_in``/``frames_out`` (``sequence`` section) and ``config``
-    (``models.<baseline>``, if any) define the model; for networks, ``model.pt`` does.
+    For baselines, ``frames_in``/``frames_out`` (``sequence`` section) and ``config`` (its
+    options, :func:`allogrid.models.baselines.baseline_config`) define the model, and the
+    predictor's ``net_config`` records ``config``; for networks, ``model.pt`` does.
     """
     device = torch.device(device)
     if not registry.is_trainable(net):
-        module = registry.create(net, frames_in=frames_in, frames_out=frames_out, **(config or {}))
-        return Predictor(net, module, input_size, frames_in, frames_out, device)
+        try:
+            module = registry.create(net, frames_in=frames_in, frames_out=frames_out, **(config or {}))
+        except ValueError as exc:
+            raise AllogridError(f"baseline {net}: {exc}") from exc
+        predictor = Predictor(net, module, input_size, frames_in, frames_out, device)
+        predictor.net_config = dict(config or {})  # its options, recorded with its scores
+        return predictor
     path = Path(model_path) if model_path is not None else model_dir(net, frame, models_dir) / "model.pt"
     if not path.is_file():
         raise AllogridError(f"no trained model at {path}: run `allogrid train --net {net} --frame {frame}` first")

@@ -19,6 +19,7 @@ DISPLAY = {
     "persistence": "Persistence",
     "cv": "Constant velocity",
     "extrapolation": "Filter extrapolation",
+    "extrapolation_spread": "Filter extrapolation, spread",
 }
 
 FRAME_NAMES = {"allo": "Allo-centric grid", "ego": "Ego-centric grid"}
