@@ -117,7 +117,8 @@ def flops(net: str, config: str) -> float:
     fin, fout = params["sequence"]["frames_in"], params["sequence"]["frames_out"]
     block = paper_block(net) if config == "paper" else params["models"][net]
     net_cfg, _ = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS}, "allo")
-    net_cfg["residual_base"] = "fed"  # the extrapolation's splat counts no FLOPs worth the name
+    # the extrapolation's splat and its spread count no FLOPs worth the name
+    net_cfg.update(residual_base="fed", base_spread_px=0.0)
     with torch.device("meta"):
         model = registry.create(net, frames_in=fin, frames_out=fout, **net_cfg)
         x = torch.rand(1, fin + fout, 3, block["input_size"], block["input_size"])

@@ -2,8 +2,9 @@
 
     python benchmarks/error_budget.py --data resources/sequences --models results/models --frame allo
 
-Scores the trained networks in ``--models`` (``<net>_<frame>/model.pt``) and the three
-baselines on the test windows of one frame kind, inside the common region, and prints:
+Scores the trained networks in ``--models`` (``<net>_<frame>/model.pt``) and the four
+baselines (the spread extrapolation's sigma from ``--params``, ``evaluate.extrapolation_spread_px``)
+on the test windows of one frame kind, inside the common region, and prints:
 
 - MSE of the dynamic (G) and static (B) channel (pooled over cell-frames), the evaluation's
   MSE relative to persistence's with a 95 % paired bootstrap interval over test windows
@@ -38,9 +39,12 @@ def main() -> None:
     ap.add_argument("--frame", default="allo", choices=["allo", "ego"])
     ap.add_argument("--size", type=int, default=64)
     ap.add_argument("--nets", nargs="+", default=["prednet", "predrnn", "lmc"])
+    ap.add_argument("--params", default="params.yaml", help="for the spread baseline's sigma")
     args = ap.parse_args()
 
+    from allogrid.models.baselines import baseline_config
     from allogrid.models.predict import load_predictor
+    from allogrid.params import load
     from allogrid.sequences import load_last_input_velocity
 
     fin, fout = 10, 25
@@ -55,12 +59,14 @@ def main() -> None:
     def sq_err(pred, c):  # (N,) summed squared error of channel c inside the mask
         return (((pred[:, :, c] - target[:, :, c]) ** 2) * mask).sum(axis=(1, 2, 3))
 
+    evaluate = load(args.params)["evaluate"]
     predictions, terms = {}, {}
-    for name in ("persistence", "cv", "extrapolation", *args.nets):
+    for name in ("persistence", "cv", "extrapolation", "extrapolation_spread", *args.nets):
         if name in args.nets:
             predictor = load_predictor(name, args.frame, models_dir=args.models)
         else:
-            predictor = load_predictor(name, args.frame, frames_in=fin, frames_out=fout)
+            predictor = load_predictor(name, args.frame, frames_in=fin, frames_out=fout,
+                                       config=baseline_config(name, evaluate))
         v = velocity if predictor.needs_velocity else None
         predictions[name] = predictor.predict(frames[:, :fin], velocity=v).numpy()
         terms[name] = score(predictor, folder, args.size, fin, fout)
