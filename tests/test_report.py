@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -167,6 +168,55 @@ def test_report_without_any_result(tmp_path, run_dir):
     assert rc == 0
     assert json.loads((tmp_path / "out" / "metrics.json").read_text()) == {}
     assert "n/a" in (tmp_path / "out" / "table.md").read_text()
+
+
+def _metrics_edit(edit):
+    def damage(folder: Path) -> None:
+        path = folder / "metrics" / "cv_ego.json"
+        result = json.loads(path.read_text())
+        edit(result)
+        path.write_text(json.dumps(result))
+    return damage
+
+
+def _predictions_edit(edit):
+    def damage(folder: Path) -> None:
+        path = folder / "predictions" / "extrapolation_allo.npz"
+        arrays = dict(np.load(path))
+        edit(arrays)
+        np.savez(path, **arrays)
+    return damage
+
+
+@pytest.mark.parametrize("damage, message", [
+    (_metrics_edit(lambda r: r["metrics"]["mse"].update(mean="abc")),
+     "cv_ego.json: `metrics.mse.mean` is 'abc', not a number"),
+    (_metrics_edit(lambda r: r["metrics"]["ssim"]["per_horizon"].pop()),
+     "cv_ego.json: `metrics.ssim.per_horizon` is not 25 numbers (frames_out)"),
+    (_metrics_edit(lambda r: r.update(net="persistence")),
+     "cv_ego.json: it scores net 'persistence' on frame 'ego', not 'cv' on 'ego'"),
+    (_metrics_edit(lambda r: r.update(n_sequences="4")), "cv_ego.json: `n_sequences` is '4', not a positive integer"),
+    (_metrics_edit(lambda r: r.pop("metrics")), "cv_ego.json: no `metrics` object"),
+    (lambda folder: (folder / "predictions" / "extrapolation_allo.npz").write_bytes(b"PK\x03\x04garbage"),
+     "extrapolation_allo.npz is truncated or not a .npz file"),
+    (_predictions_edit(lambda z: z.pop("targets")), "extrapolation_allo.npz has no targets"),
+    (_predictions_edit(lambda z: z.update(predictions=z["predictions"][:1])),
+     "extrapolation_allo.npz: its arrays disagree"),
+], ids=["not-a-number", "short-horizon", "another-model", "count-as-text", "no-metrics", "garbage-npz",
+        "missing-array", "rows-disagree"])
+def test_report_refuses_a_corrupt_result_before_writing_anything(run_dir, tmp_path, capsys, damage, message):
+    """A damaged or inconsistent evaluation output is refused with its file and the broken
+    invariant (exit 2), and the report writes nothing, not even the plots it could draw."""
+    for folder in ("metrics", "predictions"):
+        shutil.copytree(run_dir / folder, tmp_path / folder)
+    damage(tmp_path)
+    out = tmp_path / "out"
+    rc = cli.main(["report", "--params", str(run_dir / "params.yaml"), "--metrics", str(tmp_path / "metrics"),
+                   "--predictions", str(tmp_path / "predictions"), "--data", str(run_dir / "sequences"),
+                   "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and "rerun the stage that writes it" in err, err
+    assert not out.exists()
 
 
 def test_evaluate_names_a_missing_input_size(run_dir, capsys):

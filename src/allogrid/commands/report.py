@@ -54,6 +54,15 @@ def run(args: argparse.Namespace) -> int:
     info = describe(params, n_seq[0] if len(n_seq) == 1 else (None if not n_seq else "/".join(map(str, n_seq))),
                     len(scenes) if scenes else None)
     log.info("report: %d of %d models evaluated", len(done), len(entries))
+    # every input read, and refused if corrupt, before anything is written: a bad file
+    # must not leave the plots of this run beside the figures and tables of the last
+    predictions = {}
+    for frame in params["train"]["frames"]:
+        predictions[frame] = {}
+        for e in (e for e in entries if e.frame == frame):
+            z = load_predictions(args.predictions, e)
+            if z is not None and len(z["indices"]):
+                predictions[frame][e.net] = z
 
     with atomic_path(out / "plots", directory=True) as tmp:
         plots.horizon_grid(entries, plots.PAPER_PANELS, tmp / "fig3.png", rp["plot_step_s"], rp["dpi"],
@@ -68,12 +77,7 @@ def run(args: argparse.Namespace) -> int:
 
     with atomic_path(out / "figures", directory=True) as tmp:
         for frame in params["train"]["frames"]:
-            by_model = {}
-            for e in (e for e in entries if e.frame == frame):
-                z = load_predictions(args.predictions, e)
-                if z is not None and len(z["indices"]):
-                    by_model[e.net] = z
-            figures.qualitative(frame, by_model, rp["figure_horizons_s"], tmp, rp["gif_fps"], rp["dpi"],
+            figures.qualitative(frame, predictions[frame], rp["figure_horizons_s"], tmp, rp["gif_fps"], rp["dpi"],
                                 windows.get(frame))
 
     # the paired allo - ego comparison needs both test sets to hold the same windows in order

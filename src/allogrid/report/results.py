@@ -94,12 +94,64 @@ def expected_models(params: dict) -> tuple[list[str], list[str], list[str]]:
     return nets, baselines, list(params["train"]["frames"])
 
 
-def _read(path: Path) -> dict:
+# the arrays of `allogrid evaluate --predictions` that the report's panels read
+PREDICTION_KEYS = ("indices", "predictions", "inputs", "targets", "masks")
+
+
+def _is_number(v) -> bool:
+    # null stands for a score that is undefined on the test set (NaN); bool is not a score
+    return v is None or (isinstance(v, int | float) and not isinstance(v, bool))
+
+
+def _numbers(v, length: int | None = None) -> bool:
+    return isinstance(v, list) and all(map(_is_number, v)) and (length is None or len(v) == length)
+
+
+def _check_result(result, path: Path, net: str, frame: str) -> None:
+    """The invariants the report relies on in one `allogrid evaluate` result, each refused
+    with the key that broke it: the model and frame its name says, counts that are counts,
+    and every metric a number per horizon, with its interval, for each test sequence."""
+    def fail(what: str) -> None:
+        raise AllogridError(f"{path}: {what}; expected the result of `allogrid evaluate --net {net} "
+                            f"--frame {frame}`: rerun the stage that writes it")
+
+    if not isinstance(result, dict) or not isinstance(result.get("metrics"), dict):
+        fail("no `metrics` object")
+    if (result.get("net"), result.get("frame")) != (net, frame):
+        fail(f"it scores net {result.get('net')!r} on frame {result.get('frame')!r}, not {net!r} on {frame!r}")
+    for key in ("n_sequences", "frames_out"):
+        if not (isinstance(result.get(key), int) and not isinstance(result.get(key), bool) and result[key] > 0):
+            fail(f"`{key}` is {result.get(key)!r}, not a positive integer")
+    if not (_is_number(result.get("dt_s")) and result.get("dt_s") and result["dt_s"] > 0):
+        fail(f"`dt_s` is {result.get('dt_s')!r}, not a positive number")
+    if not isinstance(result.get("net_config", {}), dict):
+        fail("`net_config` is not an object")
+    steps, n = result["frames_out"], result["n_sequences"]
+    for name, m in result["metrics"].items():
+        where = f"metrics.{name}"
+        if not isinstance(m, dict):
+            fail(f"`{where}` is not an object")
+        if not _is_number(m.get("mean")):
+            fail(f"`{where}.mean` is {m.get('mean')!r}, not a number")
+        if not _numbers(m.get("ci95"), 2):
+            fail(f"`{where}.ci95` is not two numbers")
+        for key in ("horizon_s", "per_horizon"):
+            if not _numbers(m.get(key), steps):
+                fail(f"`{where}.{key}` is not {steps} numbers (frames_out)")
+        ci = m.get("per_horizon_ci95")
+        if not (isinstance(ci, list) and len(ci) == 2 and all(_numbers(c, steps) for c in ci)):
+            fail(f"`{where}.per_horizon_ci95` is not two lists of {steps} numbers")
+        seq = m.get("per_sequence")
+        if seq is not None and not (isinstance(seq, dict) and all(_numbers(seq.get(k), n) for k in ("num", "den"))):
+            fail(f"`{where}.per_sequence` does not hold `num` and `den`, {n} numbers each (n_sequences)")
+
+
+def _read(path: Path, net: str, frame: str) -> dict:
     try:
         result = json.loads(path.read_text())
-        result["metrics"]
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise AllogridError(f"{path}: not an `allogrid evaluate` result ({exc})") from exc
+    _check_result(result, path, net, frame)
     return result
 
 
@@ -114,7 +166,7 @@ def load_entries(metrics_dirs, params: dict) -> list[Entry]:
     for frame in frames:
         for net in nets + baselines:
             paths = [d / f"{net}_{frame}.json" for d in dirs]
-            found = tuple(_read(p) for p in paths if p.is_file())
+            found = tuple(_read(p, net, frame) for p in paths if p.is_file())
             if not found:
                 log.warning("no %s: %s/%s is reported as n/a", paths[0], net, frame)
             entries.append(Entry(net, frame, net in baselines, found))
@@ -125,4 +177,17 @@ def load_predictions(predictions_dir: str | Path, entry: Entry) -> dict[str, np.
     path = Path(predictions_dir) / f"{entry.key}.npz"
     if not path.is_file():
         return None
-    return load_npz(path, f"the qualitative predictions of `allogrid evaluate --net {entry.net} --frame {entry.frame}`")
+    expected = f"the qualitative predictions of `allogrid evaluate --net {entry.net} --frame {entry.frame}`"
+    z = load_npz(path, expected)
+    missing = [k for k in PREDICTION_KEYS if k not in z]
+    if missing:
+        raise AllogridError(f"{path} has no {', '.join(missing)}; expected {expected}: rerun the stage that writes it")
+    n = len(z["indices"])
+    # the panels index every array by the same kept sequence, frame after frame
+    if z["predictions"].ndim != 5 or any(len(z[k]) != n for k in ("predictions", "inputs", "targets", "masks")) \
+            or z["predictions"].shape[:2] != z["targets"].shape[:2]:
+        raise AllogridError(
+            f"{path}: its arrays disagree (indices {z['indices'].shape}, predictions {z['predictions'].shape}, "
+            f"inputs {z['inputs'].shape}, targets {z['targets'].shape}, masks {z['masks'].shape}); expected "
+            f"{expected}, one row per kept sequence and predictions shaped like the targets: rerun the stage that writes it")
+    return z
