@@ -199,6 +199,19 @@ def test_lpips_weights_of_garbage_bytes_are_named_by_evaluate(run, tmp_path):
     nothing_written(*outs)
 
 
+def test_sequences_record_whose_windows_disagree_with_its_count_is_named_by_evaluate(run, tmp_path):
+    """meta.json lists the rows of the arrays (the evaluation counts them, the report pairs
+    the frames' windows by them): a count that its window list does not match is refused."""
+    data = tmp_path / "seq"
+    shutil.copytree(run / "seq", data)
+    meta = json.loads((data / "allo" / "meta.json").read_text())
+    meta["test"]["windows"] = meta["test"]["windows"][:-1]
+    (data / "allo" / "meta.json").write_text(json.dumps(meta))
+    proc, outs = _evaluate(run, tmp_path, run / "models", run / "lpips.pt", data)
+    refused(proc, str(data / "allo" / "meta.json"), "`test` must hold a `count` and as many `windows`")
+    nothing_written(*outs)
+
+
 def test_first_sample_token_pointing_nowhere_is_named(run, tmp_path):
     version_dir, params = dataroot_copy(run, tmp_path)
 

@@ -359,6 +359,19 @@ def read_meta(folder: Path, frame: str) -> dict:
     if not isinstance(meta, dict) or meta.get("frame") != frame:
         found = meta.get("frame") if isinstance(meta, dict) else None
         raise AllogridError(f"{path} describes {found!r} sequences, expected {frame!r} (a folder of another frame kind?)")
+    # the rows of the arrays, in order: the evaluation counts them, the report pairs the
+    # two frames' test windows and names the scene of each panel
+    for split in ("train", "test"):
+        part = meta.get(split)
+        if part is None:
+            continue
+        count = part.get("count") if isinstance(part, dict) else None
+        windows = part.get("windows") if isinstance(part, dict) else None
+        if not (isinstance(count, int) and not isinstance(count, bool) and count >= 0 and isinstance(windows, list)
+                and len(windows) == count
+                and all(isinstance(w, dict) and isinstance(w.get("scene"), str) for w in windows)):
+            raise AllogridError(f"{path}: `{split}` must hold a `count` and as many `windows`, each with its "
+                                f"`scene` (written by `allogrid sequences`); got {str(part)[:120]}")
     return meta
 
 
