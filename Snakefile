@@ -3,7 +3,15 @@
 # the `allogrid` command line; the logic lives in src/allogrid/.
 from snakemake.utils import min_version
 
+from allogrid.workflow import check_params_files
+
 min_version("9.0")
+
+
+# params.yaml read and validated by allogrid first: the `configfile:` line below would report
+# a YAML error without the file or the line. Files given with --configfile, which Snakemake
+# has parsed already, get the same schema check, with the key named.
+check_params_files(["params.yaml", *workflow.overwrite_configfiles])
 
 
 configfile: "params.yaml"

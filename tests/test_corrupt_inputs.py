@@ -306,6 +306,25 @@ def test_snakemake_config_override_is_refused_by_our_message(tmp_path, override)
     assert "--config" in proc.stderr + proc.stdout
 
 
+@pytest.mark.parametrize("edit, fragments", [
+    (lambda text: text + "dataset: [\n", ["params file params.yaml is not valid YAML", 'in "params.yaml", line']),
+    (lambda text: text.replace("  extrapolation_spread_px: 0.06", "  extrapolation_spread_px: -3"),
+     ["invalid parameters in params.yaml", "evaluate.extrapolation_spread_px: -3 is less than the minimum of 0"]),
+], ids=["yaml-syntax", "schema"])
+def test_plain_snakemake_names_a_broken_params_file(tmp_path, edit, fragments):
+    """`snakemake` on a params.yaml that does not parse, or holds a wrong value, is refused
+    with the file and the line or key, as the commands refuse it (Snakemake's own parser
+    names neither), and plans nothing."""
+    (tmp_path / "params.yaml").write_text(edit((REPO / "params.yaml").read_text()))
+    snakemake = Path(sys.executable).with_name("snakemake")
+    proc = subprocess.run([str(snakemake), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "-n"],
+                          capture_output=True, text=True)
+    out = proc.stderr + proc.stdout
+    assert proc.returncode != 0 and "Job stats" not in out
+    for fragment in fragments:
+        assert fragment in out, out[-3000:]
+
+
 def test_truncated_sweep_quotes_the_size_of_the_file(run, tmp_path):
     version_dir, params = dataroot_copy(run, tmp_path)
     records = json.loads((version_dir / "sample_data.json").read_text())

@@ -60,7 +60,8 @@ def load(path: str | Path = "params.yaml") -> dict[str, Any]:
     try:
         params = _yaml(path.read_text())
     except yaml.YAMLError as exc:
-        raise AllogridError(f"params file {path} is not valid YAML: {exc}") from exc
+        # the parser read a string, so its marks name "<unicode string>": name the file instead
+        raise AllogridError(f"params file {path} is not valid YAML: {str(exc).replace('<unicode string>', str(path))}") from exc
     if not isinstance(params, dict):
         raise AllogridError(f"params file {path} must hold a mapping of sections, got {type(params).__name__}")
     return validate(params, source=str(path))

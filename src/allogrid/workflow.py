@@ -27,6 +27,16 @@ RUN_ONLY = frozenset({
 })
 
 
+def check_params_files(paths: Iterable[str]) -> None:
+    """Read and validate each params file the workflow is given (the Snakefile's first act),
+    so that a YAML error or a wrong value is refused with the file, the line or the key, as
+    the `allogrid` commands refuse it, before Snakemake's own parser meets it."""
+    from allogrid.params import load
+
+    for path in dict.fromkeys(str(p) for p in paths):
+        load(path)
+
+
 def lookup(params: dict[str, Any], dotted: str) -> Any:
     """The value of ``a.b.c`` in ``params``; KeyError names the whole key."""
     node = params
