@@ -105,8 +105,8 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
             e.hold_static for e in entries) else []
         lines += ["; ".join([notes[b] for b in RESIDUAL_BASES if b in bases] + held)
                   + " (not in the paper; docs/models.md). Rows without a mark use the networks' original outputs.", ""]
-    baseline_spreads = sorted({e.result["net_config"]["spread_px"] for e in entries
-                               if e.net == "extrapolation_spread" and e.result})
+    baseline_spreads = sorted({e.result.get("net_config", {}).get("spread_px") for e in entries
+                               if e.net == "extrapolation_spread" and e.result} - {None})
     if baseline_spreads:
         lines += ["Filter extrapolation, spread: the filter's extrapolation with each step's moved dynamic mass "
                   "blurred by a Gaussian of sigma " + " or ".join(f"{s:g}" for s in baseline_spreads)
