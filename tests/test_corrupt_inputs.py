@@ -548,7 +548,9 @@ def test_a_test_set_of_another_run_is_refused(run, tmp_path):
     data = tmp_path / "seq"
     shutil.copytree(run / "seq", data)
     meta = json.loads((data / "allo" / "meta.json").read_text())
+    # a record consistent in itself (as many windows as its count), of a run with more windows
     meta["test"]["count"] += 3
+    meta["test"]["windows"] += meta["test"]["windows"][-1:] * 3
     (data / "allo" / "meta.json").write_text(json.dumps(meta))
     proc, outs = _evaluate(run, tmp_path, run / "models", run / "lpips.pt", data=data)
     refused(proc, "meta.json lists", "mixes two runs")
