@@ -14,7 +14,10 @@ on the test windows of one frame kind, inside the common region, and prints:
 - for the filter's extrapolation: the share of its G error where the target holds dynamic
   mass (> 0.1) and the prediction none, the share of the target's dynamic mass in cells
   unknown (R > 0.5) at the last input, and the share of the G error in the three worst windows;
-- for persistence: the share of its B error where static evidence grows.
+- for persistence: the share of its B error where static evidence grows;
+- for the sharp extrapolation and each network, against the spread extrapolation (the
+  default allo networks' base): MSE ratio with its interval, and how much it changes that
+  base per channel.
 
 Reads the sequences stage's ``test_<size>.npy``, ``test_mask_<size>.npy`` and
 ``test_velocity_<size>.npy``; asserts nothing.
@@ -85,6 +88,17 @@ def main() -> None:
         false = static & ~truth_static
         print(f"| {name} | {g.sum() / cells.sum():.5f} | {b.sum() / cells.sum():.5f} | {rel:.3f} [{lo:.3f}, {hi:.3f}] "
               f"| {iou:.3f} | {(false & was_static).sum()} / {(false & ~was_static).sum()} |")
+
+    # what a network adds to the base its residual head starts from (the spread extrapolation
+    # on the default's allo grid): its MSE relative to the base's, and how much it changes it
+    base = predictions["extrapolation_spread"]
+    print("against the spread extrapolation, on the same windows: MSE ratio [95% CI]; mean |prediction - it| "
+          f"per channel (R, G, B) over every cell; mean |target - it| of G {np.abs(target[:, :, 1] - base[:, :, 1]).mean():.2e}")
+    for name in ("extrapolation", *args.nets):
+        rel, lo, hi = paired_ratio_ci(*terms[name]["mse"], *terms["extrapolation_spread"]["mse"])
+        change = [np.abs(predictions[name][:, :, c] - base[:, :, c]).mean() for c in range(3)]
+        print(f"  {name}: {rel:.5f} [{lo:.5f}, {hi:.5f}]; |change| R {change[0]:.2e}, G {change[1]:.2e} "
+              f"(at most {np.abs(predictions[name][:, :, 1] - base[:, :, 1]).max():.3f}), B {change[2]:.2e}")
 
     ex = predictions["extrapolation"][:, :, 1]
     err = ((ex - target[:, :, 1]) ** 2) * mask

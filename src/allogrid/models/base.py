@@ -26,13 +26,12 @@ that grows as cells are seen again, which the inputs do not predict (docs/models
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import nn
 
 # P(static)'s place among the RGB channels, as the metrics name it (DESIGN.md, Channels)
 from allogrid.metrics.masking import STATIC as STATIC_CHANNEL
+from allogrid.models.baselines import check_spread_px
 from allogrid.models.registry import RESIDUAL_BASES
 
 
@@ -46,8 +45,7 @@ class Network(nn.Module):
 
     def set_residual(self, residual: bool, residual_base: str, hold_static: bool = False,
                      base_spread_px: float = 0.0) -> None:
-        if not (math.isfinite(base_spread_px) and base_spread_px >= 0):
-            raise ValueError(f"base_spread_px must be a finite number >= 0 (pixels a step), got {base_spread_px!r}")
+        base_spread_px = check_spread_px(base_spread_px, "base_spread_px")
         if base_spread_px > 0 and not (residual and residual_base == "extrapolation"):
             raise ValueError(f"base_spread_px: {base_spread_px} needs residual: true and residual_base: extrapolation "
                              "(it spreads the filter's extrapolation, the base of the residual head)")
@@ -59,7 +57,7 @@ class Network(nn.Module):
             raise ValueError("hold_static: true needs residual: true (it holds the static channel of the residual "
                              "head's base)")
         self.residual, self.residual_base, self.hold_static = residual, residual_base, bool(hold_static)
-        self.base_spread_px = float(base_spread_px)
+        self.base_spread_px = base_spread_px
 
     def change(self, delta: torch.Tensor, patch: int = 1) -> torch.Tensor:
         """The residual head's change ``delta`` (..., C p^2, h, w), in image space or, with

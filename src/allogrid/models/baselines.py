@@ -134,6 +134,13 @@ def splat(images: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
     return out.view(n, h, w)
 
 
+def check_spread_px(value: float, name: str) -> float:
+    """``value`` as a spread (pixels of sigma a step), refused with ``name`` unless finite and >= 0."""
+    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0 (pixels of sigma a step), got {value!r}")
+    return float(value)
+
+
 def spread(moved: torch.Tensor, spread_px: float) -> torch.Tensor:
     """(B, steps, H, W) with step k blurred by a Gaussian of sigma = ``spread_px`` x k pixels.
 
@@ -193,9 +200,7 @@ class FilterExtrapolation(_Baseline):
 class SpreadExtrapolation(FilterExtrapolation):
     def __init__(self, frames_in: int, frames_out: int, spread_px: float = 0.0):
         super().__init__(frames_in, frames_out)
-        if not (math.isfinite(spread_px) and spread_px >= 0):
-            raise ValueError(f"spread_px must be a finite number >= 0 (pixels of sigma a step), got {spread_px!r}")
-        self.spread_px = float(spread_px)
+        self.spread_px = check_spread_px(spread_px, "spread_px")
 
     def forward(self, inputs: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
         return filter_extrapolation(inputs[:, -1], velocity, self.frames_out, self.spread_px)
