@@ -54,11 +54,13 @@ dvc-repro: scenes
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/dvc repro
 	PATH=$(CURDIR)/$(BIN):$$PATH ALLOGRID_DVC_LOCK_CURRENT=1 $(BIN)/snakemake --touch --cores 1 --quiet
 
-# Three pytest-xdist workers on the 2-core machine, each test file whole on one of them (the
-# end-to-end file's tests share a project copy): the SLURM test spends most of its time
-# waiting on the executor's status checks, and the other two workers use the cores
-# meanwhile. TEST_WORKERS=0 runs in one process.
-TEST_WORKERS ?= 3
+# Four pytest-xdist workers on the 2-core machine, each test file whole on one of them (a
+# file's tests share a project copy), in the order of tests/conftest.py's FILE_ORDER: the
+# end-to-end, kill and SLURM runs start together (the SLURM test mostly waits on the
+# executor's status checks), the files that copy the end-to-end run follow, and the
+# longest short files go first so that none is left alone at the end. More workers only
+# slowed every job by contention (README, "Tests and CI"). TEST_WORKERS=0 runs in one process.
+TEST_WORKERS ?= 4
 test: $(STAMP)
 	PATH=$(CURDIR)/$(BIN):$$PATH ALLOGRID_NO_PROGRESS=1 $(BIN)/python -m pytest $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder) $(PYTEST_ARGS)
 

@@ -15,11 +15,33 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+# The order in which `make test` hands the test files to its pytest-xdist workers (`-n 4
+# --dist loadfile --no-loadscope-reorder`: each file whole on one worker, in this order).
+# First the end-to-end file, whose uninterrupted micro run (micro_project.reference_run)
+# the kill, DVC and interruption files compare with or copy, then the kill and SLURM runs
+# beside it (the SLURM test mostly waits on the executor's status checks), then the files
+# that wait for that run, then the longest of the short files, so that no long file is
+# the last one left (longest first keeps the tail short). The rest follow in collection
+# order. Without xdist the order changes nothing. A file missing from the list only runs
+# later; the timings behind the order are in README, "Tests and CI".
+FILE_ORDER = [
+    "test_workflow_e2e.py",
+    "test_workflow_kill.py",
+    "test_slurm.py",
+    "test_workflow_dvc.py",
+    "test_workflow_dvc_handover.py",
+    "test_workflow_interrupt.py",
+    "test_corrupt_inputs.py",
+    "test_train_resume.py",
+    "test_models_networks.py",
+    "test_models_residual_base.py",
+    "test_report.py",
+    "test_grids_filter.py",
+    "test_train_ddp.py",
+    "test_models_heldout.py",
+]
+
+
 def pytest_collection_modifyitems(config, items):
-    """The end-to-end runs (marked slow) first. `make test` spreads the test files over three
-    pytest-xdist workers, each file whole on one worker and in this order (`-n 3 --dist
-    loadfile --no-loadscope-reorder`): started first, the SLURM, DVC, end-to-end and kill
-    files run side by side and beside the many short ones instead of after them. The last
-    three share one uninterrupted run (micro_project.reference_run), which the first of
-    them to ask makes and the others wait for; without xdist the order changes nothing."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+    rank = {name: i for i, name in enumerate(FILE_ORDER)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(FILE_ORDER)))

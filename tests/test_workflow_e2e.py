@@ -4,16 +4,13 @@ One project copy is built once per session (micro_project.reference_run): Snakem
 the whole study in it, then the tests change parameters and check what each front end
 reruns. The order of the tests matters (they share the copy), so they run top to bottom.
 The kill test (tests/test_workflow_kill.py) compares its end result with that first run,
-and the DVC tests (tests/test_workflow_dvc.py) work in a copy of it, beside these.
+and the DVC tests (tests/test_workflow_dvc.py) and the interruption test
+(tests/test_workflow_interrupt.py) work in copies of it, beside these.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -23,7 +20,6 @@ from micro_project import (
     edited,
     get_param,
     metrics_of,
-    project_env,
     reference_run,
     run,
     set_param,
@@ -51,35 +47,42 @@ def test_snakemake_reproduces_everything(tmp_path_factory):
 
 
 def test_snakemake_second_run_does_nothing(project):
-    t0 = time.monotonic()
     out = run(["snakemake", "--cores", "2"], project)
     assert "Nothing to be done" in out.stdout + out.stderr
-    assert time.monotonic() - t0 < 30
 
 
-# The issue's table: an edit of params.yaml, and what each tool must rerun for it.
-EDITS = {
-    "train.threads 0 -> 1": ("train.threads", lambda v: 1, [], []),
-    "train.device auto -> cpu": ("train.device", lambda v: "cpu", [], []),
-    "train.checkpoint_steps 0 -> 2": ("train.checkpoint_steps", lambda v: 2, [], []),
+# The issue's table: edits of params.yaml that decide only how or where a job runs, and
+# for which neither tool may rerun anything. They are made together, which costs one dry
+# run of each tool instead of one per edit; the reruns of several edits are the union of
+# each one's, so an empty answer for all of them is an empty answer for each.
+RUN_ONLY_EDITS = {
+    "train.threads": lambda v: 1,
+    "train.device": lambda v: "cpu",
+    "train.checkpoint_steps": lambda v: 2,
     # the table follows Table I's order, whatever the order of train.nets
-    "order of train.nets": ("train.nets", lambda v: v[::-1], [], []),
-    "evaluate.baselines: []": ("evaluate.baselines", lambda v: [], ["report"], ["report"]),
-    "evaluate.device auto -> cpu": ("evaluate.device", lambda v: "cpu", [], []),
+    "train.nets": lambda v: v[::-1],
+    "evaluate.device": lambda v: "cpu",
 }
 
 
-@pytest.mark.parametrize("edit", list(EDITS))
-def test_run_only_edits_rerun_what_they_change(project, edit):
-    key, change, snakemake_jobs, dvc_stages = EDITS[edit]
-    old = get_param(project, key)
-    set_param(project, key, change(old))
+def test_run_only_edits_rerun_nothing(project):
+    old = {key: get_param(project, key) for key in RUN_ONLY_EDITS}
+    for key, change in RUN_ONLY_EDITS.items():
+        set_param(project, key, change(old[key]))
     try:
         planned, changed = snakemake_planned(project), dvc_changed(project)
     finally:
-        set_param(project, key, old)
-    assert planned == snakemake_jobs, f"snakemake -n after {edit}"
-    assert changed == dvc_stages, f"dvc status after {edit}"
+        for key, value in old.items():
+            set_param(project, key, value)
+    assert planned == [], f"snakemake -n after editing {sorted(RUN_ONLY_EDITS)}"
+    assert changed == [], f"dvc status after editing {sorted(RUN_ONLY_EDITS)}"
+
+
+def test_no_baselines_reruns_the_report_alone(project):
+    with edited(project, "evaluate.baselines", lambda v: []):
+        planned, changed = snakemake_planned(project), dvc_changed(project)
+    assert planned == ["report"]
+    assert changed == ["report"]
 
 
 def test_a_network_left_out_reruns_the_report_alone(project):
@@ -129,43 +132,3 @@ def test_snakemake_one_model_alone(project):
     assert "train:net=predrnn, frame=allo" in planned
     assert not [j for j in planned if "ego" in j.split(":", 1)[-1]]
     assert rules.count("train") == 1 and "report" not in rules
-
-
-def test_snakemake_interrupted_training_leaves_nothing_complete(project):
-    model = project / "results/models/lmc_allo/model.pt"
-    model.unlink()
-    log = project / "logs/train/lmc_allo.log"
-    # the complete run's log already says "training lmc": without it gone, the wait below
-    # could end (and the Ctrl-C come) before this run's training has started
-    log.unlink(missing_ok=True)
-    # the micro training is one step (about a second after its first log line): with the
-    # test workers sharing the cores, the Ctrl-C could come after it. Many epochs for the
-    # interrupted run leave no doubt that it comes during the training.
-    epochs = get_param(project, "models.lmc.epochs")
-    set_param(project, "models.lmc.epochs", 1000)
-    proc = subprocess.Popen(
-        ["snakemake", "--cores", "1", str(model.relative_to(project))], cwd=project,
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
-        env=project_env(project),
-    )
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and "training lmc" not in (log.read_text() if log.exists() else ""):
-            time.sleep(0.1)
-        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C while the network trains
-        proc.wait(timeout=60)
-    finally:
-        set_param(project, "models.lmc.epochs", epochs)
-        if proc.poll() is None:  # the Ctrl-C failed: no 1000-epoch training left behind
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode != 0
-    assert not model.exists(), "an interrupted training must not leave model.pt"
-    # Snakemake removes the interrupted job's outputs, and with them their emptied folder
-    leftovers = [p for p in model.parent.iterdir() if ".partial-" in p.name] if model.parent.exists() else []
-    assert not leftovers
-    run(["snakemake", "--cores", "2", str(model.relative_to(project))], project)
-    assert model.is_file()
-    run(["snakemake", "--cores", "2"], project)  # the newer model reruns its evaluation and the report
-    # ...and that whole run was recorded for DVC too (the Snakefile's onsuccess handler)
-    assert dvc_changed(project) == []

@@ -1,6 +1,13 @@
 """After a SIGKILL at any point of a run, the documented command continues it, and the end
 result equals an uninterrupted run's (micro profile). Its own project copy: the kills run
 beside tests/test_workflow_e2e.py, which makes the uninterrupted run they are compared with.
+
+The killed run is the micro DAG with one network on both frames and one baseline: every
+kind of job (data, grids, Fig. 2, sequences, training, evaluation, report) is in it, and
+the restarts cost less than with all six models (whose whole DAG the end-to-end file runs).
+A model's results do not depend on which other models a run holds (tests/test_workflow_e2e.py
+checks that the membership of train.nets reruns the report alone), so its metrics equal
+those of the uninterrupted run's same models.
 """
 
 from __future__ import annotations
@@ -37,6 +44,9 @@ def test_kill_at_any_point_then_the_documented_command_continues(tmp_path_factor
     """SIGKILL during data, grids, Fig. 2, a training (mid-epoch) and an evaluation; each time
     the same command continues, and the end result equals the uninterrupted run's."""
     killed = make_project(tmp_path_factory.mktemp("killed"))
+    set_param(killed, "train.nets", ["predrnn"])
+    set_param(killed, "evaluate.baselines", ["persistence"])
+    run(["allogrid", "scenes", "--write", "workflow/scenes.yaml"], killed)
     set_param(killed, "train.checkpoint_steps", 1)  # changes no result: resume is exact
     checkpoints: list[Path] = []
 
@@ -74,6 +84,9 @@ def test_kill_at_any_point_then_the_documented_command_continues(tmp_path_factor
     assert any(name == model and 0 < step < 3 for name, step in resumed), f"training resumed mid-epoch: {resumed}"
     # the uninterrupted run: tests/test_workflow_e2e.py's, made meanwhile on another worker
     # (or here, where that file is not in the session)
-    assert metrics_of(killed) == reference_run(tmp_path_factory)[1]
+    metrics = metrics_of(killed)
+    assert sorted(metrics) == [f"{m}_{f}.json" for m in ("persistence", "predrnn") for f in ("allo", "ego")]
+    reference = reference_run(tmp_path_factory)[1]
+    assert metrics == {name: reference[name] for name in metrics}
     out = run(["snakemake", "-n", "--cores", "2"], killed)
     assert "Nothing to be done" in out.stdout + out.stderr
