@@ -191,3 +191,15 @@ def test_grid_accuracy_command_needs_no_torch():
 
     code = "import sys, allogrid.commands.grid_accuracy as g, allogrid.grids.accuracy, allogrid.commands.grids; sys.exit('torch' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_figure_command_needs_no_torch():
+    """`allogrid grids-figure` reads a grid file and draws it: the view geometry it needs is
+    in NumPy (allogrid.grids.view_geometry), so the job imports no torch (about 2 s a job
+    on the 2-core machine)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, allogrid.commands.grids_figure, allogrid.grids.figure, allogrid.grids.storage, "
+            "allogrid.grids.common_region; sys.exit('torch' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0

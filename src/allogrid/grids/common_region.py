@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from allogrid.grids.views import ViewSpec, pixel_world_xy, world_to_view
+from allogrid.grids.view_geometry import ViewSpec, pixel_world_xy, world_to_view
 
 
 def common_allo(allo: ViewSpec, ego: ViewSpec, anchor_pose, ego_poses: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from allogrid.atomic import atomic_path
-from allogrid.grids.views import allo_spec, ego_spec, world_to_view
+from allogrid.grids.view_geometry import allo_spec, ego_spec, world_to_view
 
 EGO_LENGTH_M, EGO_WIDTH_M = 4.1, 1.75
 # arrows on a lattice of about 30 x 30 pixels (denser ones hide the cells), on mostly

@@ -19,61 +19,21 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
+# the geometry lives apart so that readers of a grid file need no torch; these names stay here too
+from allogrid.grids.view_geometry import (  # noqa: F401
+    ViewSpec,
+    allo_spec,
+    ego_spec,
+    pixel_world_xy,
+    world_to_view,
+)
+
 UNKNOWN, DYNAMIC, STATIC = 0, 1, 2
-
-
-@dataclass(frozen=True)
-class ViewSpec:
-    """Pixel centres of a view in its own frame: x forward, y left [m]."""
-
-    size_m: float
-    resolution_m: float
-    ahead_m: float  # distance from the pose to the top edge
-
-    @property
-    def cells(self) -> int:
-        return int(round(self.size_m / self.resolution_m))
-
-    def forward_m(self) -> np.ndarray:  # (H,) per row
-        return self.ahead_m - (np.arange(self.cells) + 0.5) * self.resolution_m
-
-    def left_m(self) -> np.ndarray:  # (W,) per column
-        return self.size_m / 2 - (np.arange(self.cells) + 0.5) * self.resolution_m
-
-    def contains(self, fwd_m: np.ndarray, left_m: np.ndarray) -> np.ndarray:
-        return ((fwd_m <= self.ahead_m) & (fwd_m > self.ahead_m - self.size_m)
-                & (np.abs(left_m) <= self.size_m / 2))
-
-
-def ego_spec(size_m: float, resolution_m: float) -> ViewSpec:
-    return ViewSpec(size_m, resolution_m, size_m / 2)
-
-
-def allo_spec(size_m: float, resolution_m: float, ahead_m: float) -> ViewSpec:
-    return ViewSpec(size_m, resolution_m, ahead_m)
-
-
-def pixel_world_xy(spec: ViewSpec, pose_xyyaw) -> np.ndarray:
-    """Global x, y of every pixel centre, (H, W, 2) float64."""
-    x0, y0, yaw = (float(v) for v in pose_xyyaw)
-    fwd = spec.forward_m()[:, None]
-    left = spec.left_m()[None, :]
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.stack(np.broadcast_arrays(x0 + c * fwd - s * left, y0 + s * fwd + c * left), axis=-1)
-
-
-def world_to_view(spec: ViewSpec, pose_xyyaw, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(forward, left) coordinates of global points ``xy_m`` (..., 2) in a view's frame."""
-    x0, y0, yaw = (float(v) for v in pose_xyyaw)
-    dx, dy = xy_m[..., 0] - x0, xy_m[..., 1] - y0
-    c, s = math.cos(yaw), math.sin(yaw)
-    return c * dx + s * dy, -s * dx + c * dy
 
 
 @functools.lru_cache(maxsize=16)
