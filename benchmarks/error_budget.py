@@ -14,7 +14,10 @@ on the test windows of one frame kind, inside the common region, and prints:
 - for the filter's extrapolation: the share of its G error where the target holds dynamic
   mass (> 0.1) and the prediction none, the share of the target's dynamic mass in cells
   unknown (R > 0.5) at the last input, and the share of the G error in the three worst windows;
-- for persistence: the share of its B error where static evidence grows;
+- for persistence: the share of its B error where static evidence grows, and in cells
+  unknown at the last input; and the B error of a per-cell trend of P(static) (each cell's
+  slope over the last input frames, damped), which says whether the growth is a trend the
+  inputs already show;
 - for the sharp extrapolation and each network, against the spread extrapolation (the
   default allo networks' base): MSE ratio with its interval, and how much it changes that
   base per channel.
@@ -111,7 +114,22 @@ def main() -> None:
           f"the last input; {worst / err.sum():.0%} of its G error in the 3 worst windows")
     b_err = ((pers[:, :, 2] - target[:, :, 2]) ** 2) * mask
     grows = target[:, :, 2] > pers[:, :, 2]
-    print(f"persistence: {b_err[grows].sum() / b_err.sum():.0%} of its B error where static evidence grows")
+    print(f"persistence: {b_err[grows].sum() / b_err.sum():.0%} of its B error where static evidence grows; "
+          f"{b_err[unknown].sum() / b_err.sum():.0%} in cells unknown at the last input "
+          f"({(mask & unknown).sum() / mask.sum():.0%} of the scored cell-frames)")
+    # is the growth a trend each cell already shows? Extrapolate every cell's P(static) along
+    # its own slope over the last `lag` input frames, damped by `damp` a step (the sum of
+    # damp^j for j = 1..k at output step k), clipped to [0, 1]
+    k = np.arange(1, fout + 1, dtype=np.float32)[None, :, None, None]
+    b_in = frames[:, :fin, 2].astype(np.float32) / 255
+    trends = []
+    for lag in (1, 3, 9):
+        slope = (b_in[:, -1:] - b_in[:, -1 - lag:-lag]) / lag
+        for damp in (0.6, 0.8):
+            steps = (damp * (1 - damp ** k)) / (1 - damp)
+            trend = np.clip(b_in[:, -1:] + slope * steps, 0, 1)
+            trends.append(f"lag {lag}, damp {damp}: {((((trend - target[:, :, 2]) ** 2) * mask).sum() / mask.sum()):.5f}")
+    print(f"per-cell trend of P(static), MSE B against persistence's {b_err.sum() / mask.sum():.5f}: " + "; ".join(trends))
 
 
 if __name__ == "__main__":
