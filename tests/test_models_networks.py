@@ -42,8 +42,11 @@ def test_every_trainable_network_has_a_method_and_tiny_config(name):
 
 
 # (network, input size, steps, learning rate, method keys): sizes where the network has room
-# to localise the boxes; LMC-Memory with the default profile's weak L1 term (docs/models.md)
-OVERFIT = [("predrnn", 16, 150, 1e-2, {}), ("prednet", 32, 200, 3e-3, {}), ("lmc", 32, 200, 1e-3, {"l1_weight": 0.1})]
+# to localise the boxes; LMC-Memory with the default profile's weak L1 term (docs/models.md).
+# LMC-Memory at 16 px ends at 0.19 of its first loss and 0.37 of persistence's MSE (at 32 px,
+# 0.24 and 0.78, close to the bound, and 1.4x the time); PredNet at 16 px only reaches 0.32
+# of its first loss in 200 steps, at 32 px 0.13 (measured 2026-12-18)
+OVERFIT = [("predrnn", 16, 150, 1e-2, {}), ("prednet", 32, 200, 3e-3, {}), ("lmc", 16, 200, 1e-3, {"l1_weight": 0.1})]
 
 
 @pytest.mark.parametrize(("name", "size", "steps", "lr", "keys"), OVERFIT)
