@@ -39,13 +39,21 @@ def _env() -> dict[str, str]:
     return {**os.environ, "ALLOGRID_NO_PROGRESS": "1", "OMP_NUM_THREADS": "1"}
 
 
+def _trained(root: Path, net: str, out: str) -> Path:
+    """``out`` trained on the workspace's params.yaml, once a module: the tests that need an
+    NCHW run of that configuration share it (a training is the bulk of each test's time)."""
+    if not (root / out / "model.pt").is_file():
+        subprocess.run(_cmd(root, net, out), check=True, env=_env(), capture_output=True)
+    return root / out
+
+
 def _weights(path: Path) -> dict[str, torch.Tensor]:
     return torch.load(path / "model.pt", map_location="cpu", weights_only=True)["state_dict"]
 
 
 def test_train_writes_outputs_and_is_deterministic(workspace):
-    for out in ("a", "b"):
-        subprocess.run(_cmd(workspace, "predrnn", out), check=True, env=_env(), capture_output=True)
+    _trained(workspace, "predrnn", "a")
+    subprocess.run(_cmd(workspace, "predrnn", "b"), check=True, env=_env(), capture_output=True)
     a, b = _weights(workspace / "a"), _weights(workspace / "b")
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
@@ -59,10 +67,8 @@ def test_train_writes_outputs_and_is_deterministic(workspace):
     assert len(tsv) == 3  # header + one row per epoch
 
 
-def test_predictor_loads_a_trained_model(workspace, tmp_path):
-    models = tmp_path / "models"
-    subprocess.run(_cmd(workspace, "prednet", str(models / "prednet_allo")), check=True, env=_env(),
-                   capture_output=True)
+def test_predictor_loads_a_trained_model(workspace):
+    models = _trained(workspace, "prednet", "models/prednet_allo").parent
     p = load_predictor("prednet", "allo", models_dir=models)
     assert p.input_size == 16 and p.frames_out == 4
     x = np.load(workspace / "seq" / "allo" / "train_16.npy")[:3, :3]
@@ -122,6 +128,9 @@ def test_damaged_checkpoint_is_ignored_with_a_warning(workspace):
     assert r.returncode == 0, r.stderr
     assert "checkpoint.pt is unreadable" in r.stderr and "starting afresh" in r.stderr
     assert (out / "model.pt").is_file() and not (out / "checkpoint.pt").exists()
+    # afresh means afresh: the weights of a run that never had a checkpoint
+    fresh, ref = _weights(out), _weights(_trained(workspace, "predrnn", "a"))
+    assert all(torch.equal(fresh[k], ref[k]) for k in ref)
 
 
 def test_keep_best_val_keeps_the_epoch_with_the_lowest_validation_mse(workspace):
@@ -148,17 +157,17 @@ def test_channels_last_trains_the_same_weights_to_rounding(workspace):
     """`train.channels_last` is a layout: the weights agree with an NCHW run's to float
     rounding, model.pt holds them in the standard layout, and train.json says which ran."""
     params = yaml.safe_load((workspace / "params.yaml").read_text())
-    for name, value in (("nchw.yaml", False), ("nhwc.yaml", True)):
-        params["train"]["channels_last"] = value
-        (workspace / name).write_text(yaml.safe_dump(params))
-    for net in ("predrnn", "prednet"):
-        for name in ("nchw", "nhwc"):
-            subprocess.run(_cmd(workspace, net, f"{net}_{name}", f"{name}.yaml"), check=True, env=_env(),
-                           capture_output=True)
-        a, b = _weights(workspace / f"{net}_nchw"), _weights(workspace / f"{net}_nhwc")
+    assert params["train"]["channels_last"] is False  # the NCHW runs are the shared ones
+    params["train"]["channels_last"] = True
+    (workspace / "nhwc.yaml").write_text(yaml.safe_dump(params))
+    for net, nchw in (("predrnn", "a"), ("prednet", "models/prednet_allo")):
+        nchw = _trained(workspace, net, nchw)
+        subprocess.run(_cmd(workspace, net, f"{net}_nhwc", "nhwc.yaml"), check=True, env=_env(),
+                       capture_output=True)
+        a, b = _weights(nchw), _weights(workspace / f"{net}_nhwc")
         assert a.keys() == b.keys()
         assert all(v.is_contiguous() for v in b.values())
         worst = max(float((a[k] - b[k]).abs().max()) for k in a)
         assert worst < 1e-4, f"{net}: max |dw| {worst} between the layouts"
         assert json.loads((workspace / f"{net}_nhwc" / "train.json").read_text())["channels_last"] is True
-        assert json.loads((workspace / f"{net}_nchw" / "train.json").read_text())["channels_last"] is False
+        assert json.loads((nchw / "train.json").read_text())["channels_last"] is False
