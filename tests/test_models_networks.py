@@ -45,7 +45,8 @@ def test_every_trainable_network_has_a_method_and_tiny_config(name):
 # to localise the boxes; LMC-Memory with the default profile's weak L1 term (docs/models.md).
 # LMC-Memory at 16 px ends at 0.19 of its first loss and 0.37 of persistence's MSE (at 32 px,
 # 0.24 and 0.78, close to the bound, and 1.4x the time); PredNet at 16 px only reaches 0.32
-# of its first loss in 200 steps, at 32 px 0.13 (measured 2026-12-18)
+# of its first loss in 200 steps, at 32 px 0.13 (measured 2026-12-18, this test's steps and
+# seeds at each size)
 OVERFIT = [("predrnn", 16, 150, 1e-2, {}), ("prednet", 32, 200, 3e-3, {}), ("lmc", 16, 200, 1e-3, {"l1_weight": 0.1})]
 
 

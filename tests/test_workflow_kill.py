@@ -46,6 +46,8 @@ def test_kill_at_any_point_then_the_documented_command_continues(tmp_path_factor
     killed = make_project(tmp_path_factory.mktemp("killed"))
     set_param(killed, "train.nets", ["predrnn"])
     set_param(killed, "evaluate.baselines", ["persistence"])
+    # DVC's view of the network set, as `make reproduce` writes it: without it the completed
+    # run's onsuccess handler would find workflow/scenes.yaml stale and record nothing in DVC
     run(["allogrid", "scenes", "--write", "workflow/scenes.yaml"], killed)
     set_param(killed, "train.checkpoint_steps", 1)  # changes no result: resume is exact
     checkpoints: list[Path] = []

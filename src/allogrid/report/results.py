@@ -122,8 +122,9 @@ def _check_result(result, path: Path, net: str, frame: str) -> None:
     for key in ("n_sequences", "frames_out"):
         if not (isinstance(result.get(key), int) and not isinstance(result.get(key), bool) and result[key] > 0):
             fail(f"`{key}` is {result.get(key)!r}, not a positive integer")
-    if not (_is_number(result.get("dt_s")) and result.get("dt_s") and result["dt_s"] > 0):
-        fail(f"`dt_s` is {result.get('dt_s')!r}, not a positive number")
+    dt = result.get("dt_s")
+    if not (_is_number(dt) and dt is not None and dt > 0):
+        fail(f"`dt_s` is {dt!r}, not a positive number")
     if not isinstance(result.get("net_config", {}), dict):
         fail("`net_config` is not an object")
     steps, n = result["frames_out"], result["n_sequences"]
