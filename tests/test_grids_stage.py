@@ -99,6 +99,45 @@ def test_grid_accuracy_aggregates(stage, capsys):
     assert not train.exists()
 
 
+def _event(persistence_s, censored, detected, occluded_s=None):
+    return {"instance": "x", "persistence_s": persistence_s, "censored": censored,
+            "occluded_s": persistence_s if occluded_s is None else occluded_s,
+            "mass_at_last_hit": 5.0 if detected else 0.1, "detected": detected}
+
+
+def test_persistence_counts_only_agents_held_as_dynamic():
+    """An agent the filter never held as dynamic has no mass to keep: its events are
+    left out of the headline persistence (they fall to 0 s at once) and kept in the
+    figure over every event."""
+    from allogrid.grids.accuracy import summary
+
+    part = {"moving_visible_cells": 10, "moving_visible_dynamic": 9, "static_cells": 100, "static_dynamic": 2,
+            "velocity_errors_mps": [0.5],
+            "occlusions": [_event(1.5, False, True), _event(1.2, False, True), _event(0.4, False, True),
+                           _event(0.0, False, False, 0.6), _event(0.0, False, False, 0.3)]}
+    s = summary([part])
+    assert s["occlusion_events"] == 3 and s["occlusion_events_all"] == 5 and s["occlusion_events_undetected"] == 2
+    assert s["occlusion_persistence_km_median_s"] == pytest.approx(1.2)
+    assert s["occlusion_persistence_km_median_all_s"] == pytest.approx(0.4)  # S: 0.6 after 0 s, 0.4 after 0.4 s
+    assert s["occlusion_events_1s"] == 2
+
+
+def test_an_accuracy_record_of_the_older_scorer_is_named(stage, tmp_path, capsys):
+    """A per-scene record whose occlusion events lack the detection flag (written before
+    it existed) would be summed as if every event counted: it is refused by name."""
+    _, path, out, _ = stage
+    report = json.loads(out.with_name(f"{SCENE}.accuracy.json").read_text())
+    report["accuracy"]["occlusions"] = [{"instance": "x", "persistence_s": 0.0, "censored": False,
+                                         "occluded_s": 0.4}]
+    old = tmp_path / f"{SCENE}.npz"
+    old.with_name(f"{SCENE}.accuracy.json").write_text(json.dumps(report))
+    metrics = tmp_path / "grid_accuracy.json"
+    assert cli.main(["grid-accuracy", "--params", str(path), "--grids", str(old), "--out", str(metrics)]) == 2
+    err = capsys.readouterr().err
+    assert f"{SCENE}.accuracy.json" in err and "detected" in err
+    assert not metrics.exists()
+
+
 def test_figure_and_animation(stage):
     tmp, path, out, _ = stage
     png, gif = tmp / "fig.png", tmp / "fig.gif"

@@ -55,8 +55,11 @@ def run(args: argparse.Namespace) -> int:
             raise AllogridError(f"{path}: expected the scores `allogrid grids` writes (scene, scored, accuracy)")
         if not report.get("scored"):
             continue
+        try:
+            scene_summary = summary([report["accuracy"]])
+        except (KeyError, TypeError, ValueError) as err:
+            raise AllogridError(f"{path}: not the scores this `allogrid grids` writes ({err})") from None
         parts.append(report["accuracy"])
-        scene_summary = summary([report["accuracy"]])
         scene_summary.pop("goals")
         # (the scene's timing stays in its own file: in this DVC metric it would change on
         # every run)

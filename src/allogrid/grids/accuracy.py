@@ -19,6 +19,11 @@ samples, so that scenes combine exactly (``combine``):
   the grid and in a shadow (at most a fifth of its cells cleared by beams), the dynamic
   mass inside its true box relative to the mass at its last hit; the persistence is the time until that ratio falls under one half (an event that
   ends first, because the agent is seen again or leaves, is censored at its length).
+  Only agents the filter held as dynamic at their last hit (a hit cell with P_D > P_S)
+  count: one it never detected has no dynamic mass to keep, and the ratio of its
+  near-zero masses falls under one half at once (on the default test scenes 14 of 36
+  events, 9 of them scored 0 s), which is the first figure's miss, not this one's. The
+  summary gives the figure over every event beside it (``..._all``).
   Most events are short (an agent missed for a frame or two), and a censored event can
   never count more than its own length, so the plain median of the persistences is
   bounded by the median event length (0.2-0.7 s on the default scenes) whatever the
@@ -61,6 +66,7 @@ class TruthBoxes:
 class _Occlusion:
     start_s: float
     mass_at_last_hit: float
+    detected: bool  # at its last hit the filter held the agent as dynamic (a hit cell with P_D > P_S)
     ratios: list[tuple[float, float]] = field(default_factory=list)  # (time since, ratio)
 
 
@@ -72,6 +78,7 @@ class AccuracyScorer:
         self.max_range_m = max_range_m
         self.first_seen: dict[str, float] = {}
         self.last_mass: dict[str, float] = {}
+        self.last_detected: dict[str, bool] = {}
         self.occluded: dict[str, _Occlusion] = {}
         self.moving_cells = 0
         self.moving_dynamic = 0
@@ -115,6 +122,7 @@ class AccuracyScorer:
                 self._end_occlusion(token, t_s)
                 self.first_seen.setdefault(token, t_s)
                 self.last_mass[token] = mass
+                self.last_detected[token] = bool((cell_hit & is_dyn[rows, cols]).any())
                 if t_s - self.first_seen[token] >= self.cfg.seen_for_s - 1e-6:
                     self.moving_cells += int(cell_hit.sum())
                     self.moving_dynamic += int((cell_hit & is_dyn[rows, cols]).sum())
@@ -135,7 +143,8 @@ class AccuracyScorer:
                 self._end_occlusion(token, t_s)
                 continue
             if token not in self.occluded:
-                self.occluded[token] = _Occlusion(t_s, max(self.last_mass.get(token, 0.0), 1e-6))
+                self.occluded[token] = _Occlusion(t_s, max(self.last_mass.get(token, 0.0), 1e-6),
+                                                  self.last_detected.get(token, False))
             ev = self.occluded[token]
             ev.ratios.append((t_s - ev.start_s, mass / ev.mass_at_last_hit))
 
@@ -184,7 +193,8 @@ class AccuracyScorer:
         else:
             duration, censored = float(times[-1]), True
         self.events.append({"instance": token, "persistence_s": round(duration, 3),
-                            "censored": censored, "occluded_s": round(float(times[-1]), 3)})
+                            "censored": censored, "occluded_s": round(float(times[-1]), 3),
+                            "mass_at_last_hit": round(ev.mass_at_last_hit, 3), "detected": ev.detected})
 
     def result(self) -> dict:
         for token in list(self.occluded):
@@ -246,18 +256,30 @@ def summary(parts: list[dict]) -> dict:
     sc = sum(p["static_cells"] for p in parts)
     sd = sum(p["static_dynamic"] for p in parts)
     errs = np.array([e for p in parts for e in p["velocity_errors_mps"]], dtype=np.float64)
-    events = [e for p in parts for e in p["occlusions"]]
-    pers = np.array([e["persistence_s"] for e in events], dtype=np.float64)
-    uncensored = np.array([e["persistence_s"] for e in events if not e["censored"]], dtype=np.float64)
-    cens = np.array([e["censored"] for e in events], dtype=bool)
-    lengths = np.array([e["occluded_s"] for e in events], dtype=np.float64)
-    km_median, km_reached = kaplan_meier_median(pers, cens)
+    every = [e for p in parts for e in p["occlusions"]]
+    if any("detected" not in e for e in every):
+        raise ValueError("occlusion events without a 'detected' flag: an accuracy record of an "
+                         "older `allogrid grids`; rerun it for these scenes")
+    # the persistence of a hidden agent's dynamic mass needs dynamic mass to start from: an
+    # agent the filter did not hold as dynamic when it was last hit is a miss of detection
+    # (the first figure), not of persistence, and its ratio of near-zero masses is noise
+    events = [e for e in every if e["detected"]]
 
     def ratio(a, b):
         return float(a / b) if b else None
 
     def med(a):
         return float(np.median(a)) if a.size else None
+
+    def persistence(evs):
+        pers = np.array([e["persistence_s"] for e in evs], dtype=np.float64)
+        cens = np.array([e["censored"] for e in evs], dtype=bool)
+        return pers, cens, kaplan_meier_median(pers, cens)
+
+    pers, cens, (km_median, km_reached) = persistence(events)
+    uncensored = pers[~cens]
+    lengths = np.array([e["occluded_s"] for e in events], dtype=np.float64)
+    pers_all, cens_all, (km_all, _) = persistence(every)
 
     return {
         "moving_visible_dynamic_fraction": ratio(md, mv),
@@ -276,6 +298,11 @@ def summary(parts: list[dict]) -> dict:
         "occlusion_events_censored": int(cens.sum()),
         "occlusion_length_median_s": med(lengths),
         "occlusion_events_1s": int((lengths >= 1.0 - 1e-9).sum()),
+        # every event, those of agents never held as dynamic included (the figure before)
+        "occlusion_events_all": len(every),
+        "occlusion_events_undetected": len(every) - len(events),
+        "occlusion_persistence_km_median_all_s": km_all,
+        "occlusion_persistence_km_at_1s_all": kaplan_meier_at(pers_all, cens_all, 1.0),
         "goals": {
             "moving_visible_dynamic_fraction": ">= 0.8",
             "static_dynamic_fraction": "<= 0.04",
