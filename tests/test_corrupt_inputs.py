@@ -26,7 +26,7 @@ from allogrid import cli
 from allogrid.data.reader import SceneReader
 from allogrid.errors import AllogridError
 from allogrid.grids import storage
-from allogrid.metrics.lpips import LPIPS
+from allogrid.metrics.lpips import LPIPS, LPIPS_FORMAT
 from allogrid.models.toy import tiny_params as tiny_models
 from synth_fixtures import make_tiny_dataroot
 
@@ -57,8 +57,14 @@ def run(tmp_path_factory):
     assert cli.main(["train", "--params", p, "--net", "predrnn", "--frame", "allo", "--data", str(root / "seq"),
                      "--out", str(root / "models" / "predrnn_allo"), "--device", "cpu"]) == 0
     torch.manual_seed(0)
-    torch.save({"state_dict": LPIPS().state_dict()}, root / "lpips.pt")
+    save_lpips(LPIPS().state_dict(), root / "lpips.pt", params["evaluate"]["lpips_sha256"])
     return root
+
+
+def save_lpips(state: dict, path: Path, source_sha256: str) -> None:
+    """Weights in the form `allogrid lpips-weights` writes (untrained: the tests need their
+    shapes, not the published values)."""
+    torch.save({"state_dict": state, "format": LPIPS_FORMAT, "source": "tests", "source_sha256": source_sha256}, path)
 
 
 def allogrid(*args, drop_dac: bool = False) -> subprocess.CompletedProcess:
@@ -517,7 +523,15 @@ def _model_blob(run: Path) -> dict:
     (lambda b: b.update(frame="ego"), ["trained on 'ego' frames, expected 'allo'"]),
     (lambda b: next(iter(b["state_dict"].values())).fill_(float("nan")), ["NaN or infinite"]),
     (lambda b: b["state_dict"].pop(next(iter(b["state_dict"]))), ["weights do not fit"]),
-], ids=["horizon", "frame-kind", "nan-weights", "missing-weight"])
+    # the counts it records are sizes: a float or a string must not reach a slice or a message
+    (lambda b: b.update(frames_in=float(b["frames_in"])), ["frames_in = 3.0, expected a positive integer"]),
+    (lambda b: b.update(frames_in=str(b["frames_in"])), ["frames_in = '3', expected a positive integer"]),
+    (lambda b: b.update(input_size=str(b["input_size"])), ["input_size = '32', expected a positive integer"]),
+    (lambda b: b.update(input_size=31), ["input_size = 31 is not a multiple of", "patch"]),
+    # another network's keys: the file is named, not a params block
+    (lambda b: b["net_config"].update(output="linear"), ["model.pt: its net_config", "does not build a predrnn"]),
+], ids=["horizon", "frame-kind", "nan-weights", "missing-weight", "float-count", "string-count", "string-size",
+        "size-not-a-multiple-of-the-patch", "keys-of-another-network"])
 def test_a_model_that_does_not_fit_the_run_is_refused(run, tmp_path, capsys, change, fragments):
     blob = _model_blob(run)
     change(blob)
@@ -539,9 +553,51 @@ def test_lpips_weights_with_nan_are_refused(run, tmp_path):
 
     state = LPIPS().state_dict()
     state["lins.0.weight"][:] = float("nan")
-    torch.save({"state_dict": state}, tmp_path / "nan.pt")
+    save_lpips(state, tmp_path / "nan.pt", "any")
     with pytest.raises(AllogridError, match=r"nan.pt: weights \['lins.0.weight'\] hold NaN"):
         load_lpips(tmp_path / "nan.pt")
+
+
+def test_lpips_weights_of_another_origin_are_refused(run, tmp_path):
+    """Weights of the right shapes that `allogrid lpips-weights` did not convert from the
+    published archive (a bare state dict, or another archive) would give LPIPS figures that
+    are not the paper's metric."""
+    bare = tmp_path / "bare.pt"
+    torch.save({"state_dict": LPIPS().state_dict()}, bare)
+    proc, outs = _evaluate(run, tmp_path, run / "models", bare)
+    refused(proc, "bare.pt: format None", LPIPS_FORMAT)
+    nothing_written(*outs)
+    other = tmp_path / "other.pt"
+    save_lpips(LPIPS().state_dict(), other, "0" * 64)
+    proc, outs = _evaluate(run, tmp_path, run / "models", other)
+    refused(proc, "other.pt: converted from an archive of sha256 '000", "evaluate.lpips_sha256")
+    nothing_written(*outs)
+
+
+def test_a_float_where_a_count_belongs_is_refused_by_the_schema(run, tmp_path):
+    """YAML's `25.0` is a float, which JSON Schema would let pass as an integer."""
+    params = yaml.safe_load((run / "params.yaml").read_text())
+    params["sequence"]["frames_out"] = float(params["sequence"]["frames_out"])
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    out = tmp_path / "models" / "predrnn_allo"
+    proc = allogrid("train", "--params", path, "--net", "predrnn", "--frame", "allo", "--data", run / "seq",
+                    "--out", out, "--device", "cpu")
+    refused(proc, "invalid parameters in", str(path))
+    assert "sequence.frames_out: 4.0 is not of type 'integer'" in proc.stderr
+    assert not out.exists()
+
+
+def test_an_input_size_the_network_cannot_take_is_refused_before_training(run, tmp_path):
+    params = yaml.safe_load((run / "params.yaml").read_text())
+    params["models"]["predrnn"]["patch"] = 5  # 32 px are not whole 5 x 5 patches
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    out = tmp_path / "models" / "predrnn_allo"
+    proc = allogrid("train", "--params", path, "--net", "predrnn", "--frame", "allo", "--data", run / "seq",
+                    "--out", out, "--device", "cpu")
+    refused(proc, "models.predrnn.input_size = 32 is not a multiple of 5", "patch x patch")
+    assert not out.exists()
 
 
 def test_a_test_set_of_another_run_is_refused(run, tmp_path):
@@ -561,3 +617,72 @@ def test_a_test_set_of_another_run_is_refused(run, tmp_path):
         from allogrid.sequences import read_meta
 
         read_meta(data / "allo", "allo")
+
+
+def test_scores_of_a_network_that_predicts_nan_are_refused(run, tmp_path, capsys, monkeypatch):
+    """Finite weights can still diverge to NaN predictions (an overflow in training): the
+    evaluation names the model rather than write NaN scores for Table I."""
+    from allogrid.models.predict import Predictor
+
+    real = Predictor.predict
+
+    def diverged(self, *args, **kwargs):
+        return real(self, *args, **kwargs) * float("nan")
+
+    monkeypatch.setattr(Predictor, "predict", diverged)
+    outs = (tmp_path / "m.json", tmp_path / "m.csv", tmp_path / "m.npz")
+    rc = cli.main(["evaluate", "--params", str(run / "params.yaml"), "--net", "predrnn", "--frame", "allo",
+                   "--data", str(run / "seq"), "--models", str(run / "models"), "--lpips", str(run / "lpips.pt"),
+                   "--out", str(outs[0]), "--per-frame", str(outs[1]), "--predictions", str(outs[2])])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "predrnn_allo: its scores hold NaN or infinite values" in err
+    nothing_written(*outs)
+
+
+def test_training_on_sequences_of_the_other_frame_kind_is_refused(run, tmp_path):
+    """`--sequences` pointing at the allo folder for an ego model: the folder's record says
+    which frame kind its windows are."""
+    out = tmp_path / "models" / "predrnn_ego"
+    proc = allogrid("train", "--params", run / "params.yaml", "--net", "predrnn", "--frame", "ego",
+                    "--sequences", run / "seq" / "allo", "--out", out, "--device", "cpu")
+    refused(proc, "meta.json describes 'allo' sequences, expected 'ego'")
+    assert not out.exists()
+
+
+def _sequences_with(run: Path, tmp_path: Path, edit) -> Path:
+    data = tmp_path / "seq"
+    shutil.copytree(run / "seq", data)
+    path = data / "allo" / "meta.json"
+    meta = json.loads(path.read_text())
+    edit(meta, data / "allo")
+    path.write_text(json.dumps(meta))
+    return data
+
+
+def _longer_test_windows(meta: dict, folder: Path) -> None:
+    frames = np.load(folder / f"test_{SIZE}.npy")
+    masks = np.load(folder / f"test_mask_{SIZE}.npy")
+    np.save(folder / f"test_{SIZE}.npy", np.concatenate([frames, frames[:, :2]], axis=1))
+    np.save(folder / f"test_mask_{SIZE}.npy", np.concatenate([masks, masks[:, :2]], axis=1))
+    pose = folder / "test_ego_pose.npy"
+    if pose.is_file():
+        p = np.load(pose)
+        np.save(pose, np.concatenate([p, p[:, :2]], axis=1))
+
+
+@pytest.mark.parametrize("edit, fragments", [
+    (lambda m, f: m.update(dt_s=2 * m["dt_s"]), ["the sequences were made at dt_s", "sequence.dt_s"]),
+    (lambda m, f: m["grids"].update(frames_out=m["grids"]["frames_out"] + 1),
+     ["the sequences were made with frames_out", "sequence.frames_out"]),
+    (_longer_test_windows, ["lists windows of 7 frames, but the test arrays beside it hold 9", "mixes two runs"]),
+    (lambda m, f: np.save(f / f"test_mask_{SIZE}.npy", np.zeros_like(np.load(f / f"test_mask_{SIZE}.npy"))),
+     ["no cell of any test window lies in the common region"]),
+], ids=["period", "horizon", "window-length", "empty-mask"])
+def test_sequences_made_for_another_run_are_refused_by_evaluate(run, tmp_path, edit, fragments):
+    """Scores labelled with this run's horizons must come from windows of this run's period
+    and length; a mask with no cell at all would give every score empty."""
+    data = _sequences_with(run, tmp_path, edit)
+    proc, outs = _evaluate(run, tmp_path, run / "models", run / "lpips.pt", data=data)
+    refused(proc, *fragments)
+    nothing_written(*outs)

@@ -13,7 +13,7 @@ import torch
 import yaml
 
 from allogrid import cli
-from allogrid.metrics.lpips import LPIPS
+from allogrid.metrics.lpips import LPIPS, LPIPS_FORMAT
 
 ROOT = Path(__file__).resolve().parents[1]
 N, T, SIZE = 4, 35, 32
@@ -59,7 +59,8 @@ def run_dir(tmp_path_factory):
     for i, frame in enumerate(("allo", "ego")):
         write_sequences(root / "sequences", frame, i)
     torch.manual_seed(0)
-    torch.save({"state_dict": LPIPS().state_dict()}, root / "lpips.pt")
+    torch.save({"state_dict": LPIPS().state_dict(), "format": LPIPS_FORMAT, "source": "tests",
+                "source_sha256": params["evaluate"]["lpips_sha256"]}, root / "lpips.pt")
     for net in params["evaluate"]["baselines"]:
         for frame in ("allo", "ego"):
             rc = cli.main(["evaluate", "--params", str(root / "params.yaml"), "--net", net, "--frame", frame,
@@ -163,6 +164,8 @@ def test_plots_and_figures(run_dir):
 
 
 def test_report_without_any_result(tmp_path, run_dir):
+    # an empty metrics folder (a folder that does not exist is refused: a wrong path)
+    (tmp_path / "none").mkdir()
     rc = cli.main(["report", "--params", str(run_dir / "params.yaml"), "--metrics", str(tmp_path / "none"),
                    "--predictions", str(tmp_path / "none"), "--out", str(tmp_path / "out")])
     assert rc == 0

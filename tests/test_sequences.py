@@ -15,8 +15,9 @@ T = 7  # frames per window in these tests
 def write_grid_file(path, starts, h=40, seed=0):
     rng = np.random.default_rng(seed)
     s = len(starts)
-    ego = rng.integers(0, 256, size=(s, T, 3, h, h), dtype=np.uint8)
-    allo = rng.integers(0, 256, size=(s, T, 3, h, h), dtype=np.uint8)
+    # at most 85 a channel: the three probabilities of a pixel sum to at most 255
+    ego = rng.integers(0, 86, size=(s, T, 3, h, h), dtype=np.uint8)
+    allo = rng.integers(0, 86, size=(s, T, 3, h, h), dtype=np.uint8)
     common = np.zeros((s, T, h, h), dtype=bool)
     common[:, :, h // 4 :, : h // 2] = True
     pose = rng.normal(size=(s, T, 3))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shlex
 import shutil
 import subprocess
 from pathlib import Path
@@ -112,3 +113,17 @@ def test_longest_trainings_are_scheduled_first():
     assert {net for net, _ in jobs} == set(params["train"]["nets"])
     for net, priority in jobs:
         assert float(priority) == training_priority(params, net)
+
+
+def test_a_params_file_whose_path_has_a_space_reaches_every_command_whole(tmp_path):
+    """Every path a rule passes is shell-quoted: `--configfile "my params.yaml"` would
+    otherwise reach `allogrid` as two arguments, and every job would fail."""
+    folder = tmp_path / "a folder"
+    folder.mkdir()
+    params = folder / "my params.yaml"
+    shutil.copy(ROOT / "params.yaml", params)
+    out = subprocess.run(["snakemake", "-n", "-p", "--forceall", "--cores", "1", "--configfile", str(params)],
+                         cwd=ROOT, capture_output=True, text=True, check=True)
+    commands = [line for line in (out.stdout + out.stderr).splitlines() if "allogrid " in line and "--params" in line]
+    assert len(commands) > 10
+    assert all(f"--params {shlex.quote(str(params))} " in c for c in commands), commands[:3]

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +39,8 @@ from allogrid.jsonfile import read_json
 log = logging.getLogger(__name__)
 
 FRAME_KINDS = ("allo", "ego")
+# the grid meta fields this stage reads (the rest of the grid contract: storage.check_view)
+META_NEEDS = ("scene", "frames_in", "frames_out", "size_m", "dt_s")
 
 
 @dataclass(frozen=True)
@@ -68,11 +71,11 @@ def check_made_alike(paths: Sequence[Path], window_len: int, expect: dict[str, t
     shared, first = None, None
     for path in paths:
         with storage.GridFile(path) as grid:
-            meta = grid.meta
+            meta = storage.check_meta(path, grid.meta, needs=META_NEEDS)
         if meta.get("scene") != scene_of(path):
             raise AllogridError(f"{path} holds the grids of scene {meta.get('scene')!r}, expected {scene_of(path)!r} "
                                 "(its file name): a renamed or misplaced grid file")
-        frames = meta.get("frames_in", 0) + meta.get("frames_out", 0)
+        frames = meta["frames_in"] + meta["frames_out"]
         if frames != window_len:
             raise AllogridError(f"{path}: its windows hold frames_in + frames_out = {frames} frames, expected "
                                 f"{window_len} (sequence.frames_in + sequence.frames_out): rerun `allogrid grids`")
@@ -95,23 +98,13 @@ def check_made_alike(paths: Sequence[Path], window_len: int, expect: dict[str, t
     return shared or {}
 
 
-def _check_arrays(path: Path, frame: str, x: np.ndarray, v: np.ndarray, mask: np.ndarray | None,
-                  pose: np.ndarray, window_len: int) -> None:
-    """What the writer below relies on in one file's windows: shapes that stack, finite values."""
-    if x.dtype != np.uint8 or x.ndim != 5 or x.shape[1:3] != (window_len, 3):
-        raise AllogridError(f"{path}: array {frame!r} is {x.dtype} {x.shape}, expected uint8 (S, {window_len}, 3, H, W)")
-    s, t, _, h, w = x.shape
-    if v.shape != (s, t, 2, h, w):
-        raise AllogridError(f"{path}: array '{frame}_velocity' has shape {v.shape}, expected {(s, t, 2, h, w)}")
-    if mask is not None and mask.shape != (s, t, h, w):
-        raise AllogridError(f"{path}: array 'common_{frame}' has shape {mask.shape}, expected {(s, t, h, w)}")
-    if pose.shape != (s, t, 3):
-        raise AllogridError(f"{path}: array 'ego_pose' has shape {pose.shape}, expected {(s, t, 3)}")
-    for name, arr in ((f"{frame}_velocity", v), ("ego_pose", pose)):
-        finite = np.isfinite(arr).reshape(s, -1).all(axis=1)
-        if not finite.all():
-            raise AllogridError(f"{path}: array {name!r} holds NaN or infinite values in windows "
-                                f"{np.flatnonzero(~finite)[:5].tolist()} (expected finite values)")
+def _check_arrays(path: Path, meta: dict, frame: str, x: np.ndarray, v: np.ndarray, mask: np.ndarray | None,
+                  pose: np.ndarray) -> None:
+    """What the writer below relies on in one file's windows: the grid file's contract
+    (``storage.check_view``: dtypes, shapes that fit the meta and stack, probabilities,
+    finite velocities, a boolean mask) and finite poses."""
+    storage.check_view(path, meta, frame, x, v, mask)
+    storage.check_pose(path, "ego_pose", pose, x.shape[:2] + (3,))
 
 
 def scene_of(path: Path) -> str:
@@ -127,12 +120,8 @@ def list_windows(paths: Sequence[Path], window_len: int, disjoint_only: bool, pe
     """
     refs: list[WindowRef] = []
     for path in paths:
-        starts = np.asarray(_open_grid_file(path)["window_start"]).astype(int)
-        # windows in time order, each a distinct stretch of the scene: the test set's
-        # disjointness test and meta.json's start frames rely on it
-        if starts.ndim != 1 or (starts.size and (starts[0] < 0 or (np.diff(starts) <= 0).any())):
-            raise AllogridError(f"{path}: window_start {starts[:8].tolist()} is not an increasing list of "
-                                "frame indices >= 0 (expected a file of `allogrid grids`)")
+        with _open_grid_file(path) as grid:
+            starts = storage.check_window_start(path, np.asarray(grid["window_start"]))
         if starts.size == 0:
             log.warning("%s holds no window (scene too short for one sequence?)", path)
             continue
@@ -224,9 +213,10 @@ def _load_windows(refs: Sequence[WindowRef], frame: str, with_mask: bool):
         with _open_grid_file(path) as data:
             mask = np.asarray(data[f"common_{frame}"]) if with_mask else None
             x, v, pose = np.asarray(data[frame]), np.asarray(data[f"{frame}_velocity"]), np.asarray(data["ego_pose"])
-            window_len = data.meta.get("frames_in", 0) + data.meta.get("frames_out", 0)
-        _check_arrays(path, frame, x, v, mask, pose, window_len)
-        yield path, x[rows], v[rows], (mask[rows].astype(bool) if with_mask else None), pose[rows]
+            # each file against its own meta, which equals the others' (check_made_alike)
+            file_meta = storage.check_meta(path, data.meta, needs=META_NEEDS)
+        _check_arrays(path, file_meta, frame, x, v, mask, pose)
+        yield path, x[rows], v[rows], (mask[rows] if with_mask else None), pose[rows]
 
 
 def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out_dir: Path, split: str, masked: bool) -> dict:
@@ -300,6 +290,14 @@ def build_sequences(
     with atomic_path(out_dir, directory=True) as tmp_dir:
         train_refs = list_windows([Path(p) for p in train_paths], window_len, disjoint_only=False, per_scene=None)
         test_refs = list_windows([Path(p) for p in test_paths], window_len, disjoint_only=True, per_scene=test_per_scene)
+        for split, refs, paths in (("train", train_refs, train_paths), ("test", test_refs, test_paths)):
+            if paths and not refs:
+                names = [str(p) for p in paths]
+                raise AllogridError(
+                    f"no {split} windows found: {', '.join(names[:3])}{f' and {len(names) - 3} more' if len(names) > 3 else ''} "
+                    f"hold{'s' if len(names) == 1 else ''} no window (an empty window axis; expected at least one "
+                    f"window of sequence.frames_in + frames_out = {window_len} frames): a scene too short for one "
+                    "sequence, or a grid file cut after `allogrid grids`")
         train = build_split(train_refs, frame, sizes, tmp_dir, "train", masked=False)
         test = build_split(test_refs, frame, sizes, tmp_dir, "test", masked=True)
         meta = {
@@ -322,11 +320,14 @@ def build_sequences(
     return meta
 
 
-def load_last_input_velocity(frame_dir: Path, split: str, size: int, frames_in: int, frames_shape) -> np.ndarray:
+def load_last_input_velocity(frame_dir: Path, split: str, size: int, frames_in: int, frames_shape, *,
+                             frame: str | None = None) -> np.ndarray:
     """The filter's velocity at the last input frame of every ``split`` window, (N, 2, size, size)
     float32 pixels per frame (v_col, v_row), checked against the windows' ``frames_shape``
     (N, T, 3, size, size): what the ``extrapolation`` baseline and the networks with
-    ``residual_base: extrapolation`` read."""
+    ``residual_base: extrapolation`` read. ``frame``: the frame kind ("allo" or "ego") the
+    folder's meta.json must describe, which the commands pass (``--sequences`` may name a
+    folder of any name); without it, the folder's name (resources/sequences/<frame>)."""
     from allogrid.npy import open_npy
 
     frame_dir = Path(frame_dir)
@@ -334,8 +335,8 @@ def load_last_input_velocity(frame_dir: Path, split: str, size: int, frames_in: 
     if not path.is_file():
         raise AllogridError(f"missing {path}: the sequences stage writes it from grid files of format 2 "
                             "(rerun `allogrid grids` and `allogrid sequences` if yours predate it)")
-    meta = read_meta(frame_dir, frame_dir.name)
-    if not isinstance(meta.get("size_m"), int | float) or not isinstance(meta.get("dt_s"), int | float):
+    meta = read_meta(frame_dir, frame_dir.name if frame is None else frame)
+    if "size_m" not in meta or "dt_s" not in meta:
         raise AllogridError(f"{meta_path}: needs the views' size_m and dt_s to turn {path.name} into pixels per frame "
                             "(written by `allogrid sequences`)")
     velocity = open_npy(path, f"float16 (N, T, 2, {size}, {size}), written by `allogrid sequences`")
@@ -359,6 +360,14 @@ def read_meta(folder: Path, frame: str) -> dict:
     if not isinstance(meta, dict) or meta.get("frame") != frame:
         found = meta.get("frame") if isinstance(meta, dict) else None
         raise AllogridError(f"{path} describes {found!r} sequences, expected {frame!r} (a folder of another frame kind?)")
+    # the views' side and frame period turn the velocities into pixels per frame: a negative
+    # side would flip their sign
+    for key, what in (("size_m", "the views' side [m]"), ("dt_s", "the frame period [s]")):
+        value = meta.get(key)
+        if key in meta and not (isinstance(value, int | float) and not isinstance(value, bool)
+                                and math.isfinite(value) and value > 0):
+            raise AllogridError(f"{path}: {key} is {value!r}, expected {what} as a finite number > 0 "
+                                "(written by `allogrid sequences`)")
     # the rows of the arrays, in order: the evaluation counts them, the report pairs the
     # two frames' test windows and names the scene of each panel
     for split in ("train", "test"):
@@ -373,6 +382,31 @@ def read_meta(folder: Path, frame: str) -> dict:
             raise AllogridError(f"{path}: `{split}` must hold a `count` and as many `windows`, each with its "
                                 f"`scene` (written by `allogrid sequences`); got {str(part)[:120]}")
     return meta
+
+
+def check_meta_fits_run(meta: dict, folder: Path, seq: dict, split: str, frames_per_window: int,
+                        params_path: str | Path = "params.yaml", *, check_dt: bool = True) -> None:
+    """Refuse a sequences folder made with another ``sequence`` section than this run's.
+
+    The evaluation labels its horizons with this run's ``dt_s`` while the filter's
+    velocities were converted with the folder's: a folder of another period or horizon
+    would be scored under the wrong times. ``frames_per_window`` is the arrays' T.
+    """
+    path = Path(folder) / "meta.json"
+    dt_s = meta.get("dt_s")
+    if check_dt and dt_s is not None and abs(float(dt_s) - float(seq["dt_s"])) > 1e-9:
+        raise AllogridError(f"{path}: the sequences were made at dt_s = {dt_s} s, but sequence.dt_s = {seq['dt_s']} "
+                            f"in {params_path}: rerun `allogrid sequences` with these parameters")
+    grids = meta.get("grids") if isinstance(meta.get("grids"), dict) else {}
+    for key in ("frames_in", "frames_out"):
+        if key in grids and grids[key] != seq[key]:
+            raise AllogridError(f"{path}: the sequences were made with {key} = {grids[key]!r}, but sequence.{key} = "
+                                f"{seq[key]} in {params_path}: rerun `allogrid sequences` with these parameters")
+    part = meta.get(split) if isinstance(meta.get(split), dict) else {}
+    listed = part.get("frames")
+    if listed is not None and listed != frames_per_window:
+        raise AllogridError(f"{path} lists windows of {listed!r} frames, but the {split} arrays beside it hold "
+                            f"{frames_per_window}: the folder mixes two runs of `allogrid sequences`")
 
 
 def input_sizes(params: dict) -> list[int]:

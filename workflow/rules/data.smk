@@ -14,7 +14,7 @@ rule data:
         declared=declared("dataset", "synth", "download"),
         file=PARAMS_FILE,
     shell:
-        "allogrid data --params {params.file} --jobs {threads} --out {output} > {log} 2>&1"
+        "allogrid data --params {params.file:q} --jobs {threads} --out {output:q} > {log:q} 2>&1"
 
 
 rule lpips_weights:
@@ -28,4 +28,4 @@ rule lpips_weights:
         declared=declared("evaluate.lpips_url", "evaluate.lpips_sha256"),
         file=PARAMS_FILE,
     shell:
-        "allogrid lpips-weights --params {params.file} --out {output} > {log} 2>&1"
+        "allogrid lpips-weights --params {params.file:q} --out {output:q} > {log:q} 2>&1"

@@ -30,7 +30,7 @@ rule evaluate:
         ),
         file=PARAMS_FILE,
     shell:
-        "allogrid evaluate --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --sequences {input.sequences} --model {input.model} --lpips {input.lpips} --out {output.metrics} --per-frame {output.per_frame} --predictions {output.predictions} > {log} 2>&1"
+        "allogrid evaluate --params {params.file:q} --net {wildcards.net} --frame {wildcards.frame} --sequences {input.sequences:q} --model {input.model:q} --lpips {input.lpips:q} --out {output.metrics:q} --per-frame {output.per_frame:q} --predictions {output.predictions:q} > {log:q} 2>&1"
 
 
 rule evaluate_baseline:
@@ -62,4 +62,4 @@ rule evaluate_baseline:
         ),
         file=PARAMS_FILE,
     shell:
-        "allogrid evaluate --params {params.file} --net {wildcards.baseline} --frame {wildcards.frame} --sequences {input.sequences} --lpips {input.lpips} --out {output.metrics} --per-frame {output.per_frame} --predictions {output.predictions} > {log} 2>&1"
+        "allogrid evaluate --params {params.file:q} --net {wildcards.baseline} --frame {wildcards.frame} --sequences {input.sequences:q} --lpips {input.lpips:q} --out {output.metrics:q} --per-frame {output.per_frame:q} --predictions {output.predictions:q} > {log:q} 2>&1"

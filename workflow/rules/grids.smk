@@ -33,7 +33,7 @@ rule grids:
         ),
         file=PARAMS_FILE,
     shell:
-        "allogrid grids --params {params.file} --scene {wildcards.scene} --out {output.grid} > {log} 2>&1"
+        "allogrid grids --params {params.file:q} --scene {wildcards.scene} --out {output.grid:q} > {log:q} 2>&1"
 
 
 rule grid_accuracy:
@@ -55,7 +55,7 @@ rule grid_accuracy:
         ),
         file=PARAMS_FILE,
     shell:
-        "allogrid grid-accuracy --params {params.file} --grids-dir resources/grids --out {output} > {log} 2>&1"
+        "allogrid grid-accuracy --params {params.file:q} --grids-dir resources/grids --out {output:q} > {log:q} 2>&1"
 
 
 rule grids_figure:
@@ -72,4 +72,4 @@ rule grids_figure:
         declared=declared(),
         file=PARAMS_FILE,
     shell:
-        "allogrid grids-figure --params {params.file} --grids {input} --out {output.png} --gif {output.gif} > {log} 2>&1"
+        "allogrid grids-figure --params {params.file:q} --grids {input:q} --out {output.png:q} --gif {output.gif:q} > {log:q} 2>&1"

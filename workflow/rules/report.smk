@@ -40,4 +40,4 @@ rule report:
         sequences=folder_of("sequences"),
         out=folder_of("table"),
     shell:
-        "allogrid report --params {params.file} --metrics {params.metrics} --predictions {params.predictions} --data {params.sequences} --out {params.out} > {log} 2>&1"
+        "allogrid report --params {params.file:q} --metrics {params.metrics:q} --predictions {params.predictions:q} --data {params.sequences:q} --out {params.out:q} > {log:q} 2>&1"

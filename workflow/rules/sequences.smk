@@ -22,4 +22,4 @@ rule sequences:
         ),
         file=PARAMS_FILE,
     shell:
-        "allogrid sequences --params {params.file} --frame {wildcards.frame} --grids-dir resources/grids --out {output} > {log} 2>&1"
+        "allogrid sequences --params {params.file:q} --frame {wildcards.frame} --grids-dir resources/grids --out {output:q} > {log:q} 2>&1"

@@ -36,4 +36,4 @@ rule train:
         file=PARAMS_FILE,
         out=folder_of("model"),
     shell:
-        "allogrid train --params {params.file} --net {wildcards.net} --frame {wildcards.frame} --sequences {input} --out {params.out} > {log} 2>&1"
+        "allogrid train --params {params.file:q} --net {wildcards.net} --frame {wildcards.frame} --sequences {input:q} --out {params.out:q} > {log:q} 2>&1"

@@ -38,6 +38,7 @@ def run(args) -> int:
     from allogrid import params as P
     from allogrid.atomic import write_text_atomic
     from allogrid.cli import main as cli_main
+    from allogrid.data.nuscenes_dataroot import MANIFEST, read_manifest
     from allogrid.data.reader import SceneReader
     from allogrid.errors import AllogridError
     from allogrid.scenes import scene_names
@@ -78,9 +79,9 @@ def run(args) -> int:
         "params": {key: params[key] for key in ("dataset", dataset["source"] if dataset["source"] == "synth" else "download")},
         "code_sha256": _package_sha256("allogrid.data"),
     }
-    manifest = Path(dataset["root"]) / "manifest.json"
+    manifest = Path(dataset["root"]) / MANIFEST
     if manifest.is_file():
-        summary["download_manifest"] = json.loads(manifest.read_text())
+        summary["download_manifest"] = read_manifest(manifest)
     write_text_atomic(args.out, json.dumps(summary, indent=1))
     log.info("dataroot %s ready: %d train and %d test scenes", dataset["root"],
              len(summary["scenes"]["train"]), len(summary["scenes"]["test"]))

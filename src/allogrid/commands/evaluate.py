@@ -79,6 +79,10 @@ def load_test_set(frame_dir: Path, size: int):
         raise AllogridError(f"{frames_path}: expected uint8 (N, T, 3, {size}, {size}), got {frames.dtype} {frames.shape}")
     if masks.dtype != bool or masks.shape != (frames.shape[:2] + frames.shape[3:]):
         raise AllogridError(f"{mask_path}: expected bool {frames.shape[:2] + frames.shape[3:]}, got {masks.dtype} {masks.shape}")
+    # every score is a mean over the common region: with none, each would be empty (null)
+    if masks.size and not masks.any():
+        raise AllogridError(f"{mask_path}: no cell of any test window lies in the common region (all False); "
+                            "expected the region both views observed, written by `allogrid sequences`")
     pose_path = frame_dir / "test_ego_pose.npy"
     pose = open_npy(pose_path, "float64 (N, T, 3), written by `allogrid sequences`", mmap=False) if pose_path.is_file() else None
     if pose is not None and pose.shape != frames.shape[:2] + (3,):
@@ -110,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.models.predict import load_predictor
     from allogrid.params import load
     from allogrid.report.selection import heading_change_rad, qualitative_indices
-    from allogrid.sequences import load_last_input_velocity, read_meta
+    from allogrid.sequences import check_meta_fits_run, load_last_input_velocity, read_meta
     from allogrid.writable import check_outputs
 
     params = load(args.params)
@@ -149,14 +153,16 @@ def run(args: argparse.Namespace) -> int:
     frames, masks, pose = load_test_set(frame_dir, int(size))
     # arrays of one sequences run: a test set copied in from another would be scored under
     # this run's scene list
-    listed = read_meta(frame_dir, args.frame).get("test", {}).get("count")
+    meta = read_meta(frame_dir, args.frame)
+    check_meta_fits_run(meta, frame_dir, seq, "test", frames.shape[1], args.params)
+    listed = meta.get("test", {}).get("count")
     if listed != len(frames):
         raise AllogridError(f"{frame_dir / f'test_{size}.npy'} holds {len(frames)} test sequences but "
                             f"{frame_dir / 'meta.json'} lists {listed}: the folder mixes two runs of `allogrid sequences`")
     keep = qualitative_indices(len(frames), ev["qualitative_sequences"], pose)
-    velocity = (load_last_input_velocity(frame_dir, "test", int(size), frames_in, frames.shape)
+    velocity = (load_last_input_velocity(frame_dir, "test", int(size), frames_in, frames.shape, frame=args.frame)
                 if predictor.needs_velocity else None)
-    lpips_net = load_lpips(args.lpips, device)
+    lpips_net = load_lpips(args.lpips, device, source_sha256=ev["lpips_sha256"])
     torch.manual_seed(ev["seed"])
     # cuDNN's default TF32 convolutions keep 10 mantissa bits; scores must not depend on
     # whether they were computed on a GPU or the CPU
@@ -185,6 +191,13 @@ def run(args: argparse.Namespace) -> int:
         "qualitative_sequences": keep,
         "metrics": summarise(terms, dt_s, ev["bootstrap_samples"], ev["seed"]),
     }
+    # a network whose weights went non-finite predicts NaN everywhere: refuse its scores
+    # here, by name, rather than write NaN into the metrics that Table I reads
+    try:
+        json.dumps(summary["metrics"], allow_nan=False, default=json_default)
+    except ValueError:
+        raise AllogridError(f"{args.net}_{args.frame}: its scores hold NaN or infinite values, so its predictions "
+                            f"do not (a model whose weights diverged?): retrain it") from None
     out = Path(args.out)
     per_frame, pred_path = Path(args.per_frame), Path(args.predictions)
 

@@ -23,6 +23,8 @@ def run(args: argparse.Namespace) -> int:
 
     check_outputs(files=[args.out, args.gif])
     arrays, meta = storage.read(args.grids)
+    # the file's contract (the one the sequences stage checks too), and the meta the figure reads
+    storage.check_contract(args.grids, arrays, meta, needs=figure.META_NEEDS)
     n = arrays["ego"].shape[0]
     if not 0 <= args.window < n:
         raise AllogridError(f"--window {args.window} is out of range: {args.grids} holds {n} window(s)")

@@ -27,6 +27,7 @@ def run(args: argparse.Namespace) -> int:
 
     from allogrid.atomic import atomic_path
     from allogrid.data.download import fetch
+    from allogrid.metrics.lpips import LPIPS_FORMAT
     from allogrid.metrics.lpips_weights import build_state_dict
     from allogrid.params import load
     from allogrid.writable import check_outputs
@@ -40,6 +41,6 @@ def run(args: argparse.Namespace) -> int:
     fetch(source, cache, sha256=sha256)
     state = build_state_dict(cache, sha256)
     with atomic_path(out) as tmp:
-        torch.save({"state_dict": state, "format": "allogrid-lpips-alex-v0.1",
+        torch.save({"state_dict": state, "format": LPIPS_FORMAT,
                     "source": str(source), "source_sha256": sha256}, tmp)
     return 0

@@ -26,6 +26,50 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="results", help="output folder")
 
 
+# what the two frames' sequences share when they come from one run: the same grid files,
+# rendered at the same sizes over the same side and period (only the view differs)
+SHARED_META = ("sizes", "channels", "size_m", "dt_s", "grids")
+
+
+def _first_difference(key: str, a, b) -> tuple[str, object, object]:
+    """The dotted key of the first leaf at which two parsed JSON values differ, and both leaves
+    (a whole grids record in a message would hide the one parameter that differs)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(a.keys() | b.keys()):
+            if a.get(k) != b.get(k):
+                return _first_difference(f"{key}.{k}", a.get(k), b.get(k))
+    return key, a, b
+
+
+def _check_sequences(metas: dict, entries) -> None:
+    """Refuse sequences records of another run than each other or than the scores: Table I
+    sets the frames side by side and the paired table subtracts them window by window."""
+    from allogrid.errors import AllogridError
+
+    if "allo" in metas and "ego" in metas:
+        (allo_path, allo), (ego_path, ego) = metas["allo"], metas["ego"]
+        for key in SHARED_META:
+            if allo.get(key) != ego.get(key):
+                where, a, b = _first_difference(key, allo.get(key), ego.get(key))
+                raise AllogridError(
+                    f"{ego_path} has `{where}` = {b!r}, but {allo_path} has {a!r}: expected the two frames' "
+                    "sequences of one run of `allogrid sequences` (made from the same grids): rerun the stages "
+                    "that write them")
+    for e in entries:
+        if e.result is None or e.frame not in metas:
+            continue
+        meta_path, meta = metas[e.frame]
+        count = meta.get("test", {}).get("count")
+        if count is not None and count != e.result["n_sequences"]:
+            raise AllogridError(
+                f"{e.paths[0]} scores n_sequences = {e.result['n_sequences']} test sequences, but {meta_path} lists "
+                f"{count}: expected the evaluation of these sequences; rerun the stages that write them")
+        if meta.get("dt_s") is not None and meta["dt_s"] != e.result["dt_s"]:
+            raise AllogridError(
+                f"{e.paths[0]} was evaluated at dt_s = {e.result['dt_s']!r}, but {meta_path} has dt_s = "
+                f"{meta['dt_s']!r}: expected the evaluation of these sequences; rerun the stages that write them")
+
+
 def run(args: argparse.Namespace) -> int:
     from allogrid.atomic import atomic_path, write_text_atomic
     from allogrid.params import load
@@ -37,54 +81,63 @@ def run(args: argparse.Namespace) -> int:
 
     params = load(args.params)
     rp = params["report"]
+    frames = params["train"]["frames"]
     out = Path(args.out)
     check_outputs(files=[out / name for name in ("table.md", "table.csv", "table.tex", "metrics.json")],
                   folders=[out / "plots", out / "figures"])
+    # "read and check everything before writing anything": every input is read and refused
+    # if corrupt or of another run here, and every text is composed, so that a bad file
+    # leaves nothing behind (not the plots of this run beside the figures of the last)
     entries = load_entries(args.metrics, params)
     done = [e for e in entries if e.result is not None]
     n_seq = sorted({e.result["n_sequences"] for e in done})
     horizons = sorted({e.result["frames_out"] * e.result["dt_s"] for e in done})
     horizon_s = horizons[-1] if horizons else None
-    windows = {}
-    for frame in params["train"]["frames"]:
+    metas = {}
+    for frame in frames:
         meta_path = Path(args.data) / frame / "meta.json"
         if meta_path.is_file():
-            windows[frame] = read_meta(meta_path.parent, frame).get("test", {}).get("windows")
+            metas[frame] = (meta_path, read_meta(meta_path.parent, frame))
+    _check_sequences(metas, entries)
+    windows = {frame: meta.get("test", {}).get("windows") for frame, (_, meta) in metas.items()}
     scenes = {w.get("scene") for ws in windows.values() if ws for w in ws}
     info = describe(params, n_seq[0] if len(n_seq) == 1 else (None if not n_seq else "/".join(map(str, n_seq))),
                     len(scenes) if scenes else None)
     log.info("report: %d of %d models evaluated", len(done), len(entries))
-    # every input read, and refused if corrupt, before anything is written: a bad file
-    # must not leave the plots of this run beside the figures and tables of the last
     predictions = {}
-    for frame in params["train"]["frames"]:
+    for frame in frames:
         predictions[frame] = {}
+        # a model without scores is still checked against its frame's (all share one run)
+        of_frame = next((e.result for e in done if e.frame == frame), None)
         for e in (e for e in entries if e.frame == frame):
-            z = load_predictions(args.predictions, e)
+            z = load_predictions(args.predictions, e, e.result or of_frame)
             if z is not None and len(z["indices"]):
                 predictions[frame][e.net] = z
-
-    with atomic_path(out / "plots", directory=True) as tmp:
-        plots.horizon_grid(entries, plots.PAPER_PANELS, tmp / "fig3.png", rp["plot_step_s"], rp["dpi"],
-                           f"Fig. 3: metrics per horizon ({info['dataset']}, profile {info['profile']})")
-        plots.horizon_grid(entries, plots.BEYOND_PANELS, tmp / "beyond.png", None, rp["dpi"],
-                           "Beyond the paper: dynamic occupancy kept and static structure kept")
-        plots.table_vs_paper(entries, tmp / "table1.png", rp["dpi"])
-        (tmp / "horizon.csv").write_text(dvc_outputs.horizon_csv_all(entries))
-        (tmp / "horizon").mkdir()
-        for e in done:
-            (tmp / "horizon" / f"{e.key}.csv").write_text(dvc_outputs.horizon_csv_model(e))
-
-    with atomic_path(out / "figures", directory=True) as tmp:
-        for frame in params["train"]["frames"]:
-            figures.qualitative(frame, predictions[frame], rp["figure_horizons_s"], tmp, rp["gif_fps"], rp["dpi"],
-                                windows.get(frame))
 
     # the paired allo - ego comparison needs both test sets to hold the same windows in order
     same_windows = windows.get("allo") is not None and windows.get("allo") == windows.get("ego")
     diffs = paired.allo_minus_ego(entries) if same_windows else []
-    write_text_atomic(out / "table.md", table.markdown(entries, info, horizon_s) + "\n" + paired.markdown(diffs))
-    write_text_atomic(out / "table.csv", table.csv_text(entries))
-    write_text_atomic(out / "table.tex", table.latex(entries, info, horizon_s))
-    write_text_atomic(out / "metrics.json", dvc_outputs.metrics_json(entries))
+    texts = {"table.md": table.markdown(entries, info, horizon_s) + "\n" + paired.markdown(diffs),
+             "table.csv": table.csv_text(entries), "table.tex": table.latex(entries, info, horizon_s),
+             "metrics.json": dvc_outputs.metrics_json(entries)}
+    horizon_csvs = {e.key: dvc_outputs.horizon_csv_model(e) for e in done}
+
+    # both folders are drawn in full before either replaces the last run's, and the tables
+    # are written last, once nothing but a rename is left to fail
+    with atomic_path(out / "plots", directory=True) as plots_tmp, \
+            atomic_path(out / "figures", directory=True) as figures_tmp:
+        plots.horizon_grid(entries, plots.PAPER_PANELS, plots_tmp / "fig3.png", rp["plot_step_s"], rp["dpi"],
+                           f"Fig. 3: metrics per horizon ({info['dataset']}, profile {info['profile']})")
+        plots.horizon_grid(entries, plots.BEYOND_PANELS, plots_tmp / "beyond.png", None, rp["dpi"],
+                           "Beyond the paper: dynamic occupancy kept and static structure kept")
+        plots.table_vs_paper(entries, plots_tmp / "table1.png", rp["dpi"])
+        (plots_tmp / "horizon.csv").write_text(dvc_outputs.horizon_csv_all(entries))
+        (plots_tmp / "horizon").mkdir()
+        for key, text in horizon_csvs.items():
+            (plots_tmp / "horizon" / f"{key}.csv").write_text(text)
+        for frame in frames:
+            figures.qualitative(frame, predictions[frame], rp["figure_horizons_s"], figures_tmp, rp["gif_fps"],
+                                rp["dpi"], windows.get(frame))
+        for name, text in texts.items():
+            write_text_atomic(out / name, text)
     return 0

@@ -10,7 +10,8 @@ that breaks one of these invariants:
   a few kilometres; synthetic worlds a few hundred metres); sensor offsets within
   ``MAX_SENSOR_OFFSET_M`` of the ego (a sensor sits on the vehicle);
 - rotations unit quaternions (to ``UNIT_TOLERANCE``);
-- timestamps strictly increasing along a scene's chain of records;
+- timestamps whole numbers of microseconds (as nuScenes stores them), strictly increasing
+  along a scene's chain of records;
 - an ego speed between consecutive sweeps below ``MAX_EGO_SPEED_MPS`` (a jump beyond it is a
   pose of another log, not motion);
 - box sizes finite and positive;
@@ -31,6 +32,7 @@ MAX_SENSOR_OFFSET_M = 10.0
 MAX_EGO_SPEED_MPS = 100.0
 UNIT_TOLERANCE = 1.0e-3
 MAX_BOX_SIZE_M = 50.0  # the longest articulated bus is under 25 m
+MAX_TIMESTAMP_US = 2**63 - 1  # int64, as the reader stores them
 
 
 def field_array(table: Path, records: Sequence[dict], field: str, width: int) -> np.ndarray:
@@ -74,6 +76,17 @@ def check_rotations(table: Path, tokens: Sequence[str], wxyz: np.ndarray, what: 
     norm = np.linalg.norm(wxyz, axis=1)
     _refuse(table, tokens, ~(np.abs(norm - 1.0) <= UNIT_TOLERANCE),
             f"has a {what} rotation that is not a unit quaternion [w, x, y, z] (norm off by more than {UNIT_TOLERANCE:g})")
+
+
+def check_timestamp(table: Path, record: dict, what: str = "timestamp") -> int:
+    """``record[what]`` a whole number of microseconds >= 0 (nuScenes' int64 timestamps): a
+    string, a float, null or NaN would fail later comparisons or pass them wrongly."""
+    value = record.get(what) if isinstance(record, dict) else None
+    if not (isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_TIMESTAMP_US):
+        token = record.get("token") if isinstance(record, dict) else None
+        raise AllogridError(f"{table}: record {token!r} has {what} {value!r}, expected a whole number of "
+                            "microseconds >= 0 (nuScenes timestamps are int64 microseconds)")
+    return value
 
 
 def check_increasing(table: Path, tokens: Sequence[str], times_us: np.ndarray, what: str) -> None:

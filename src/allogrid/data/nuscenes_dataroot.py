@@ -150,6 +150,45 @@ def validate_version(root: Path, version: str) -> dict[str, int]:
     return {"scenes": counts["scene"], "samples": counts["sample"], "lidar_files": len(lidar_files)}
 
 
+MANIFEST_SHAPE = ('an object {"archives": [{"name": str, "sha256": str, "unpacked_utc": str, ...}, ...], '
+                  '"versions": {version: {...}}}')
+
+
+def check_manifest(path: Path, manifest: Any) -> dict[str, Any]:
+    """The parsed ``manifest.json`` at ``path``, checked to have the structure ``prepare``
+    writes (``MANIFEST_SHAPE``); an AllogridError naming the file if it has not."""
+    def refuse(what: str):
+        raise AllogridError(f"{path}: {what}, expected {MANIFEST_SHAPE} (the record `allogrid download` "
+                            "writes): delete the file to have it written anew")
+
+    if not isinstance(manifest, dict):
+        refuse(f"holds a JSON {type(manifest).__name__}")
+    archives = manifest.get("archives", [])
+    if not isinstance(archives, list):
+        refuse(f"its `archives` is a {type(archives).__name__}")
+    for i, entry in enumerate(archives):
+        if not isinstance(entry, dict):
+            refuse(f"archives[{i}] is {entry!r}")
+        if not isinstance(entry.get("name"), str):
+            refuse(f"archives[{i}] has no `name` string")
+        for key in ("sha256", "expected_sha256", "unpacked_utc", "fetched_utc", "source"):
+            if entry.get(key) is not None and not isinstance(entry[key], str):
+                refuse(f"archives[{i}].{key} is {entry[key]!r}, not a string")
+    if not isinstance(manifest.get("versions", {}), dict):
+        refuse(f"its `versions` is a {type(manifest['versions']).__name__}")
+    return manifest
+
+
+def read_manifest(path: Path) -> dict[str, Any]:
+    """``manifest.json`` at ``path``, parsed and checked (``check_manifest``)."""
+    try:
+        manifest = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise AllogridError(f"{path}: not a readable JSON manifest ({exc}); expected the record "
+                            "`allogrid download` writes: delete the file to have it written anew") from exc
+    return check_manifest(path, manifest)
+
+
 def load_manifest(root: Path) -> dict[str, Any]:
     path = root / MANIFEST
     empty: dict[str, Any] = {"archives": [], "versions": {}}
@@ -157,9 +196,11 @@ def load_manifest(root: Path) -> dict[str, Any]:
         return empty
     try:
         manifest = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         log.warning("%s is unreadable; starting a new one", path)
         return empty
+    # parsed but of another shape: counting archives as unpacked from it would be a guess
+    check_manifest(path, manifest)
     manifest.setdefault("archives", [])
     manifest.setdefault("versions", {})
     return manifest

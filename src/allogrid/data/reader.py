@@ -235,12 +235,15 @@ class SceneReader:
         last = self._get(nusc, "sample", scene["last_sample_token"], f"{where} (last_sample_token)", "scene")
         if CHANNEL not in first["data"]:
             raise AllogridError(f"scene {scene_name!r} has no {CHANNEL} data")
+        root = Path(nusc.table_root)
+        end_us = invariants.check_timestamp(root / "sample.json", last)
         records = []
         token = first["data"][CHANNEL]
         while token:
             record = self._get(nusc, "sample_data", token, f"the {CHANNEL} chain of {where}",
                                "sample_data" if records else "sample")
-            if record["timestamp"] > last["timestamp"]:
+            # before any comparison: a string or NaN would fail it or pass it wrongly
+            if invariants.check_timestamp(root / "sample_data.json", record) > end_us:
                 break
             # checked here, not after the walk: a chain whose `next` leads back would loop
             if records and record["timestamp"] <= records[-1]["timestamp"]:
@@ -323,6 +326,7 @@ class SceneReader:
         while token:
             sample = self._get(nusc, "sample", token, f"the sample chain of {where}", by)
             by = "sample"
+            invariants.check_timestamp(root / "sample.json", sample)
             if sample["scene_token"] != scene["token"] or (frames and sample["timestamp"] <= frames[-1]["timestamp_us"]):
                 raise AllogridError(f"{root / 'sample.json'}: sample {sample['token']!r} in the chain of {where} "
                                     "belongs to another scene or is not later than the sample before it "

@@ -20,6 +20,9 @@ EGO_LENGTH_M, EGO_WIDTH_M = 4.1, 1.75
 ARROW_LATTICE = 30
 ARROW_MIN_DYNAMIC = 0.3
 ARROW_MIN_SPEED_MPS = 0.5
+# the grid meta fields the figure reads (checked with the rest of the file by
+# allogrid.grids.storage.check_contract)
+META_NEEDS = ("scene", "resolution_m", "size_m", "dt_s", "allo_ahead_m")
 
 
 def _image(frame_u8: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ absent).
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 from pathlib import Path
 
@@ -51,6 +52,14 @@ REQUIRED = {
     "window_start": np.int32, "ego_pose": np.float64, "anchor_pose": np.float64,
     "timestamp_us": np.int64,
 }
+# the meta fields a reader turns into geometry or counts: finite numbers > 0 (``allo_behind_m``
+# may be 0), whole numbers > 0 (``scene_frames`` may be 0), and the scene's name
+POSITIVE_META = ("size_m", "resolution_m", "dt_s", "allo_ahead_m")
+NONNEGATIVE_META = ("allo_behind_m",)
+COUNT_META = ("frames_in", "frames_out", "window_stride")
+# channels R, G, B = P(unknown), P(dynamic), P(static), each round(255 p), free = 1 - their
+# sum: at most 255 and the three roundings (docs/grids.md, "File format")
+MAX_CHANNEL_SUM = 255 + 3
 
 
 def write(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> None:
@@ -129,6 +138,141 @@ class GridFile:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _count(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def check_meta(path: str | Path, meta: dict, needs=()) -> dict:
+    """A grid file's meta, checked to hold the fields ``needs`` names and every geometry and
+    count field it holds in the type and range readers rely on (docs/grids.md); returned."""
+    if not isinstance(meta, dict):
+        raise AllogridError(f"{path}: its meta record is a JSON {type(meta).__name__}, expected an object "
+                            "(a file of `allogrid grids`)")
+    missing = [key for key in needs if key not in meta]
+    if missing:
+        raise AllogridError(f"{path}: its meta lacks {missing} (expected a file of `allogrid grids`: rerun it)")
+    for key in POSITIVE_META:
+        if key in meta and not (_number(meta[key]) and meta[key] > 0):
+            raise AllogridError(f"{path}: meta {key} is {meta[key]!r}, expected a finite number > 0 "
+                                "(a file of `allogrid grids`)")
+    for key in NONNEGATIVE_META:
+        if key in meta and not (_number(meta[key]) and meta[key] >= 0):
+            raise AllogridError(f"{path}: meta {key} is {meta[key]!r}, expected a finite number >= 0 "
+                                "(a file of `allogrid grids`)")
+    for key in COUNT_META:
+        if key in meta and not (_count(meta[key]) and meta[key] > 0):
+            raise AllogridError(f"{path}: meta {key} is {meta[key]!r}, expected a whole number > 0 "
+                                "(a file of `allogrid grids`)")
+    if "scene_frames" in meta and not (_count(meta["scene_frames"]) and meta["scene_frames"] >= 0):
+        raise AllogridError(f"{path}: meta scene_frames is {meta['scene_frames']!r}, expected a whole number >= 0 "
+                            "(a file of `allogrid grids`)")
+    if "scene" in meta and not isinstance(meta["scene"], str):
+        raise AllogridError(f"{path}: meta scene is {meta['scene']!r}, expected the scene's name (a string)")
+    return meta
+
+
+def check_dtype(path: str | Path, name: str, array: np.ndarray) -> None:
+    """``array`` has the dtype docs/grids.md gives array ``name``."""
+    want = np.dtype(REQUIRED[name])
+    if array.dtype != want:
+        raise AllogridError(f"{path}: array {name!r} is {array.dtype}, expected {want} "
+                            "(docs/grids.md, 'File format'; a file of `allogrid grids`)")
+
+
+def _finite(path, name: str, array: np.ndarray) -> None:
+    s = array.shape[0]
+    finite = np.isfinite(array).reshape(s, -1).all(axis=1) if s else np.ones(0, bool)
+    if not finite.all():
+        raise AllogridError(f"{path}: array {name!r} holds NaN or infinite values in windows "
+                            f"{np.flatnonzero(~finite)[:5].tolist()} (expected finite values)")
+
+
+def check_view(path: str | Path, meta: dict, view: str, frames: np.ndarray, velocity: np.ndarray | None = None,
+               mask: np.ndarray | None = None) -> None:
+    """One view's arrays (``view`` is "allo" or "ego"), as docs/grids.md describes them.
+
+    The images uint8 (S, T, 3, H, W), T = ``frames_in + frames_out`` and H = W =
+    ``size_m / resolution_m`` where the meta gives them; at each pixel the three
+    probabilities sum to at most one (``MAX_CHANNEL_SUM``); the velocity float16 (S, T, 2,
+    H, W) and finite; the common region bool (S, T, H, W). Checked on the arrays as
+    loaded, one window at a time, so a file costs about one pass over its images.
+    """
+    check_dtype(path, view, frames)
+    if frames.ndim != 5 or frames.shape[2] != 3:
+        raise AllogridError(f"{path}: array {view!r} has shape {frames.shape}, expected (S, T, 3, H, W): "
+                            "3 channels P(unknown), P(dynamic), P(static)")
+    s, t, _, h, w = frames.shape
+    if _count(meta.get("frames_in")) and _count(meta.get("frames_out")) and t != meta["frames_in"] + meta["frames_out"]:
+        raise AllogridError(f"{path}: array {view!r} holds windows of {t} frames, but its meta's frames_in + "
+                            f"frames_out = {meta['frames_in'] + meta['frames_out']}")
+    if _number(meta.get("size_m")) and _number(meta.get("resolution_m")):
+        cells = int(round(meta["size_m"] / meta["resolution_m"]))
+        if (h, w) != (cells, cells):
+            raise AllogridError(f"{path}: array {view!r} is {h} x {w} cells, but its meta's size_m / resolution_m = "
+                                f"{meta['size_m']:g} / {meta['resolution_m']:g} makes {cells} x {cells} "
+                                "(resized or cut after `allogrid grids`?)")
+    elif h != w:
+        raise AllogridError(f"{path}: array {view!r} is {h} x {w} cells, expected a square view")
+    for i in range(s):
+        top = int(frames[i].sum(axis=1, dtype=np.uint16).max()) if frames[i].size else 0
+        if top > MAX_CHANNEL_SUM:
+            raise AllogridError(f"{path}: array {view!r}, window {i}: the channels P(unknown) + P(dynamic) + "
+                                f"P(static) of a pixel sum to {top} / 255, expected at most 255 (+ 3 for "
+                                "rounding): not probabilities quantised as docs/grids.md describes")
+    if velocity is not None:
+        name = f"{view}_velocity"
+        check_dtype(path, name, velocity)
+        if velocity.shape != (s, t, 2, h, w):
+            raise AllogridError(f"{path}: array {name!r} has shape {velocity.shape}, expected {(s, t, 2, h, w)}")
+        _finite(path, name, velocity)
+    if mask is not None:
+        name = f"common_{view}"
+        check_dtype(path, name, mask)
+        if mask.shape != (s, t, h, w):
+            raise AllogridError(f"{path}: array {name!r} has shape {mask.shape}, expected {(s, t, h, w)}")
+
+
+def check_window_start(path: str | Path, starts: np.ndarray) -> np.ndarray:
+    """``window_start`` int32 (S,), increasing frame indices >= 0; returned as int64."""
+    check_dtype(path, "window_start", starts)
+    starts = starts.astype(np.int64)
+    # windows in time order, each a distinct stretch of the scene: the test set's
+    # disjointness test and meta.json's start frames rely on it
+    if starts.ndim != 1 or (starts.size and (starts[0] < 0 or (np.diff(starts) <= 0).any())):
+        raise AllogridError(f"{path}: window_start {starts.reshape(-1)[:8].tolist()} is not an increasing list of "
+                            "frame indices >= 0 (expected a file of `allogrid grids`)")
+    return starts
+
+
+def check_pose(path: str | Path, name: str, pose: np.ndarray, shape: tuple[int, ...]) -> None:
+    """``ego_pose`` (S, T, 3) or ``anchor_pose`` (S, 3): float64, finite."""
+    check_dtype(path, name, pose)
+    if pose.shape != shape:
+        raise AllogridError(f"{path}: array {name!r} has shape {pose.shape}, expected {shape}")
+    _finite(path, name, pose)
+
+
+def check_contract(path: str | Path, arrays: dict[str, np.ndarray], meta: dict, needs=()) -> None:
+    """Every array of a whole grid file (``read``) and its meta, as docs/grids.md describes
+    them; ``needs``: the meta fields the reader uses."""
+    check_meta(path, meta, needs)
+    for view in ("allo", "ego"):
+        check_view(path, meta, view, arrays[view], arrays[f"{view}_velocity"], arrays[f"common_{view}"])
+    s, t = arrays["ego"].shape[:2]
+    if arrays["allo"].shape != arrays["ego"].shape:
+        raise AllogridError(f"{path}: array 'allo' has shape {arrays['allo'].shape}, but 'ego' {arrays['ego'].shape}")
+    starts = check_window_start(path, arrays["window_start"])
+    if starts.shape != (s,):
+        raise AllogridError(f"{path}: array 'window_start' has shape {starts.shape}, expected {(s,)}")
+    check_pose(path, "ego_pose", arrays["ego_pose"], (s, t, 3))
+    check_pose(path, "anchor_pose", arrays["anchor_pose"], (s, 3))
+    check_dtype(path, "timestamp_us", arrays["timestamp_us"])
 
 
 def read(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:

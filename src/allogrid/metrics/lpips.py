@@ -73,8 +73,15 @@ class LPIPS(nn.Module):
         return total
 
 
-def load_lpips(path: str | Path, device: str | torch.device = "cpu") -> LPIPS:
-    """An LPIPS network with the converted weights of ``allogrid lpips-weights``."""
+LPIPS_FORMAT = "allogrid-lpips-alex-v0.1"  # what `allogrid lpips-weights` writes
+
+
+def load_lpips(path: str | Path, device: str | torch.device = "cpu", source_sha256: str | None = None) -> LPIPS:
+    """An LPIPS network with the converted weights of ``allogrid lpips-weights``.
+
+    ``source_sha256`` (``evaluate.lpips_sha256``): the weights must have been converted from
+    that archive, so that a run's LPIPS figures are the published network's.
+    """
     path = Path(path)
     if not path.is_file():
         raise AllogridError(f"LPIPS weights not found: {path} (run `allogrid lpips-weights --out {path}`)")
@@ -82,6 +89,13 @@ def load_lpips(path: str | Path, device: str | torch.device = "cpu") -> LPIPS:
 
     expected = f"the LPIPS AlexNet weights written by `allogrid lpips-weights --out {path}`"
     blob = torch_files.load_dict(path, expected, keys=("state_dict",))
+    # a state dict of the right shapes but another origin (random, retrained, edited by
+    # hand) would give LPIPS figures that look like the paper's metric and are not
+    if blob.get("format") != LPIPS_FORMAT:
+        raise AllogridError(f"{path}: format {blob.get('format')!r}, expected {LPIPS_FORMAT!r} ({expected})")
+    if source_sha256 is not None and blob.get("source_sha256") != source_sha256:
+        raise AllogridError(f"{path}: converted from an archive of sha256 {blob.get('source_sha256')!r}, expected "
+                            f"evaluate.lpips_sha256 = {source_sha256} (rerun `allogrid lpips-weights --out {path}`)")
     # NaN weights would make every distance NaN, and the report would print it as a score
     state = torch_files.check_state_dict(blob["state_dict"], path, expected)
     net = LPIPS()

@@ -70,6 +70,11 @@ class Network(nn.Module):
         keep[STATIC_CHANNEL] = 0
         return delta * keep.repeat_interleave(per_channel)[:, None, None]
 
+    # the image side must be a multiple of this (patches, strided encoders); a network
+    # that needs one says why, so that a wrong input_size is refused before training
+    size_multiple: int = 1
+    size_multiple_reason: str = ""
+
     @property
     def needs_velocity(self) -> bool:
         return self.residual_base == "extrapolation"

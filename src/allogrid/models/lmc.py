@@ -78,6 +78,8 @@ class LMCMemory(Network):
         super().__init__()
         self.frames_in, self.frames_out = frames_in, frames_out
         self.set_residual(residual, residual_base, hold_static, base_spread_px)
+        self.size_multiple = 16
+        self.size_multiple_reason = "its motion encoders halve the image side four times"
         w = encoder_width
         self.encoder = nn.Sequential(
             nn.Conv2d(channels, w, 3, stride=2, padding=1), nn.ELU(),

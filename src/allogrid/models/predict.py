@@ -114,16 +114,28 @@ def load_predictor(net: str, frame: str, models_dir: str | Path = "results/model
         raise AllogridError(f"{path}: not a {net} model of format {MODEL_FORMAT} (got net={blob.get('net')!r}, "
                             f"format={blob.get('format')!r}); retrain it")
     torch_files.require_keys(blob, MODEL_KEYS, path, expected)
+    # the counts it records are compared with the run's and used as sizes: a float or a
+    # string would pass a comparison's message and then break a slice
+    for key in ("frames_in", "frames_out", "input_size"):
+        value = blob[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise AllogridError(f"{path}: {key} = {value!r}, expected a positive integer ({expected})")
+    if not isinstance(blob["net_config"], dict):
+        raise AllogridError(f"{path}: net_config is a {type(blob['net_config']).__name__}, expected a mapping "
+                            f"({expected})")
     # a model trained on the other frame kind, copied into this folder, would be scored
     # on grids it never saw
     if blob["frame"] != frame:
         raise AllogridError(f"{path}: the model was trained on {blob['frame']!r} frames, expected {frame!r} "
-                            f"(it sits in {model_dir(net, frame, models_dir)})")
+                            f"(it sits in {path.parent})")
     state = torch_files.check_state_dict(blob["state_dict"], path, expected)
     try:
         module = registry.create(net, frames_in=blob["frames_in"], frames_out=blob["frames_out"], **blob["net_config"])
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, AllogridError) as exc:
         raise AllogridError(f"{path}: its net_config {blob['net_config']!r} does not build a {net} ({exc})") from exc
+    if blob["input_size"] % module.size_multiple:
+        raise AllogridError(f"{path}: input_size = {blob['input_size']} is not a multiple of {module.size_multiple}, "
+                            f"which this {net} needs ({module.size_multiple_reason})")
     torch_files.load_into(module, state, path, expected)
     log.info("loaded %s (%s frame, %d px) from %s", net, frame, blob["input_size"], path)
     predictor = Predictor(net, module, blob["input_size"], blob["frames_in"], blob["frames_out"], device)

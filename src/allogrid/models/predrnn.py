@@ -103,6 +103,8 @@ class PredRNN(Network):
         super().__init__()
         self.frames_in, self.frames_out = frames_in, frames_out
         self.patch = patch
+        self.size_multiple = patch
+        self.size_multiple_reason = f"frames are cut into patch x patch = {patch} x {patch} cells"
         self.set_residual(residual, residual_base, hold_static, base_spread_px)
         patch_channels = channels * patch * patch
         self.cells = nn.ModuleList(

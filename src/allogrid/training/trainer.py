@@ -204,6 +204,13 @@ def set_up(job: Job) -> Session:
 
     data_path = job.sequences_dir / f"train_{size}.npy"
     arr = load_windows(data_path, fin + fout, size)
+    # the windows' record says which frame kind they are: an ego model trained on allo
+    # grids (a folder passed by mistake) would otherwise be trained and scored silently
+    # (training reads no sequence.dt_s: the velocities are converted with the folder's own)
+    from allogrid.sequences import check_meta_fits_run, read_meta
+
+    meta = read_meta(job.sequences_dir, job.frame)
+    check_meta_fits_run(meta, job.sequences_dir, seq, "train", arr.shape[1], "the params file", check_dt=False)
     train_rows, val_rows = split_rows(arr.shape[0], train.get("val_fraction", 0.1), train.get("max_train_sequences", 0))
     global_batch = min(batch_size, len(train_rows))
     global_batch -= global_batch % world.size
@@ -218,6 +225,9 @@ def set_up(job: Job) -> Session:
         model = registry.create(job.net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
     except ValueError as exc:  # a combination of network keys the constructor refuses
         raise AllogridError(f"models.{job.net} ({job.frame} frame): {exc}") from exc
+    if size % model.size_multiple:
+        raise AllogridError(f"models.{job.net}.input_size = {size} is not a multiple of {model.size_multiple}, "
+                            f"which this network needs ({model.size_multiple_reason})")
     # train.channels_last: NHWC 2-D convolution weights, the activations following their
     # layout; the weights agree with an NCHW run's to float rounding only. Off in every
     # profile: on the CPUs measured its gain was within the noise between runs, and
@@ -235,7 +245,7 @@ def set_up(job: Job) -> Session:
     if model.needs_velocity:
         from allogrid.sequences import load_last_input_velocity
 
-        velocity = load_last_input_velocity(job.sequences_dir, "train", size, fin, arr.shape)
+        velocity = load_last_input_velocity(job.sequences_dir, "train", size, fin, arr.shape, frame=job.frame)
         velocity_sha = file_sha256(job.sequences_dir / f"train_velocity_{size}.npy")
     config = {
         "net": job.net, "frame": job.frame, "frames_in": fin, "frames_out": fout, "input_size": size,
