@@ -32,6 +32,8 @@ FILE_ORDER = [
     "test_workflow_dvc_handover.py",
     "test_workflow_interrupt.py",
     "test_corrupt_inputs.py",
+    "test_corrupt_grid_files.py",
+    "test_corrupt_report.py",
     "test_train_resume.py",
     "test_models_networks.py",
     "test_models_residual_base.py",
