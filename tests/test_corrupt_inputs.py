@@ -686,3 +686,12 @@ def test_sequences_made_for_another_run_are_refused_by_evaluate(run, tmp_path, e
     proc, outs = _evaluate(run, tmp_path, run / "models", run / "lpips.pt", data=data)
     refused(proc, *fragments)
     nothing_written(*outs)
+
+
+@pytest.mark.parametrize("command, option", [("grids", "--threads"), ("data", "--jobs"), ("synth", "--jobs")])
+def test_a_count_of_threads_or_jobs_below_one_is_refused(run, tmp_path, command, option):
+    """`--threads -1` ran on one thread without a word; `--jobs 0` is no number of processes."""
+    extra = {"grids": ["--scene", TEST, "--out", tmp_path / "g.npz"], "data": ["--out", tmp_path / "d.json"],
+             "synth": []}[command]
+    proc = allogrid(command, "--params", run / "params.yaml", option, "0", *extra)
+    refused(proc, f"argument {option}: 0 is not at least 1")

@@ -11,11 +11,13 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+from allogrid.commands.arguments import positive_int
+
 log = logging.getLogger(__name__)
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--jobs", type=int, default=1, help="parallel processes for synth")
+    parser.add_argument("--jobs", type=positive_int, default=1, help="parallel processes for synth")
     parser.add_argument("--out", type=Path, default=Path("resources/dataset.json"))
 
 

@@ -14,6 +14,8 @@ import json
 import logging
 from pathlib import Path
 
+from allogrid.commands.arguments import positive_int
+
 log = logging.getLogger(__name__)
 
 
@@ -28,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="grid file to write, e.g. resources/grids/NAME.npz")
     parser.add_argument("--device", default=None, choices=["auto", "cpu", "cuda"],
                         help="overrides grids.device")
-    parser.add_argument("--threads", type=int, default=1,
+    parser.add_argument("--threads", type=positive_int, default=1,
                         help="torch CPU threads (default 1: scenes run as parallel jobs)")
 
 
@@ -57,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     if not str(args.out).endswith(".npz"):
         raise AllogridError(f"--out must name a .npz file, got {args.out}")
     check_outputs(files=[args.out, accuracy_path(args.out)])
-    torch.set_num_threads(max(1, args.threads))
+    torch.set_num_threads(args.threads)
     device = resolve_device(args.device or cfg.device)
     ds = params["dataset"]
     reader = SceneReader(ds["root"], ds["version"], ds.get("test_version"))

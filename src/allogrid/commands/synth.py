@@ -12,9 +12,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from allogrid.commands.arguments import positive_int
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--jobs", type=int, default=1, help="scenes generated in parallel (processes)")
+    parser.add_argument("--jobs", type=positive_int, default=1, help="scenes generated in parallel (processes)")
     parser.add_argument("--preview", type=Path, metavar="OUT.png", help="draw a scene instead of generating")
     parser.add_argument("--scene", help="scene to preview (default: the first training scene)")
     parser.add_argument("--sweep", type=float, default=None, help="preview: time [s] of the sweep drawn (default: mid-scene)")
