@@ -514,6 +514,16 @@ def test_grid_files_must_match_the_run_and_their_names(run, tmp_path):
     nothing_written(tmp_path / "seq")
 
 
+def _evaluate_in_process(run: Path, tmp_path: Path, models: Path, capsys):
+    """`allogrid evaluate` of the run's PredRNN through `cli.main` (where a test patches
+    something in this process): exit status, stderr, the outputs it would write."""
+    outs = (tmp_path / "m.json", tmp_path / "m.csv", tmp_path / "m.npz")
+    rc = cli.main(["evaluate", "--params", str(run / "params.yaml"), "--net", "predrnn", "--frame", "allo",
+                   "--data", str(run / "seq"), "--models", str(models), "--lpips", str(run / "lpips.pt"),
+                   "--out", str(outs[0]), "--per-frame", str(outs[1]), "--predictions", str(outs[2])])
+    return rc, capsys.readouterr().err, outs
+
+
 def _model_blob(run: Path) -> dict:
     return torch.load(run / "models" / "predrnn_allo" / "model.pt", map_location="cpu", weights_only=True)
 
@@ -537,11 +547,7 @@ def test_a_model_that_does_not_fit_the_run_is_refused(run, tmp_path, capsys, cha
     change(blob)
     (tmp_path / "models" / "predrnn_allo").mkdir(parents=True)
     torch.save(blob, tmp_path / "models" / "predrnn_allo" / "model.pt")
-    outs = (tmp_path / "m.json", tmp_path / "m.csv", tmp_path / "m.npz")
-    rc = cli.main(["evaluate", "--params", str(run / "params.yaml"), "--net", "predrnn", "--frame", "allo",
-                   "--data", str(run / "seq"), "--models", str(tmp_path / "models"), "--lpips", str(run / "lpips.pt"),
-                   "--out", str(outs[0]), "--per-frame", str(outs[1]), "--predictions", str(outs[2])])
-    err = capsys.readouterr().err
+    rc, err, outs = _evaluate_in_process(run, tmp_path, tmp_path / "models", capsys)
     assert rc == 2, err
     for fragment in fragments:
         assert fragment in err, err
@@ -630,11 +636,7 @@ def test_scores_of_a_network_that_predicts_nan_are_refused(run, tmp_path, capsys
         return real(self, *args, **kwargs) * float("nan")
 
     monkeypatch.setattr(Predictor, "predict", diverged)
-    outs = (tmp_path / "m.json", tmp_path / "m.csv", tmp_path / "m.npz")
-    rc = cli.main(["evaluate", "--params", str(run / "params.yaml"), "--net", "predrnn", "--frame", "allo",
-                   "--data", str(run / "seq"), "--models", str(run / "models"), "--lpips", str(run / "lpips.pt"),
-                   "--out", str(outs[0]), "--per-frame", str(outs[1]), "--predictions", str(outs[2])])
-    err = capsys.readouterr().err
+    rc, err, outs = _evaluate_in_process(run, tmp_path, run / "models", capsys)
     assert rc == 2, err
     assert "predrnn_allo: its scores hold NaN or infinite values" in err
     nothing_written(*outs)
