@@ -48,7 +48,7 @@ def score(predictor, frame_dir: Path, size: int, fin, fout):
 
     frames = np.load(frame_dir / f"test_{size}.npy", mmap_mode="r")
     masks = np.load(frame_dir / f"test_mask_{size}.npy", mmap_mode="r")
-    velocity = (load_last_input_velocity(frame_dir, "test", size, fin, frames.shape)
+    velocity = (load_last_input_velocity(frame_dir, "test", size, fin, frames.shape, frame=frame_dir.name)
                 if predictor.needs_velocity else None)
 
     def pred_fn(x, velocity=None):

@@ -57,7 +57,7 @@ def main() -> None:
     folder = Path(args.data) / args.frame
     frames = np.load(folder / f"test_{args.size}.npy")
     mask = np.load(folder / f"test_mask_{args.size}.npy")[:, fin:fin + fout] > 0  # (N, Tout, H, W)
-    velocity = load_last_input_velocity(folder, "test", args.size, fin, frames.shape)
+    velocity = load_last_input_velocity(folder, "test", args.size, fin, frames.shape, frame=args.frame)
     target = frames[:, fin:fin + fout].astype(np.float32) / 255
     last = frames[:, fin - 1].astype(np.float32) / 255
     cells = mask.sum(axis=(1, 2, 3)).astype(np.float64)  # per window

@@ -68,7 +68,7 @@ def main() -> None:
         frames = np.load(d / f"{split}_{args.size}.npy", mmap_mode="r")
         masks = (np.load(d / f"test_mask_{args.size}.npy", mmap_mode="r") if split == "test"
                  else np.ones(frames.shape[:2] + frames.shape[3:], bool))
-        velocity = load_last_input_velocity(d, split, args.size, fin, frames.shape)
+        velocity = load_last_input_velocity(d, split, args.size, fin, frames.shape, frame=args.frame)
 
         def terms(fn, frames=frames, masks=masks, velocity=velocity):
             t = evaluate_sequences(fn, frames, masks, fin, fout, lpips_net=None, batch_size=8, velocity=velocity)
