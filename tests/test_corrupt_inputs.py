@@ -680,7 +680,8 @@ def _longer_test_windows(meta: dict, folder: Path) -> None:
     (_longer_test_windows, ["lists windows of 7 frames, but the test arrays beside it hold 9", "mixes two runs"]),
     (lambda m, f: np.save(f / f"test_mask_{SIZE}.npy", np.zeros_like(np.load(f / f"test_mask_{SIZE}.npy"))),
      ["no cell of any test window lies in the common region"]),
-], ids=["period", "horizon", "window-length", "empty-mask"])
+    (lambda m, f: (f / "test_ego_pose.npy").unlink(), ["missing", "test_ego_pose.npy", "allogrid sequences"]),
+], ids=["period", "horizon", "window-length", "empty-mask", "no-ego-poses"])
 def test_sequences_made_for_another_run_are_refused_by_evaluate(run, tmp_path, edit, fragments):
     """Scores labelled with this run's horizons must come from windows of this run's period
     and length; a mask with no cell at all would give every score empty."""

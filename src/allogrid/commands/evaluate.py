@@ -84,7 +84,12 @@ def load_test_set(frame_dir: Path, size: int):
         raise AllogridError(f"{mask_path}: no cell of any test window lies in the common region (all False); "
                             "expected the region both views observed, written by `allogrid sequences`")
     pose_path = frame_dir / "test_ego_pose.npy"
-    pose = open_npy(pose_path, "float64 (N, T, 3), written by `allogrid sequences`", mmap=False) if pose_path.is_file() else None
+    # the sequences stage writes it with the arrays; without it Fig. 4 would pick its panels
+    # without the ego's turn and no one would know
+    if not pose_path.is_file():
+        raise AllogridError(f"missing {pose_path} (the ego poses of the test windows, written by `allogrid sequences` "
+                            "beside the arrays)")
+    pose = open_npy(pose_path, "float64 (N, T, 3), written by `allogrid sequences`", mmap=False)
     if pose is not None and pose.shape != frames.shape[:2] + (3,):
         raise AllogridError(f"{pose_path}: expected (N, T, 3) = {frames.shape[:2] + (3,)}, got {pose.shape}")
     if pose is not None and not np.isfinite(pose).all():
