@@ -152,6 +152,7 @@ stages:
       - evaluate.mse_over
       - evaluate.static_threshold
       - evaluate.qualitative_sequences
+      - evaluate.lpips_sha256  # the weights must be converted from this archive
       - sequence.frames_in
       - sequence.frames_out
       - sequence.dt_s
@@ -181,6 +182,7 @@ stages:
       - evaluate.mse_over
       - evaluate.static_threshold
       - evaluate.qualitative_sequences
+      - evaluate.lpips_sha256  # the weights must be converted from this archive
       - evaluate.baseline_input_size
       - evaluate.extrapolation_spread_px
       - sequence.frames_in

@@ -14,6 +14,7 @@ from typing import Any
 import yaml
 
 from allogrid.errors import AllogridError
+from allogrid.values import is_integer
 
 SCHEMA_RESOURCE = "params.schema.yaml"
 
@@ -44,8 +45,7 @@ def validate(params: dict[str, Any], source: str = "params") -> dict[str, Any]:
     # JSON Schema counts 25.0 as an integer, but a YAML `25.0` reaches Python as a float,
     # which then fails deep inside (a slice, a range) with a traceback: only real integers
     base = jsonschema.Draft202012Validator
-    strict = base.TYPE_CHECKER.redefine(
-        "integer", lambda _checker, value: isinstance(value, int) and not isinstance(value, bool))
+    strict = base.TYPE_CHECKER.redefine("integer", lambda _checker, value: is_integer(value))
     validator = jsonschema.validators.extend(base, type_checker=strict)(load_schema())
     errors = sorted(validator.iter_errors(params), key=lambda e: list(e.absolute_path))
     if errors:

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +34,7 @@ from allogrid.atomic import atomic_path
 from allogrid.errors import AllogridError
 from allogrid.grids import storage
 from allogrid.jsonfile import read_json
+from allogrid.values import is_count, is_finite
 
 log = logging.getLogger(__name__)
 
@@ -364,8 +364,7 @@ def read_meta(folder: Path, frame: str) -> dict:
     # side would flip their sign
     for key, what in (("size_m", "the views' side [m]"), ("dt_s", "the frame period [s]")):
         value = meta.get(key)
-        if key in meta and not (isinstance(value, int | float) and not isinstance(value, bool)
-                                and math.isfinite(value) and value > 0):
+        if key in meta and not (is_finite(value) and value > 0):
             raise AllogridError(f"{path}: {key} is {value!r}, expected {what} as a finite number > 0 "
                                 "(written by `allogrid sequences`)")
     # the rows of the arrays, in order: the evaluation counts them, the report pairs the
@@ -376,7 +375,7 @@ def read_meta(folder: Path, frame: str) -> dict:
             continue
         count = part.get("count") if isinstance(part, dict) else None
         windows = part.get("windows") if isinstance(part, dict) else None
-        if not (isinstance(count, int) and not isinstance(count, bool) and count >= 0 and isinstance(windows, list)
+        if not (is_count(count) and isinstance(windows, list)
                 and len(windows) == count
                 and all(isinstance(w, dict) and isinstance(w.get("scene"), str) for w in windows)):
             raise AllogridError(f"{path}: `{split}` must hold a `count` and as many `windows`, each with its "

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 from allogrid.errors import AllogridError
+from allogrid.values import is_count, is_finite
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,13 +36,9 @@ COUNTS = ("frames", "moving_visible_cells", "moving_visible_dynamic", "static_ce
 PARTS = (("moving_visible_dynamic", "moving_visible_cells"), ("static_dynamic", "static_cells"))
 
 
-def _count(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
-
-
 def _duration(v) -> bool:
     # json reads NaN and Infinity: a NaN summed into the figures makes the metrics file invalid JSON
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
+    return is_finite(v) and v >= 0
 
 
 def check_record(report, path: Path, scene: str, grid) -> None:
@@ -64,7 +60,7 @@ def check_record(report, path: Path, scene: str, grid) -> None:
     if not isinstance(acc, dict):
         fail("`scored` is true but `accuracy` is not an object")
     for key in COUNTS:
-        if not _count(acc.get(key)):
+        if not is_count(acc.get(key)):
             fail(f"`accuracy.{key}` is {acc.get(key)!r}, not a count (a non-negative integer)")
     for part, whole in PARTS:
         if acc[part] > acc[whole]:
@@ -126,10 +122,8 @@ def run(args: argparse.Namespace) -> int:
         check_record(report, path, scene, grid)
         if not report["scored"]:
             continue
-        try:
-            scene_summary = summary([report["accuracy"]])
-        except (KeyError, TypeError, ValueError) as err:
-            raise AllogridError(f"{path}: not the scores this `allogrid grids` writes ({err})") from None
+        # (check_record has refused every record that summary could not sum)
+        scene_summary = summary([report["accuracy"]])
         parts.append(report["accuracy"])
         scene_summary.pop("goals")
         # (the scene's timing stays in its own file: in this DVC metric it would change on

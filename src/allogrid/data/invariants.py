@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from allogrid.errors import AllogridError
+from allogrid.values import is_count
 
 MAX_ABS_POSITION_M = 1.0e5
 MAX_SENSOR_OFFSET_M = 10.0
@@ -82,7 +83,7 @@ def check_timestamp(table: Path, record: dict, what: str = "timestamp") -> int:
     """``record[what]`` a whole number of microseconds >= 0 (nuScenes' int64 timestamps): a
     string, a float, null or NaN would fail later comparisons or pass them wrongly."""
     value = record.get(what) if isinstance(record, dict) else None
-    if not (isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_TIMESTAMP_US):
+    if not (is_count(value) and value <= MAX_TIMESTAMP_US):
         token = record.get("token") if isinstance(record, dict) else None
         raise AllogridError(f"{table}: record {token!r} has {what} {value!r}, expected a whole number of "
                             "microseconds >= 0 (nuScenes timestamps are int64 microseconds)")

@@ -28,7 +28,6 @@ absent).
 from __future__ import annotations
 
 import json
-import math
 import zipfile
 from pathlib import Path
 
@@ -37,6 +36,7 @@ import numpy as np
 from allogrid.atomic import atomic_path
 from allogrid.errors import AllogridError
 from allogrid.npy import NPZ_DAMAGED as DAMAGED
+from allogrid.values import is_finite, is_integer
 
 # 2: the per-view velocity arrays (a version-1 file lacks them: rerun `allogrid grids`)
 FORMAT_VERSION = 2
@@ -140,14 +140,6 @@ class GridFile:
         self.close()
 
 
-def _number(value) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _count(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
 def check_meta(path: str | Path, meta: dict, needs=()) -> dict:
     """A grid file's meta, checked to hold the fields ``needs`` names and every geometry and
     count field it holds in the type and range readers rely on (docs/grids.md); returned."""
@@ -158,18 +150,18 @@ def check_meta(path: str | Path, meta: dict, needs=()) -> dict:
     if missing:
         raise AllogridError(f"{path}: its meta lacks {missing} (expected a file of `allogrid grids`: rerun it)")
     for key in POSITIVE_META:
-        if key in meta and not (_number(meta[key]) and meta[key] > 0):
+        if key in meta and not (is_finite(meta[key]) and meta[key] > 0):
             raise AllogridError(f"{path}: meta {key} is {meta[key]!r}, expected a finite number > 0 "
                                 "(a file of `allogrid grids`)")
     for key in NONNEGATIVE_META:
-        if key in meta and not (_number(meta[key]) and meta[key] >= 0):
+        if key in meta and not (is_finite(meta[key]) and meta[key] >= 0):
             raise AllogridError(f"{path}: meta {key} is {meta[key]!r}, expected a finite number >= 0 "
                                 "(a file of `allogrid grids`)")
     for key in COUNT_META:
-        if key in meta and not (_count(meta[key]) and meta[key] > 0):
+        if key in meta and not (is_integer(meta[key]) and meta[key] > 0):
             raise AllogridError(f"{path}: meta {key} is {meta[key]!r}, expected a whole number > 0 "
                                 "(a file of `allogrid grids`)")
-    if "scene_frames" in meta and not (_count(meta["scene_frames"]) and meta["scene_frames"] >= 0):
+    if "scene_frames" in meta and not (is_integer(meta["scene_frames"]) and meta["scene_frames"] >= 0):
         raise AllogridError(f"{path}: meta scene_frames is {meta['scene_frames']!r}, expected a whole number >= 0 "
                             "(a file of `allogrid grids`)")
     if "scene" in meta and not isinstance(meta["scene"], str):
@@ -208,10 +200,10 @@ def check_view(path: str | Path, meta: dict, view: str, frames: np.ndarray, velo
         raise AllogridError(f"{path}: array {view!r} has shape {frames.shape}, expected (S, T, 3, H, W): "
                             "3 channels P(unknown), P(dynamic), P(static)")
     s, t, _, h, w = frames.shape
-    if _count(meta.get("frames_in")) and _count(meta.get("frames_out")) and t != meta["frames_in"] + meta["frames_out"]:
+    if is_integer(meta.get("frames_in")) and is_integer(meta.get("frames_out")) and t != meta["frames_in"] + meta["frames_out"]:
         raise AllogridError(f"{path}: array {view!r} holds windows of {t} frames, but its meta's frames_in + "
                             f"frames_out = {meta['frames_in'] + meta['frames_out']}")
-    if _number(meta.get("size_m")) and _number(meta.get("resolution_m")):
+    if is_finite(meta.get("size_m")) and is_finite(meta.get("resolution_m")):
         cells = int(round(meta["size_m"] / meta["resolution_m"]))
         if (h, w) != (cells, cells):
             raise AllogridError(f"{path}: array {view!r} is {h} x {w} cells, but its meta's size_m / resolution_m = "

@@ -22,6 +22,7 @@ import torch
 from allogrid import torch_files
 from allogrid.errors import AllogridError
 from allogrid.models import registry
+from allogrid.values import is_count
 
 log = logging.getLogger(__name__)
 
@@ -118,7 +119,7 @@ def load_predictor(net: str, frame: str, models_dir: str | Path = "results/model
     # string would pass a comparison's message and then break a slice
     for key in ("frames_in", "frames_out", "input_size"):
         value = blob[key]
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        if not is_count(value, 1):
             raise AllogridError(f"{path}: {key} = {value!r}, expected a positive integer ({expected})")
     if not isinstance(blob["net_config"], dict):
         raise AllogridError(f"{path}: net_config is a {type(blob['net_config']).__name__}, expected a mapping "

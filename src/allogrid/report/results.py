@@ -24,6 +24,7 @@ from allogrid.metrics.names import METRICS
 from allogrid.models.registry import RESIDUAL_BASES
 from allogrid.npy import load_npz
 from allogrid.report.paper import table_order
+from allogrid.values import is_count
 
 log = logging.getLogger(__name__)
 
@@ -118,10 +119,6 @@ def _numbers(v, length: int | None = None, null: bool = True) -> bool:
             and (length is None or len(v) == length))
 
 
-def _count(v, minimum: int = 1) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and v >= minimum
-
-
 def _non_finite(value, key: str = "") -> tuple[str, float] | None:
     """(key, value) of the first NaN or infinite number anywhere in a parsed JSON value.
 
@@ -154,17 +151,17 @@ def _check_result(result, path: Path, net: str, frame: str) -> None:
     if (result.get("net"), result.get("frame")) != (net, frame):
         fail(f"it scores net {result.get('net')!r} on frame {result.get('frame')!r}, not {net!r} on {frame!r}")
     for key in ("n_sequences", "frames_out"):
-        if not _count(result.get(key)):
+        if not is_count(result.get(key), 1):
             fail(f"`{key}` is {result.get(key)!r}, not a positive integer")
-    if "frames_in" in result and not _count(result["frames_in"]):
+    if "frames_in" in result and not is_count(result["frames_in"], 1):
         fail(f"`frames_in` is {result['frames_in']!r}, not a positive integer")
     dt = result.get("dt_s")
     if not (_is_number(dt) and dt is not None and dt > 0):
         fail(f"`dt_s` is {dt!r}, not a positive number")
     # the paired comparison resamples with these (int() of a text would be a traceback)
-    if "bootstrap_samples" in result and not _count(result["bootstrap_samples"]):
+    if "bootstrap_samples" in result and not is_count(result["bootstrap_samples"], 1):
         fail(f"`bootstrap_samples` is {result['bootstrap_samples']!r}, not a positive integer")
-    if "seed" in result and not _count(result["seed"], 0):
+    if "seed" in result and not is_count(result["seed"]):
         fail(f"`seed` is {result['seed']!r}, not a non-negative integer")
     cfg = result.get("net_config", {})
     if not isinstance(cfg, dict):
