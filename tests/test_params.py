@@ -38,6 +38,21 @@ def test_wrong_type_is_named():
         params.validate(p)
 
 
+@pytest.mark.parametrize("value", [{"allo": True, "ego": False}, True])
+def test_a_network_switch_takes_one_flag_or_one_per_frame(value):
+    p = default()
+    p["models"]["predrnn"]["input_base"] = value
+    params.validate(p)
+
+
+@pytest.mark.parametrize("value", ["yes", {"allo": True}, {"allo": True, "ego": 1}])
+def test_a_network_switch_that_is_not_a_flag_is_named(value):
+    p = default()
+    p["models"]["lmc"]["input_velocity"] = value
+    with pytest.raises(AllogridError, match="input_velocity"):
+        params.validate(p)
+
+
 @pytest.mark.parametrize("path", [("grids", "filter", "survival"), ("grids", "seed"), ("sequence", "window_stride")],
                          ids=".".join)
 def test_missing_key_is_named(path):

@@ -31,8 +31,8 @@ $defs:
         properties:
           allo: {type: number, minimum: 0}
           ego: {type: number, minimum: 0}
-  # the residual head leaves P(static) at its base's: one for both frame kinds, or one each
-  hold_static:
+  # a switch of a network (hold_static, input_base, input_velocity): one for both frame kinds, or one each
+  per_frame_flag:
     oneOf:
       - {type: boolean}
       - type: object
@@ -224,8 +224,10 @@ properties:
           output: {enum: [linear, sigmoid, satlu]}
           residual: {type: boolean}
           residual_base: {$ref: "#/$defs/residual_base"}
-          hold_static: {$ref: "#/$defs/hold_static"}
+          hold_static: {$ref: "#/$defs/per_frame_flag"}
           base_spread_px: {$ref: "#/$defs/base_spread_px"}
+          input_base: {$ref: "#/$defs/per_frame_flag"}
+          input_velocity: {$ref: "#/$defs/per_frame_flag"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
           static_weight: {$ref: "#/$defs/posnum"}
       predrnn:
@@ -252,8 +254,10 @@ properties:
           rss_exp: {$ref: "#/$defs/posnum"}
           residual: {type: boolean}
           residual_base: {$ref: "#/$defs/residual_base"}
-          hold_static: {$ref: "#/$defs/hold_static"}
+          hold_static: {$ref: "#/$defs/per_frame_flag"}
           base_spread_px: {$ref: "#/$defs/base_spread_px"}
+          input_base: {$ref: "#/$defs/per_frame_flag"}
+          input_velocity: {$ref: "#/$defs/per_frame_flag"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
           static_weight: {$ref: "#/$defs/posnum"}
       lmc:
@@ -279,8 +283,10 @@ properties:
           l1_weight: {type: number, minimum: 0}
           residual: {type: boolean}
           residual_base: {$ref: "#/$defs/residual_base"}
-          hold_static: {$ref: "#/$defs/hold_static"}
+          hold_static: {$ref: "#/$defs/per_frame_flag"}
           base_spread_px: {$ref: "#/$defs/base_spread_px"}
+          input_base: {$ref: "#/$defs/per_frame_flag"}
+          input_velocity: {$ref: "#/$defs/per_frame_flag"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
           static_weight: {$ref: "#/$defs/posnum"}
     additionalProperties:

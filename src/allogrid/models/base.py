@@ -22,6 +22,15 @@ With ``hold_static`` the change leaves the static channel alone: the prediction'
 is the base's, so the network predicts the dynamic and unknown channels only. On the
 allo-centric grid the static world stands still, and what changes in its channel is evidence
 that grows as cells are seen again, which the inputs do not predict (docs/models.md).
+
+Two options give a network more input than the frame it is fed, as extra channels of that
+frame: ``input_base`` the residual head's base of the step it is predicting (on the
+extrapolation, the filter's prediction of the next frame; otherwise the frame fed again), so
+that the change it adds is computed from the frame it is added to rather than inferred from
+its own previous output; ``input_velocity`` the filter's velocity at the last input frame
+(pixels per frame, the same at every step), as Hoermann et al. (2018) and Schreiber et al.
+(2019) feed a dynamic occupancy grid's velocities to their networks. Both are off in the
+paper profile.
 """
 
 from __future__ import annotations
@@ -42,6 +51,18 @@ class Network(nn.Module):
     residual_base: str = "fed"
     hold_static: bool = False
     base_spread_px: float = 0.0
+    input_base: bool = False
+    input_velocity: bool = False
+
+    def set_inputs(self, input_base: bool = False, input_velocity: bool = False) -> None:
+        """The extra input channels (module docstring); call after :meth:`set_residual`."""
+        if input_base and not self.residual:
+            raise ValueError("input_base: true needs residual: true (it feeds the residual head's base)")
+        self.input_base, self.input_velocity = bool(input_base), bool(input_velocity)
+
+    def extra_channels(self, image_channels: int) -> int:
+        """How many channels the options add to each frame fed."""
+        return image_channels * self.input_base + 2 * self.input_velocity
 
     def set_residual(self, residual: bool, residual_base: str, hold_static: bool = False,
                      base_spread_px: float = 0.0) -> None:
@@ -77,7 +98,13 @@ class Network(nn.Module):
 
     @property
     def needs_velocity(self) -> bool:
-        return self.residual_base == "extrapolation"
+        return self.residual_base == "extrapolation" or self.input_velocity
+
+    def check_velocity(self, velocity: torch.Tensor | None) -> torch.Tensor:
+        if velocity is None:
+            raise ValueError(f"{type(self).__name__} with residual_base: extrapolation or input_velocity: true needs "
+                             "the filter's velocity at the last input frame (B, 2, H, W)")
+        return velocity
 
     def forward(self, inputs: torch.Tensor, velocity: torch.Tensor | None = None, *, entry: str | None = None,
                 **kwargs):
@@ -92,11 +119,9 @@ class Network(nn.Module):
         """The residual head's base at the output steps, (B, frames_out, C, H, W), from the last
         input frame of ``frames`` (B, T >= frames_in, C, H, W); ``None`` where the base is the
         frame fed."""
-        if not self.needs_velocity:
+        if self.residual_base != "extrapolation":
             return None
-        if velocity is None:
-            raise ValueError(f"{type(self).__name__} with residual_base: extrapolation needs the filter's velocity "
-                             "at the last input frame (B, 2, H, W)")
+        velocity = self.check_velocity(velocity)
         from allogrid.models.baselines import filter_extrapolation
 
         last = frames[:, self.frames_in - 1]

@@ -75,7 +75,7 @@ def network_keys(name: str) -> set[str]:
 RESIDUAL_BASES = ("fed", "extrapolation")
 
 # network keys that a block may give per frame kind, as {allo: ..., ego: ...}
-PER_FRAME_KEYS = ("residual_base", "hold_static", "base_spread_px")
+PER_FRAME_KEYS = ("residual_base", "hold_static", "base_spread_px", "input_base", "input_velocity")
 
 
 def split_config(name: str, block: dict[str, Any], frame: str | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
