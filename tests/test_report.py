@@ -306,8 +306,18 @@ def test_table_marks_residual_heads():
     assert "spread by a Gaussian of sigma 0.06 px x the step" in markdown(rows + [Entry("lmc", "ego", False, (spread,))],
                                                                          info, 2.5)
     lines = csv_text(rows).splitlines()
-    assert lines[0].split(",")[4:7] == ["residual", "residual_base", "hold_static"]
-    assert [r.split(",")[4:7] for r in lines[1:]] == [["1", "fed", "0"], ["0", "n/a", "0"], ["1", "extrapolation", "1"]]
+    assert lines[0].split(",")[4:8] == ["residual", "residual_base", "hold_static", "extra_inputs"]
+    assert [r.split(",")[4:8] for r in lines[1:]] == [["1", "fed", "0", "n/a"], ["0", "n/a", "0", "n/a"],
+                                                      ["1", "extrapolation", "1", "n/a"]]
+    assert "†" not in md
+    reads = result(True, "extrapolation", hold=True)
+    reads["net_config"].update(input_base=True, input_velocity=True)
+    with_inputs = rows + [Entry("predrnn", "ego", False, (reads,))]
+    md = markdown(with_inputs, info, 2.5)
+    assert "PredRNN § ¶ † |" in md
+    assert "† extra input channels: the base of the step it predicts and the filter's velocity" in md
+    assert r"PredRNN$^\S$$^\P$$^\dagger$" in latex(with_inputs, info, 2.5)
+    assert csv_text(with_inputs).splitlines()[-1].split(",")[7] == "input_base+input_velocity"
 
 
 def test_paired_allo_minus_ego():

@@ -63,6 +63,14 @@ class Entry:
         return bool(self.residual and self.result["net_config"].get("hold_static"))
 
     @property
+    def extra_inputs(self) -> tuple[str, ...]:
+        """The extra input channels the network read (``input_base``, ``input_velocity``)."""
+        if not self.result or self.baseline:
+            return ()
+        config = self.result.get("net_config", {})
+        return tuple(key for key in ("input_base", "input_velocity") if config.get(key))
+
+    @property
     def base_spread_px(self) -> float:
         """The spread of the extrapolation base, pixels of sigma per step (0: sharp, or no such base)."""
         if self.residual_base != "extrapolation":

@@ -21,6 +21,9 @@ MARKS = {"fed": " ‡", "extrapolation": " §"}
 TEX_MARKS = {"fed": r"$^\ddagger$", "extrapolation": r"$^\S$"}
 # and whether it held the static channel at its base's
 HOLD_MARK, TEX_HOLD_MARK = " ¶", r"$^\P$"
+# a network that read extra input channels (its base, the filter's velocity)
+INPUTS_MARK, TEX_INPUTS_MARK = " †", r"$^\dagger$"
+INPUT_NAMES = {"input_base": "the base of the step it predicts", "input_velocity": "the filter's velocity"}
 # (metric key in the evaluate JSON, column title, scale, paper column index or None)
 COLUMNS = (
     ("mse", "MSE x10^-2 (↓)", 100.0, 0),
@@ -85,7 +88,7 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
                   "|" + "|".join(["---"] + ["---:"] * (len(titles) - 1)) + "|"]
         for e in (e for e in entries if e.frame == frame):
             row = [display_name(e.net) + (" (baseline)" if e.baseline else "") + MARKS.get(e.residual_base, "")
-                   + (HOLD_MARK if e.hold_static else "")]
+                   + (HOLD_MARK if e.hold_static else "") + (INPUTS_MARK if e.extra_inputs else "")]
             for metric, _, scale, paper in COLUMNS:
                 row.append(_shown(e, metric, scale))
                 if paper is not None:
@@ -103,7 +106,9 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
                                        + " px x the step (`base_spread_px`)")
         held = ["¶ static channel held: the change leaves P(static) at its base's"] if any(
             e.hold_static for e in entries) else []
-        lines += ["; ".join([notes[b] for b in RESIDUAL_BASES if b in bases] + held)
+        inputs = sorted({key for e in entries for key in e.extra_inputs}, key=list(INPUT_NAMES).index)
+        read = ["† extra input channels: " + " and ".join(INPUT_NAMES[k] for k in inputs)] if inputs else []
+        lines += ["; ".join([notes[b] for b in RESIDUAL_BASES if b in bases] + held + read)
                   + " (not in the paper; docs/models.md). Rows without a mark use the networks' original outputs.", ""]
     baseline_spreads = sorted({e.result.get("net_config", {}).get("spread_px") for e in entries
                                if e.net == "extrapolation_spread" and e.result} - {None})
@@ -117,14 +122,16 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
 def csv_text(entries: list[Entry]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    head = ["frame", "net", "name", "baseline", "residual", "residual_base", "hold_static", "n_sequences", "n_seeds"]
+    head = ["frame", "net", "name", "baseline", "residual", "residual_base", "hold_static", "extra_inputs",
+            "n_sequences", "n_seeds"]
     for metric, _, _scale, paper in COLUMNS:
         name = "mse_x100" if metric == "mse" else metric
         head += [name, f"{name}_lo", f"{name}_hi", f"{name}_seed_sd"] + ([f"{name}_paper"] if paper is not None else [])
     w.writerow(head)
     for e in entries:
         row = [e.frame, e.net, display_name(e.net), int(e.baseline), int(e.residual), e.residual_base or NA,
-               int(e.hold_static), NA if e.result is None else e.result["n_sequences"], e.n_seeds]
+               int(e.hold_static), "+".join(e.extra_inputs) or NA, NA if e.result is None else e.result["n_sequences"],
+               e.n_seeds]
         for metric, _, scale, paper in COLUMNS:
             row += [NA if v is None else f"{v:.6g}" for v in (*cell(e, metric, scale), spread(e, metric, scale))]
             if paper is not None:
@@ -153,7 +160,7 @@ def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None) -
         out.append(rf"\multicolumn{{{n_cols}}}{{c}}{{\textbf{{{FRAME_NAMES.get(frame, frame)}}}}} \\ \hline")
         for e in (e for e in entries if e.frame == frame):
             row = [_tex_escape(display_name(e.net)) + TEX_MARKS.get(e.residual_base, "")
-                   + (TEX_HOLD_MARK if e.hold_static else "")]
+                   + (TEX_HOLD_MARK if e.hold_static else "") + (TEX_INPUTS_MARK if e.extra_inputs else "")]
             for metric, _, scale, paper in COLUMNS:
                 sd = spread(e, metric, scale)
                 row.append(_fmt(cell(e, metric, scale)[0]) + ("" if sd is None else rf" $\pm$ {sd:.3f}"))
