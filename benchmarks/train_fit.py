@@ -9,9 +9,10 @@ and B channels relative to its base's, where the base is what the residual head 
 to (the filter's extrapolation, with the model's own ``base_spread_px``, or persistence for
 ``residual_base: fed``):
 
-- on the training windows the trainer used (``allogrid.training.trainer.split_rows`` with
-  ``--params``' ``train`` keys: validation windows excluded), over every cell, since training
-  windows carry no common-region mask;
+- on the training windows the trainer used (``allogrid.training.trainer.split_rows`` with the
+  ``train`` keys of the run that wrote the model, read from the ``train.json`` beside it, or
+  ``--params``' where there is none: validation windows excluded), over every cell, since
+  training windows carry no common-region mask;
 - on the validation windows, likewise;
 - on the test windows, inside the common region, with a 95 % paired bootstrap interval
   over test windows (``ablate_models.score``).
@@ -49,11 +50,25 @@ def squared_error(predict, frames: np.ndarray, velocity: np.ndarray | None, fin:
     return total / count
 
 
+def training_split(model_path: Path, n: int, params_train: dict):
+    """The rows of the training and validation windows the model's run used: its own ``train``
+    keys, from the ``train.json`` that ``allogrid train`` writes beside ``model.pt`` (an
+    ablation variant's differ from params.yaml's), else ``params_train``."""
+    from allogrid.jsonfile import read_json
+    from allogrid.training.trainer import split_rows
+
+    record = model_path.with_name("train.json")
+    keys = (read_json(record, "the record of `allogrid train`")["config"]["train"] if record.is_file()
+            else params_train)
+    return split_rows(n, keys["val_fraction"], keys["max_train_sequences"])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default="resources/sequences")
     ap.add_argument("--frame", default="allo", choices=["allo", "ego"])
-    ap.add_argument("--params", default="params.yaml", help="the run's params (its train split)")
+    ap.add_argument("--params", default="params.yaml",
+                    help="the run's params (its sequence keys; its train split for a model without train.json)")
     ap.add_argument("--model", action="append", required=True, metavar="LABEL=PATH", help="a model.pt to score")
     args = ap.parse_args()
 
@@ -63,30 +78,26 @@ def main() -> None:
     from allogrid.npy import open_npy
     from allogrid.params import load
     from allogrid.sequences import load_last_input_velocity
-    from allogrid.training.trainer import split_rows
 
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     params = load(args.params)
     fin, fout = params["sequence"]["frames_in"], params["sequence"]["frames_out"]
-    train_keys = params["train"]
     folder = Path(args.data) / args.frame
     print(f"{args.frame}: MSE of G and B relative to the model's own residual base (< 1: better than the base)")
     print("| model | training windows | validation windows | test windows [95% CI] |")
     print("|---|---:|---:|---|")
     for item in args.model:
         label, _, path = item.partition("=")
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-        net, config = blob["net"], blob["net_config"]
-        size = blob["input_size"]
+        # (the network's name first: load_predictor checks the file against it)
+        net = torch.load(path, map_location="cpu", weights_only=False)["net"]
         predictor = load_predictor(net, args.frame, model_path=path, frames_in=fin, frames_out=fout)
+        config, size = predictor.net_config, predictor.input_size
         base_name = "extrapolation_spread" if config.get("residual_base") == "extrapolation" else "persistence"
         base_config = {"spread_px": config.get("base_spread_px", 0.0)} if base_name != "persistence" else None
         base = load_predictor(base_name, args.frame, frames_in=fin, frames_out=fout, config=base_config)
         windows = open_npy(folder / f"train_{size}.npy", "the sequences stage's training windows")
         velocity = (load_last_input_velocity(folder, "train", size, fin, windows.shape, frame=args.frame)
                     if predictor.needs_velocity or base.needs_velocity else None)
-        train_rows, val_rows = split_rows(len(windows), train_keys.get("val_fraction", 0.1),
-                                          train_keys.get("max_train_sequences", 0))
+        train_rows, val_rows = training_split(Path(path), len(windows), params["train"])
         ratios = []
         for rows in (train_rows, val_rows):
             frames = windows[rows]

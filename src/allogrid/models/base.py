@@ -106,6 +106,21 @@ class Network(nn.Module):
                              "the filter's velocity at the last input frame (B, 2, H, W)")
         return velocity
 
+    def velocity_input(self, velocity: torch.Tensor | None, like: torch.Tensor) -> torch.Tensor | None:
+        """The velocity channels that ``input_velocity`` feeds at every step, in ``like``'s
+        dtype; ``None`` without the option."""
+        return self.check_velocity(velocity).to(like.dtype) if self.input_velocity else None
+
+    def extra_inputs(self, base: torch.Tensor, velocity: torch.Tensor | None) -> list[torch.Tensor]:
+        """The extra channels fed beside a step's frame, in the order the first layer expects:
+        the base of the step (``input_base``), then the velocity (:meth:`velocity_input`)."""
+        return [base] * self.input_base + ([velocity] if velocity is not None else [])
+
+    def with_extra_inputs(self, fed: torch.Tensor, base: torch.Tensor, velocity: torch.Tensor | None) -> torch.Tensor:
+        """``fed`` with :meth:`extra_inputs` appended as channels; ``fed`` itself without them."""
+        extra = self.extra_inputs(base, velocity)
+        return torch.cat([fed, *extra], dim=1) if extra else fed
+
     def forward(self, inputs: torch.Tensor, velocity: torch.Tensor | None = None, *, entry: str | None = None,
                 **kwargs):
         if entry is None:

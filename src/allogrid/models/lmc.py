@@ -119,15 +119,13 @@ class LMCMemory(Network):
         bases = self.output_bases(short, velocity)
         h_size, w_size = feature.shape[-2:]
         state = [cell.zero_state(feature, h_size, w_size) for cell in self.cells]
-        extra_velocity = self.check_velocity(velocity).to(short.dtype) if self.input_velocity else None
+        extra_velocity = self.velocity_input(velocity, short)
         outs: list[torch.Tensor] = []
         for t in range(tin + out_len - 1):
             fed = short[:, t] if t < tin else outs[-1].clamp(0.0, 1.0)
             # the residual head's base of this step's output (of frame t + 1)
             base = bases[:, len(outs)] if bases is not None and t >= tin - 1 else fed
-            x = self.encoder(torch.cat([fed] + [base] * self.input_base
-                                       + ([extra_velocity] if extra_velocity is not None else []), dim=1)
-                             if self.input_base or self.input_velocity else fed)
+            x = self.encoder(self.with_extra_inputs(fed, base, extra_velocity))
             for i, cell in enumerate(self.cells):
                 state[i] = cell(x if i == 0 else state[i - 1][0], *state[i])
             if t >= tin - 1:

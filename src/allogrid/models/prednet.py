@@ -83,7 +83,7 @@ class PredNet(Network):
         e = [frames.new_zeros(b, 2 * self.stack[i], *sizes[i]) for i in range(n)]
         preds = []
         fed = frames.new_zeros(b, self.stack[0], height, width)  # the frame A_0 of step t - 1
-        extra_velocity = self.check_velocity(velocity).to(frames.dtype) if self.input_velocity else None
+        extra_velocity = self.velocity_input(velocity, frames)
         for t in range(total):
             # the residual head's base of this step's prediction (of frame t)
             base = bases[:, t - self.frames_in] if bases is not None and t >= self.frames_in else fed
@@ -92,7 +92,7 @@ class PredNet(Network):
                 if i < n - 1:
                     parts.append(F.interpolate(r[i + 1], size=sizes[i], mode="nearest"))
                 if i == 0:
-                    parts += [base] * self.input_base + ([extra_velocity] if extra_velocity is not None else [])
+                    parts += self.extra_inputs(base, extra_velocity)
                 r[i], c[i] = self.r_cells[i](torch.cat(parts, dim=1), r[i], c[i])
             for i in range(n):
                 ahat = self.ahat[i](r[i])

@@ -137,8 +137,9 @@ class PredRNN(Network):
         bases = self.output_bases(frames, velocity)
         if bases is not None:
             bases = F.pixel_unshuffle(bases.flatten(0, 1), self.patch).unflatten(0, (b, -1))
-        extra_velocity = (F.pixel_unshuffle(self.check_velocity(velocity).to(x.dtype), self.patch)
-                          if self.input_velocity else None)
+        extra_velocity = self.velocity_input(velocity, x)
+        if extra_velocity is not None:
+            extra_velocity = F.pixel_unshuffle(extra_velocity, self.patch)
         first_out = self.frames_in - 1  # step t predicts frame t + 1: the outputs start here
         hidden = self.cells[0].hidden
         zeros = x.new_zeros(b, hidden, x.shape[-2], x.shape[-1])
@@ -159,10 +160,7 @@ class PredRNN(Network):
                 net = w * truth + (1 - w) * x_gen
             # the residual head's base of this step's prediction (of frame t + 1)
             base = bases[:, t - first_out] if bases is not None and t >= first_out else net
-            fed = net
-            if self.input_base or self.input_velocity:
-                fed = torch.cat([net] + [base] * self.input_base
-                                + ([extra_velocity] if extra_velocity is not None else []), dim=1)
+            fed = self.with_extra_inputs(net, base, extra_velocity)
             for i, cell in enumerate(self.cells):
                 h[i], c[i], m, dc, dm = cell(fed if i == 0 else h[i - 1], h[i], c[i], m, weights[i])
                 # one adapter call for both increments (the same 1x1 convolution)
