@@ -32,7 +32,7 @@ stages:
   grids:
     foreach: ${scenes}
     do:
-      cmd: allogrid grids --params params.yaml --scene ${item} --out resources/grids/${item}.npz
+      cmd: allogrid grids --params params.yaml --dataset resources/dataset.json --scene ${item} --out resources/grids/${item}.npz
       deps:
         - resources/dataset.json
         - src/allogrid/grids

@@ -9,6 +9,7 @@ dataset:
   version: v1.0-synth      # synth: any name; nuscenes: v1.0-mini | v1.0-trainval | v1.0-test
   root: resources/synth    # the dataroot every later stage reads
   test_version: null       # paper profile: v1.0-test (its 150 scenes are the test split, next to v1.0-trainval)
+  max_scenes: null         # nuScenes: the first N scenes of each split only (null: all), to try a profile on part of it
 
 synth:
   seed: 0

@@ -6,6 +6,7 @@ dataset:
   version: v1.0-synth
   root: resources/synth
   test_version: null
+  max_scenes: null         # nuScenes: the first N scenes of each split only (null: all), to try a profile on part of it
 synth:
   seed: 0
   scenes_train: 2

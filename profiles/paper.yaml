@@ -7,6 +7,7 @@ dataset:
   version: v1.0-trainval
   root: resources/nuscenes
   test_version: v1.0-test
+  max_scenes: null         # nuScenes: the first N scenes of each split only (null: all), to try a profile on part of it
 synth:
   seed: 0
   scenes_train: 8

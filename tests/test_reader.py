@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from allogrid.data.reader import SceneReader, read_points
+from allogrid.data.points import read_points
+from allogrid.data.reader import SceneReader
 from allogrid.errors import AllogridError
 from synth_fixtures import make_tiny_dataroot
 

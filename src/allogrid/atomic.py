@@ -8,11 +8,14 @@ file or folder that a workflow manager would take for finished.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+from allogrid.errors import AllogridError
 
 
 def _umask() -> int:
@@ -57,9 +60,20 @@ def atomic_path(path: str | os.PathLike, directory: bool = False) -> Iterator[Pa
         if final.exists() and directory:
             _remove(final)
         os.replace(tmp, final)
-    except BaseException:
+    except BaseException as exc:
         _remove(tmp)
+        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            raise AllogridError(f"no space left to write {final}: {free_space_text(final.parent)} "
+                                "(nothing was written; free some space and rerun)") from exc
         raise
+
+
+def free_bytes(folder: str | os.PathLike) -> int:
+    return shutil.disk_usage(folder).free
+
+
+def free_space_text(folder: str | os.PathLike) -> str:
+    return f"{free_bytes(folder) / 1e6:.1f} MB free on the file system of {folder}"
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:

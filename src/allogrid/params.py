@@ -63,7 +63,12 @@ def load(path: str | Path = "params.yaml") -> dict[str, Any]:
     if not path.is_file():
         raise AllogridError(f"params file not found: {path} (expected a YAML file like params.yaml)")
     try:
-        params = _yaml(path.read_text())
+        params = _yaml(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise AllogridError(f"params file {path} is not UTF-8 text (byte {exc.start}: {exc.reason}); "
+                            "expected a YAML file like params.yaml") from exc
+    except OSError as exc:
+        raise AllogridError(f"params file {path} cannot be read ({exc.strerror or exc})") from exc
     except yaml.YAMLError as exc:
         # the parser read a string, so its marks name "<unicode string>": name the file instead
         raise AllogridError(f"params file {path} is not valid YAML: {str(exc).replace('<unicode string>', str(path))}") from exc

@@ -51,6 +51,7 @@ properties:
       version: {type: string, pattern: "^v1\\.0-[a-z]+$"}
       root: {type: string, minLength: 1}
       test_version: {type: [string, "null"], pattern: "^v1\\.0-[a-z]+$"}
+      max_scenes: {anyOf: [{type: "null"}, {$ref: "#/$defs/posint"}]}
   synth:
     type: object
     additionalProperties: false

@@ -47,4 +47,5 @@ def scene_names(params: dict, split: str) -> list[str]:
     if params["dataset"]["source"] == "synth":
         count = params["synth"][f"scenes_{split}"]
         return [synth_scene_name(split, i) for i in range(count)]
-    return list(_nuscenes_splits(params)[split])
+    # the first max_scenes of each split: a profile tried on part of nuScenes
+    return list(_nuscenes_splits(params)[split])[: params["dataset"].get("max_scenes")]

@@ -33,7 +33,7 @@ rule grids:
         ),
         file=PARAMS_FILE,
     shell:
-        "allogrid grids --params {params.file:q} --scene {wildcards.scene} --out {output.grid:q} > {log:q} 2>&1"
+        "allogrid grids --params {params.file:q} --dataset {input:q} --scene {wildcards.scene} --out {output.grid:q} > {log:q} 2>&1"
 
 
 rule grid_accuracy:

@@ -38,17 +38,18 @@ def run(args) -> int:
     import json
 
     from allogrid import params as P
-    from allogrid.atomic import write_text_atomic
+    from allogrid.atomic import atomic_path, write_text_atomic
     from allogrid.cli import main as cli_main
+    from allogrid.data import records
     from allogrid.data.nuscenes_dataroot import MANIFEST, read_manifest
-    from allogrid.data.reader import SceneReader
     from allogrid.errors import AllogridError
     from allogrid.scenes import scene_names
     from allogrid.writable import check_outputs
 
     params = P.load(args.params)
     dataset = params["dataset"]
-    check_outputs(files=[args.out], folders=[dataset["root"]])
+    folder = records.folder_of(args.out)
+    check_outputs(files=[args.out], folders=[dataset["root"], folder])
     if dataset["source"] == "synth":
         argv = ["synth", "--params", str(args.params), "--jobs", str(args.jobs)]
     else:
@@ -56,24 +57,15 @@ def run(args) -> int:
     if cli_main(argv) != 0:
         raise AllogridError(f"`allogrid {' '.join(argv)}` failed (see its message above)")
 
-    reader = SceneReader(dataset["root"], dataset["version"], test_version=dataset.get("test_version"))
+    planned = {split: scene_names(params, split) for split in ("train", "test")}
+    # every record the later stages will read, checked here once and written per scene, so
+    # that a broken dataroot stops the run before any grid is computed and a grid job reads
+    # its scene alone (the points are checked as each sweep is read)
+    with atomic_path(folder, directory=True) as tmp:
+        digests = records.write_all(dataset, planned, tmp)
     summary = {"source": dataset["source"], "root": dataset["root"], "version": dataset["version"],
-               "test_version": dataset.get("test_version"), "scenes": {}}
-    for split in ("train", "test"):
-        planned = scene_names(params, split)
-        present = set(reader.scene_names(split))
-        missing = [name for name in planned if name not in present]
-        if missing:
-            raise AllogridError(
-                f"{len(missing)} {split} scene(s) the run plans with are not in {dataset['root']}: "
-                f"{missing[:5]}{' ...' if len(missing) > 5 else ''}"
-            )
-        # every record the later stages will read, checked here once, so that a broken
-        # dataroot stops the run before any grid is computed (the points are checked as
-        # each sweep is read)
-        for name in planned:
-            reader.check_scene(name)
-        summary["scenes"][split] = planned
+               "test_version": dataset.get("test_version"), "scenes": planned,
+               "scene_records": {"folder": records.FOLDER, "sha256": digests}}
     # Later stages depend on this file, not on the (possibly huge, untracked) dataroot, so
     # it must change whenever the dataroot could: it carries the parameters and the code
     # that made it (and, for nuScenes, the archives' sha256 from the download manifest).
@@ -86,5 +78,5 @@ def run(args) -> int:
         summary["download_manifest"] = read_manifest(manifest)
     write_text_atomic(args.out, json.dumps(summary, indent=1))
     log.info("dataroot %s ready: %d train and %d test scenes", dataset["root"],
-             len(summary["scenes"]["train"]), len(summary["scenes"]["test"]))
+             len(planned["train"]), len(planned["test"]))
     return 0

@@ -28,6 +28,9 @@ def accuracy_path(grid_path: str | Path) -> Path:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", required=True, help="scene name (nuScenes scene.name)")
     parser.add_argument("--out", required=True, help="grid file to write, e.g. resources/grids/NAME.npz")
+    parser.add_argument("--dataset", default=None, type=Path,
+                        help="the data stage's manifest (resources/dataset.json): read the scene's record it "
+                             "lists instead of the dataroot's tables")
     parser.add_argument("--device", default=None, choices=["auto", "cpu", "cuda"],
                         help="overrides grids.device")
     parser.add_argument("--threads", type=positive_int, default=1,
@@ -39,9 +42,10 @@ def run(args: argparse.Namespace) -> int:
 
     import torch
 
+    from allogrid import startup
     from allogrid.atomic import write_text_atomic
-    from allogrid.data import synth_truth
-    from allogrid.data.reader import SceneReader
+    from allogrid.data import records, synth_truth
+    from allogrid.data import splits as splits_mod
     from allogrid.errors import AllogridError
     from allogrid.grids import storage
     from allogrid.grids.config import grids_config, resolve_device, window_config
@@ -62,22 +66,21 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     device = resolve_device(args.device or cfg.device)
     ds = params["dataset"]
-    reader = SceneReader(ds["root"], ds["version"], ds.get("test_version"))
     # the scene's own records first: an unknown or broken scene is reported as such, not as
     # a scene without ground truth
-    reader.check_scene(args.scene)
+    scene = records.open_scene(ds, args.scene, args.dataset)
     boxes_at = static_lookup = None
-    if reader.synthetic:
+    if splits_mod.is_synthetic(ds["root"]):
         static_map = synth_truth.load_static_map(ds["root"], args.scene)
         static_lookup = static_map.lookup
+        boxes_at = scene.boxes
 
-        def boxes_at(ts):
-            return reader.boxes(args.scene, ts)
-
-    n_hint = len(reader.sweeps(args.scene)) // max(1, round(20 * wcfg.dt_s))
+    n_hint = scene.n_sweeps // max(1, round(20 * wcfg.dt_s))
+    n_windows = storage.windows_in(n_hint, wcfg.frames, round(wcfg.warmup_s / wcfg.dt_s), wcfg.window_stride)
+    storage.check_free_space(args.out, storage.expected_bytes(n_windows, wcfg.frames, cfg.view_cells))
     log.info("scene %s: filter %d x %d cells at %.2f m on %s", args.scene, cfg.filter_cells,
              cfg.filter_cells, cfg.resolution_m, device)
-    result = run_scene(reader.frames(args.scene, rate_hz=1.0 / wcfg.dt_s), cfg, wcfg, device,
+    result = run_scene(startup.first_frame_logged(scene.frames(rate_hz=1.0 / wcfg.dt_s), args.scene), cfg, wcfg, device,
                        boxes_at, static_lookup, n_frames_hint=n_hint)
     meta = {
         "scene": args.scene,

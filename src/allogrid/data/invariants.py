@@ -38,6 +38,8 @@ MAX_TIMESTAMP_US = 2**63 - 1  # int64, as the reader stores them
 
 def field_array(table: Path, records: Sequence[dict], field: str, width: int) -> np.ndarray:
     """``records[i][field]`` stacked into a float64 (N, width) array, or a named error."""
+    if not len(records):  # an empty table is valid: v1.0-test ships its annotations empty
+        return np.zeros((0, width), dtype=np.float64)
     try:
         arr = np.array([r[field] for r in records], dtype=np.float64).reshape(len(records), -1)
     except (KeyError, TypeError, ValueError) as exc:

@@ -1,11 +1,10 @@
-"""One scene reader for real and synthetic nuScenes dataroots, on top of nuscenes-devkit.
+"""The reference scene reader: a scene's record built through nuscenes-devkit.
 
-For a scene it yields the LIDAR_TOP sweeps at a chosen rate (the paper's grids are 10 Hz:
-every other 20 Hz sweep, picked by timestamp), each with its points in the ego frame
-(through ``calibrated_sensor``), the lidar origin in the ego frame, the ego pose in the
-global frame and the timestamp; and the annotated boxes at any time, interpolated between
-the 2 Hz keyframes. Broken input (a truncated ``.pcd.bin``, a missing sweep file, a table
-that does not parse or whose references dangle) raises ``AllogridError`` naming the file.
+The pipeline reads tables with ``allogrid.data.tables`` (one table at a time, only what the
+grid jobs need); this reader builds the same record (``allogrid.data.scene_record``) through
+the official devkit's ``NuScenes``, which loads and cross-indexes every table of a version.
+It is what the fast reader is tested against, and it refuses the same broken input
+(``allogrid.data.invariants``) with ``AllogridError`` naming the file.
 """
 
 from __future__ import annotations
@@ -13,102 +12,17 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from allogrid.data import invariants
 from allogrid.data import splits as splits_mod
+from allogrid.data.scene_record import CHANNEL, FORMAT, IndexedScene
+from allogrid.data.tables import TABLES, check_version_folder
 from allogrid.errors import AllogridError
 
 log = logging.getLogger(__name__)
-
-CHANNEL = "LIDAR_TOP"
-TABLES = (
-    "attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map",
-    "sample", "sample_annotation", "sample_data", "scene", "sensor", "visibility",
-)
-POINT_DIMS = 5  # x, y, z, intensity, ring: nuScenes' .pcd.bin layout
-MAX_ABS_COORD_M = 1000.0  # no lidar return is a kilometre away: larger values mean garbage
-
-
-@dataclass(frozen=True)
-class Frame:
-    timestamp_us: int
-    points_ego: np.ndarray  # (N, 4) float32: x, y, z [m] in the ego frame, intensity
-    sensor_xyz_ego_m: np.ndarray  # (3,) float64: lidar origin in the ego frame
-    ego_xy_m: np.ndarray  # (2,) float64: ego position, global frame
-    ego_yaw_rad: float  # ego heading, global frame, CCW from +x (east)
-    sample_data_token: str
-    is_key_frame: bool
-
-
-@dataclass(frozen=True)
-class Boxes:
-    """Annotated objects at one instant; K rows, all arrays in the global frame."""
-
-    center_xy_m: np.ndarray  # (K, 2) float64
-    size_lw_m: np.ndarray  # (K, 2) float64: length (along heading), width
-    yaw_rad: np.ndarray  # (K,) float64
-    velocity_xy_mps: np.ndarray  # (K, 2) float64; NaN where a track has one annotation
-    category: list[str]
-    instance_token: list[str]
-
-    def __len__(self) -> int:
-        return len(self.instance_token)
-
-
-def quaternion_matrix(wxyz) -> np.ndarray:
-    """Rotation matrix of a nuScenes quaternion [w, x, y, z]."""
-    w, x, y, z = np.asarray(wxyz, dtype=np.float64) / np.linalg.norm(wxyz)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def quaternion_yaw(wxyz) -> float:
-    """Heading (rotation about z) of a nuScenes quaternion, CCW from +x."""
-    rot = quaternion_matrix(wxyz)
-    return float(np.arctan2(rot[1, 0], rot[0, 0]))
-
-
-def read_points(path: str | Path) -> np.ndarray:
-    """A ``.pcd.bin`` as (N, 5) float32, refusing truncated or non-finite files."""
-    path = Path(path)
-    if not path.is_file():
-        raise AllogridError(f"lidar sweep file is missing: {path}")
-    # the size on disk, not what fromfile read: a cut inside a float is dropped by fromfile
-    size = path.stat().st_size
-    if size % (POINT_DIMS * 4):
-        raise AllogridError(
-            f"lidar sweep {path} is truncated or corrupt: {size} bytes is not a whole "
-            f"number of {POINT_DIMS} x float32 points (x, y, z, intensity, ring; {POINT_DIMS * 4} bytes each)"
-        )
-    if size == 0:
-        raise AllogridError(f"lidar sweep {path} holds no points (expected {POINT_DIMS} x float32 per point)")
-    points = np.fromfile(path, dtype=np.float32).reshape(-1, POINT_DIMS)
-    if not np.isfinite(points).all() or (np.abs(points[:, :3]) > MAX_ABS_COORD_M).any():
-        raise AllogridError(
-            f"lidar sweep {path} is corrupt: non-finite or implausible coordinates "
-            f"(expected |x|, |y|, |z| <= {MAX_ABS_COORD_M:g} m)"
-        )
-    return points
-
-
-def _check_tables(table_root: Path, param: str = "dataset.version") -> None:
-    if not table_root.is_dir():
-        found = sorted(p.parent.name for p in table_root.parent.glob("*/scene.json"))
-        raise AllogridError(
-            f"nuScenes version folder not found: {table_root} ({param} is {table_root.name!r}; "
-            f"the dataroot {table_root.parent} holds {found or 'no version folder'}): set {param} to one of them"
-        )
-    for table in TABLES:
-        if not (table_root / f"{table}.json").is_file():
-            raise AllogridError(f"nuScenes table missing: {table_root / table}.json")
-
 
 def _find_broken_table(table_root: Path) -> str:
     for table in TABLES:
@@ -128,7 +42,7 @@ def _load_nuscenes(dataroot: Path, version: str, param: str = "dataset.version")
     NuScenes = nuscenes_class()
 
     table_root = dataroot / version
-    _check_tables(table_root, param)
+    check_version_folder(table_root, param)
     try:
         return NuScenes(version=version, dataroot=str(dataroot), verbose=False)
     except (json.JSONDecodeError, UnicodeDecodeError, TypeError, AttributeError) as exc:
@@ -153,7 +67,7 @@ class SceneReader:
         self.test_version = test_version
         self._dbs: dict[str, object] = {}
         self._scene_db: dict[str, tuple[object, dict]] = {}
-        self._keyframes: dict[str, dict] = {}
+        self._records: dict[str, dict] = {}
         self._sweeps: dict[str, list[dict]] = {}
         self.synthetic = splits_mod.is_synthetic(self.dataroot)
 
@@ -279,120 +193,87 @@ class SceneReader:
 
     def check_scene(self, scene_name: str) -> None:
         """Every record the reader would use for the scene, checked without reading its points."""
-        self.sweeps(scene_name)
-        self._scene_keyframes(scene_name)
+        self.record(scene_name)
 
-    def frames(self, scene_name: str, rate_hz: float = 10.0) -> Iterator[Frame]:
-        """The scene's sweeps at ``rate_hz``: for each tick of a clock starting at the first
-        sweep, the sweep nearest in time (each sweep used at most once)."""
-        nusc, _ = self._scene(scene_name)
-        records = self.sweeps(scene_name)
-        times = np.array([r["timestamp"] for r in records], dtype=np.int64)
-        period_us = 1e6 / rate_hz
-        ticks = times[0] + np.arange(0, times[-1] - times[0] + period_us / 2, period_us)
-        pos = np.clip(np.searchsorted(times, ticks), 1, len(times) - 1)
-        nearer_left = (ticks - times[pos - 1]) <= (times[pos] - ticks)
-        chosen = np.unique(np.where(nearer_left, pos - 1, pos)) if len(times) > 1 else np.array([0])
-        for i in chosen:
-            yield self._frame(nusc, records[int(i)])
+    def record(self, scene_name: str) -> dict:
+        """The scene's record (``allogrid.data.scene_record``), as the devkit reads the tables."""
+        if scene_name not in self._records:
+            nusc, _ = self._scene(scene_name)
+            records = self.sweeps(scene_name)
+            poses = [nusc.get("ego_pose", r["ego_pose_token"]) for r in records]
+            calibs = [nusc.get("calibrated_sensor", r["calibrated_sensor_token"]) for r in records]
+            self._records[scene_name] = {
+                "format": FORMAT, "scene": scene_name, "version": Path(nusc.table_root).name,
+                "sweeps": {
+                    "token": [r["token"] for r in records],
+                    "timestamp_us": np.array([r["timestamp"] for r in records], dtype=np.int64),
+                    "filename": [r["filename"] for r in records],
+                    "is_key_frame": np.array([bool(r["is_key_frame"]) for r in records]),
+                    "ego_translation_m": np.array([p["translation"] for p in poses], dtype=np.float64),
+                    "ego_rotation_wxyz": np.array([p["rotation"] for p in poses], dtype=np.float64),
+                    "sensor_translation_m": np.array([c["translation"] for c in calibs], dtype=np.float64),
+                    "sensor_rotation_wxyz": np.array([c["rotation"] for c in calibs], dtype=np.float64),
+                },
+                **self._scene_keyframes(scene_name),
+            }
+        return self._records[scene_name]
 
-    def _frame(self, nusc, record: dict) -> Frame:
-        calib = nusc.get("calibrated_sensor", record["calibrated_sensor_token"])
-        pose = nusc.get("ego_pose", record["ego_pose_token"])
-        points = read_points(self.dataroot / record["filename"])
-        rot = quaternion_matrix(calib["rotation"])
-        sensor_xyz = np.asarray(calib["translation"], dtype=np.float64)
-        xyz_ego = points[:, :3].astype(np.float64) @ rot.T + sensor_xyz
-        points_ego = np.concatenate([xyz_ego, points[:, 3:4]], axis=1).astype(np.float32)
-        return Frame(
-            timestamp_us=int(record["timestamp"]),
-            points_ego=points_ego,
-            sensor_xyz_ego_m=sensor_xyz,
-            ego_xy_m=np.asarray(pose["translation"][:2], dtype=np.float64),
-            ego_yaw_rad=quaternion_yaw(pose["rotation"]),
-            sample_data_token=record["token"],
-            is_key_frame=bool(record["is_key_frame"]),
-        )
+    def frames(self, scene_name: str, rate_hz: float = 10.0) -> Iterator:
+        """The scene's sweeps at ``rate_hz`` (``IndexedScene.frames``)."""
+        return IndexedScene(self.record(scene_name), self.dataroot).frames(rate_hz)
+
+    def boxes(self, scene_name: str, timestamp_us: int):
+        """Ground-truth boxes at ``timestamp_us`` (``IndexedScene.boxes``)."""
+        return IndexedScene(self.record(scene_name), self.dataroot).boxes(timestamp_us)
 
     def _scene_keyframes(self, scene_name: str) -> dict:
-        """Per keyframe: timestamp and the annotations as arrays, velocity from neighbours."""
-        if scene_name in self._keyframes:
-            return self._keyframes[scene_name]
+        """The keyframes and boxes columns of the scene's record, velocity from the devkit."""
         nusc, scene = self._scene(scene_name)
         root = Path(nusc.table_root)
         where = f"scene {scene_name!r}"
-        frames = []
+        samples, anns = [], []
         token, by = scene["first_sample_token"], "scene"
         while token:
             sample = self._get(nusc, "sample", token, f"the sample chain of {where}", by)
             by = "sample"
             invariants.check_timestamp(root / "sample.json", sample)
-            if sample["scene_token"] != scene["token"] or (frames and sample["timestamp"] <= frames[-1]["timestamp_us"]):
+            if sample["scene_token"] != scene["token"] or (samples and sample["timestamp"] <= samples[-1]["timestamp"]):
                 raise AllogridError(f"{root / 'sample.json'}: sample {sample['token']!r} in the chain of {where} "
                                     "belongs to another scene or is not later than the sample before it "
                                     "(expected the scene's keyframes in time order)")
-            anns = [self._get(nusc, "sample_annotation", a, f"sample {sample['token']!r}", "sample") for a in sample["anns"]]
-            ann_tokens = [a["token"] for a in anns]
-            table = root / "sample_annotation.json"
-            invariants.check_positions(table, ann_tokens, invariants.field_array(table, anns, "translation", 3),
-                                       invariants.MAX_ABS_POSITION_M, "box")
-            invariants.check_rotations(table, ann_tokens, invariants.field_array(table, anns, "rotation", 4), "box")
-            invariants.check_sizes(table, ann_tokens, invariants.field_array(table, anns, "size", 3))
-            try:
-                # the devkit follows each annotation's prev/next for its velocity
-                velocity = np.array([nusc.box_velocity(a["token"])[:2] for a in anns], dtype=np.float64).reshape(-1, 2)
-            except KeyError as exc:
-                raise AllogridError(f"{table}: an annotation of sample {sample['token']!r} has a prev or next "
-                                    f"token that the table does not hold ({exc})") from exc
-            frames.append({
-                "timestamp_us": sample["timestamp"],
-                "instance": [a["instance_token"] for a in anns],
-                "category": [a["category_name"] for a in anns],
-                "center": np.array([a["translation"][:2] for a in anns], dtype=np.float64).reshape(-1, 2),
-                # nuScenes stores size as [width, length, height]
-                "size_lw": np.array([[a["size"][1], a["size"][0]] for a in anns], dtype=np.float64).reshape(-1, 2),
-                "yaw": np.array([quaternion_yaw(a["rotation"]) for a in anns], dtype=np.float64),
-                "velocity": velocity,
-            })
+            samples.append(sample)
+            anns.append([self._get(nusc, "sample_annotation", a, f"sample {sample['token']!r}", "sample")
+                         for a in sample["anns"]])
             token = sample["next"]
-        self._keyframes[scene_name] = {"times": np.array([f["timestamp_us"] for f in frames]), "frames": frames}
-        return self._keyframes[scene_name]
-
-    def boxes(self, scene_name: str, timestamp_us: int) -> Boxes:
-        """Ground-truth boxes at ``timestamp_us``: tracks annotated at both neighbouring
-        keyframes are interpolated linearly (yaw along the shorter arc); a track annotated at
-        only one of them appears while that keyframe is the nearer one. Outside the scene's
-        keyframes, the first or last keyframe's boxes."""
-        kf = self._scene_keyframes(scene_name)
-        times, frames = kf["times"], kf["frames"]
-        i1 = int(np.searchsorted(times, timestamp_us, side="left"))
-        if i1 == 0 or i1 >= len(times):
-            f = frames[0 if i1 == 0 else -1]
-            return Boxes(f["center"], f["size_lw"], f["yaw"], f["velocity"], list(f["category"]), list(f["instance"]))
-        i0 = i1 - 1
-        f0, f1 = frames[i0], frames[i1]
-        w = (timestamp_us - times[i0]) / (times[i1] - times[i0])
-        index1 = {tok: k for k, tok in enumerate(f1["instance"])}
-        both0 = np.array([k for k, tok in enumerate(f0["instance"]) if tok in index1], dtype=np.int64)
-        both1 = np.array([index1[f0["instance"][k]] for k in both0], dtype=np.int64)
-        dyaw = np.angle(np.exp(1j * (f1["yaw"][both1] - f0["yaw"][both0])))
-        parts = [(
-            (1 - w) * f0["center"][both0] + w * f1["center"][both1],
-            (1 - w) * f0["size_lw"][both0] + w * f1["size_lw"][both1],
-            np.angle(np.exp(1j * (f0["yaw"][both0] + w * dyaw))),
-            (1 - w) * f0["velocity"][both0] + w * f1["velocity"][both1],
-            [f0["category"][k] for k in both0],
-            [f0["instance"][k] for k in both0],
-        )]
-        lone, lone_src = (f0, set(f0["instance"]) - set(f1["instance"])) if w < 0.5 else (f1, set(f1["instance"]) - set(f0["instance"]))
-        idx = np.array([k for k, tok in enumerate(lone["instance"]) if tok in lone_src], dtype=np.int64)
-        parts.append((lone["center"][idx], lone["size_lw"][idx], lone["yaw"][idx], lone["velocity"][idx],
-                      [lone["category"][k] for k in idx], [lone["instance"][k] for k in idx]))
-        return Boxes(
-            np.concatenate([p[0] for p in parts]).reshape(-1, 2),
-            np.concatenate([p[1] for p in parts]).reshape(-1, 2),
-            np.concatenate([p[2] for p in parts]),
-            np.concatenate([p[3] for p in parts]).reshape(-1, 2),
-            [c for p in parts for c in p[4]],
-            [t for p in parts for t in p[5]],
-        )
+        if samples[-1]["token"] != scene["last_sample_token"]:
+            raise AllogridError(
+                f"{root / 'scene.json'}: {where} has last_sample_token {scene['last_sample_token']!r}, but its chain "
+                f"of samples ends at {samples[-1]['token']!r} after {len(samples)} samples "
+                "(expected the chain from first_sample_token to end at last_sample_token)")
+        flat = [a for per_sample in anns for a in per_sample]
+        tokens = [a["token"] for a in flat]
+        table = root / "sample_annotation.json"
+        xyz = invariants.field_array(table, flat, "translation", 3)
+        rot = invariants.field_array(table, flat, "rotation", 4)
+        size = invariants.field_array(table, flat, "size", 3)
+        invariants.check_positions(table, tokens, xyz, invariants.MAX_ABS_POSITION_M, "box")
+        invariants.check_rotations(table, tokens, rot, "box")
+        invariants.check_sizes(table, tokens, size)
+        try:
+            # the devkit follows each annotation's prev/next for its velocity
+            velocity = np.array([nusc.box_velocity(t)[:2] for t in tokens], dtype=np.float64).reshape(-1, 2)
+        except KeyError as exc:
+            raise AllogridError(f"{table}: an annotation of {where} has a prev or next "
+                                f"token that the table does not hold ({exc})") from exc
+        counts = np.array([len(a) for a in anns], dtype=np.int64)
+        return {
+            "keyframes": {
+                "token": [s["token"] for s in samples],
+                "timestamp_us": np.array([s["timestamp"] for s in samples], dtype=np.int64),
+                "first_box": np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64),
+            },
+            "boxes": {
+                "instance": [a["instance_token"] for a in flat], "category": [a["category_name"] for a in flat],
+                "translation_m": xyz, "size_wlh_m": size, "rotation_wxyz": rot, "velocity_xy_mps": velocity,
+            },
+        }

@@ -62,6 +62,39 @@ COUNT_META = ("frames_in", "frames_out", "window_stride")
 MAX_CHANNEL_SUM = 255 + 3
 
 
+# a window's frame, uncompressed, per pixel: two views of 3 uint8 channels, their two float16
+# velocity channels each, two boolean common-region masks
+RAW_BYTES_PER_PIXEL = 2 * 3 + 2 * 2 * 2 + 2
+# the grid file's size over its arrays' raw size: the largest ratio of the default run's 16
+# files at zlib level 1 is about 0.13 (``benchmarks/bench_grid_storage.py``); asked for twice
+# that, so that a denser scene does not run out of space after the filter
+SIZE_OVER_RAW = 0.25
+
+
+def windows_in(n_frames: int, frames: int, first: int, stride: int) -> int:
+    """How many windows of ``frames`` frames, one every ``stride`` from frame ``first``, fit."""
+    return max(0, (n_frames - first - frames) // stride + 1)
+
+
+def expected_bytes(n_windows: int, frames: int, cells: int) -> int:
+    """About how large a grid file of ``n_windows`` windows of ``frames`` frames of
+    ``cells`` x ``cells`` pixels is (``SIZE_OVER_RAW`` of the raw arrays)."""
+    return int(n_windows * frames * cells * cells * RAW_BYTES_PER_PIXEL * SIZE_OVER_RAW) + 2**20
+
+
+def check_free_space(path: str | Path, n_bytes: int) -> None:
+    """Refuse, before the filter runs, a grid file the output's file system has no room for."""
+    from allogrid.atomic import free_bytes
+
+    folder = Path(path).parent
+    while not folder.exists():
+        folder = folder.parent
+    free = free_bytes(folder)
+    if free < n_bytes:
+        raise AllogridError(f"not enough space to write {path}: about {n_bytes / 1e6:.1f} MB needed, "
+                            f"{free / 1e6:.1f} MB free on the file system of {folder} (free some space and rerun)")
+
+
 def write(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> None:
     for name, dtype in REQUIRED.items():
         if name not in arrays:

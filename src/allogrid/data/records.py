@@ -1,0 +1,94 @@
+"""The per-scene record store: written once by the data stage, read by each grid job.
+
+``allogrid data`` reads the dataroot's tables once (``allogrid.data.tables``) and writes one
+record per planned scene into the folder ``scenes/`` beside its manifest
+(``resources/dataset.json``), whose ``scene_records`` lists each record's sha256. A grid job
+given the manifest opens its scene's record and checks the digest, so it reads exactly what
+the data stage checked, without the tables. Without a manifest (a grid job run by hand) the
+scene's record is built from the tables, with the same checks.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+from allogrid.data import scene_record, tables
+from allogrid.data import splits as splits_mod
+from allogrid.errors import AllogridError
+from allogrid.jsonfile import read_json
+
+log = logging.getLogger(__name__)
+
+FOLDER = "scenes"
+
+
+def folder_of(manifest: str | Path) -> Path:
+    """The records folder that belongs to a data-stage manifest."""
+    return Path(manifest).with_name(FOLDER)
+
+
+def versions_by_split(dataset: dict[str, Any]) -> dict[str, list[str]]:
+    """The splits each version folder holds: with a test version (the paper's v1.0-test) it
+    holds the test split and the main version the train split; otherwise one holds both."""
+    if dataset.get("test_version"):
+        return {dataset["version"]: ["train"], dataset["test_version"]: ["test"]}
+    return {dataset["version"]: ["train", "test"]}
+
+
+def write_all(dataset: dict[str, Any], planned: dict[str, list[str]], folder: Path) -> dict[str, str]:
+    """Check and write the record of every planned scene into ``folder``; their sha256 by name.
+
+    Version folders are read one after the other, so that only one version's tables are
+    held at a time."""
+    root = Path(dataset["root"])
+    synth_splits = splits_mod.read_synth_splits(root) if splits_mod.is_synthetic(root) else None
+    digests: dict[str, str] = {}
+    for version, splits in versions_by_split(dataset).items():
+        param = "dataset.version" if version == dataset["version"] else "dataset.test_version"
+        version_tables = tables.VersionTables(root, version, param)
+        present = set(version_tables.scene_names())
+        for split in splits:
+            allowed = present & set(synth_splits[split]) if synth_splits is not None else present
+            missing = [name for name in planned[split] if name not in allowed]
+            if missing:
+                raise AllogridError(
+                    f"{len(missing)} {split} scene(s) the run plans with are not in {root}: "
+                    f"{missing[:5]}{' ...' if len(missing) > 5 else ''}")
+            for name in planned[split]:
+                digests[name] = scene_record.write(folder / f"{name}.json", version_tables.record(name))
+        log.info("%s: %d scene records written", version, sum(len(planned[s]) for s in splits))
+        del version_tables
+    return digests
+
+
+def from_manifest(manifest: str | Path, dataset: dict[str, Any], scene: str) -> dict[str, Any]:
+    """The scene's record, as the data stage that wrote ``manifest`` checked it."""
+    content = read_json(Path(manifest), "the dataset manifest `allogrid data` writes")
+    if not isinstance(content, dict) or not isinstance(content.get("scene_records"), dict):
+        raise AllogridError(f"{manifest}: no 'scene_records' (written by an older `allogrid data`?): "
+                            "rerun `allogrid data`")
+    made_for = {key: content.get(key) for key in ("root", "version", "test_version")}
+    wanted = {key: dataset.get(key) for key in ("root", "version", "test_version")}
+    if made_for != wanted:
+        raise AllogridError(f"{manifest} describes the dataset {made_for}, but the params name {wanted}: "
+                            "rerun `allogrid data`")
+    digests = content["scene_records"].get("sha256")
+    if not isinstance(digests, dict) or scene not in digests:
+        raise AllogridError(f"scene {scene!r} not found in {manifest} (the scenes this run plans with; "
+                            f"{len(digests) if isinstance(digests, dict) else 0} listed)")
+    return scene_record.read(folder_of(manifest) / f"{scene}.json", expect_sha256=digests[scene])
+
+
+def open_scene(dataset: dict[str, Any], scene: str, manifest: str | Path | None = None) -> scene_record.IndexedScene:
+    """A grid job's scene: from the data stage's records when ``manifest`` is given, else
+    built from the tables."""
+    if manifest is not None:
+        record = from_manifest(manifest, dataset, scene)
+    else:
+        root = Path(dataset["root"])
+        if not root.is_dir():
+            raise AllogridError(f"dataroot not found: {root} (dataset.root)")
+        record = tables.find_scene(root, dataset["version"], dataset.get("test_version"), scene)
+    return scene_record.IndexedScene(record, dataset["root"])
