@@ -12,6 +12,7 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -698,3 +699,61 @@ def test_a_count_of_threads_or_jobs_below_one_is_refused(run, tmp_path, command,
              "synth": []}[command]
     proc = allogrid(command, "--params", run / "params.yaml", option, "0", *extra)
     refused(proc, f"argument {option}: 0 is not at least 1")
+
+
+# ---- a params file that is not text, a scene that disagrees with its chain, a full disk ----
+
+
+def test_a_params_file_that_is_not_text_is_refused(run, tmp_path):
+    bad = tmp_path / "params.yaml"
+    bad.write_bytes((run / "params.yaml").read_bytes().replace(b"dataset:", b"dataset:\xff\xfe", 1))
+    proc = allogrid("grids", "--params", bad, "--scene", TEST, "--out", tmp_path / "g.npz")
+    refused(proc, str(bad), "is not UTF-8 text")
+    nothing_written(tmp_path / "g.npz")
+
+
+def test_a_scene_whose_last_sample_disagrees_with_its_chain_is_refused(run, tmp_path):
+    version_dir, params = dataroot_copy(run, tmp_path)
+
+    def early_end(scenes):
+        scene = next(s for s in scenes if s["name"] == TEST)
+        scene["last_sample_token"] = scene["first_sample_token"]
+
+    _edit_table(version_dir / "scene.json", early_end)
+    out = tmp_path / "g.npz"
+    proc = allogrid("grids", "--params", params, "--scene", TEST, "--out", out, "--device", "cpu")
+    refused(proc, str(version_dir / "scene.json"), f"scene {TEST!r} has last_sample_token",
+            "but its chain of samples ends at")
+    nothing_written(out, tmp_path / "g.accuracy.json")
+
+
+def _on_a_small_disk(size_kb: int, folder: Path, *argv) -> subprocess.CompletedProcess:
+    """``allogrid argv`` with ``folder`` a file system of ``size_kb`` (a tmpfs in a mount
+    namespace of its own: a real full disk, for this command only)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    if subprocess.run(["unshare", "-rm", "true"], capture_output=True).returncode != 0:
+        pytest.fail("unshare -rm (a user and mount namespace) is not permitted here: no small disk to fill")
+    command = " ".join(shlex.quote(str(a)) for a in (ALLOGRID, *argv))
+    env = {**os.environ, "ALLOGRID_NO_PROGRESS": "1", "OMP_NUM_THREADS": "1"}
+    return subprocess.run(["unshare", "-rm", "sh", "-c", f"mount -t tmpfs -o size={size_kb}k tmpfs "
+                           f"{shlex.quote(str(folder))} && exec {command}"], capture_output=True, text=True, env=env)
+
+
+def test_a_disk_without_room_for_the_grid_file_is_refused_before_the_filter(run, tmp_path):
+    disk = tmp_path / "small"
+    out = disk / "g.npz"
+    proc = _on_a_small_disk(64, disk, "grids", "--params", run / "params.yaml", "--scene", TEST,
+                            "--out", out, "--device", "cpu")
+    refused(proc, f"not enough space to write {out}", "MB needed", "MB free on the file system of")
+    assert "filter" not in proc.stderr  # refused before the work
+
+
+def test_a_disk_that_fills_while_writing_is_named(run, tmp_path):
+    disk = tmp_path / "small"
+    out = disk / "dataset.json"
+    params = yaml.safe_load((run / "params.yaml").read_text())
+    params["dataset"]["root"] = str(tmp_path / "synth")  # the dataroot off the small disk
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    proc = _on_a_small_disk(16, disk, "data", "--params", tmp_path / "params.yaml", "--out", out)
+    refused(proc, "no space left to write", "MB free on the file system of", "nothing was written")
+    assert "Traceback" not in proc.stderr

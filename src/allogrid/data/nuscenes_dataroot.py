@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import orjson
+
 from allogrid.atomic import write_text_atomic
 from allogrid.data import download, unpack
 from allogrid.errors import AllogridError
@@ -120,10 +122,10 @@ def validate_version(root: Path, version: str) -> dict[str, int]:
     for table in TABLES:
         path = folder / f"{table}.json"
         try:
-            records = json.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            records = orjson.loads(path.read_bytes())
+        except (OSError, orjson.JSONDecodeError) as exc:
             raise AllogridError(f"{path}: not a readable JSON table ({exc})") from exc
-        if not isinstance(records, list):
+        if not isinstance(records, list) or not all(isinstance(r, dict) for r in records):
             raise AllogridError(f"{path}: expected a JSON list of records, got {type(records).__name__}")
         counts[table] = len(records)
         if table == "sample_data":

@@ -204,13 +204,14 @@ def _chain(samples: list[dict], first: str) -> list[dict]:
 
 
 def write_version(synth_root: str | Path, synth_version: str, out_root: str | Path, version: str,
-                  real_scenes: int = 2, scenes: int | None = None) -> Path:
+                  real_scenes: int = 2, scenes: int | None = None, copy_from: int = 0) -> Path:
     """Write ``out_root/version`` at the size of nuScenes' ``version``; returns its folder.
 
     The first ``real_scenes`` scenes are copies of the synthetic dataroot's (lidar files
     linked); the rest are metadata alone, their LIDAR_TOP records naming files that exist
     (symbolic links to one empty file, so that a check that every file is present passes)
-    but hold no points. ``scenes`` caps the count (tests); default: the whole version."""
+    but hold no points. The copies are of the synthetic scenes from the ``copy_from``-th in
+    its scene table on. ``scenes`` caps the count (tests); default: the whole version."""
     import orjson
 
     synth_root, out_root = Path(synth_root), Path(out_root)
@@ -219,7 +220,7 @@ def write_version(synth_root: str | Path, synth_version: str, out_root: str | Pa
     annotate = version != "v1.0-test"
     writer = _Writer(src)
     base_t0 = 1_533_000_000_000_000
-    copied = src["scene"][:real_scenes]
+    copied = src["scene"][copy_from:copy_from + real_scenes]
     for k, name in enumerate(names):
         if k < len(copied):
             writer.add_copied_scene(src, copied[k], name, k, annotate)
