@@ -7,6 +7,8 @@ rule data:
         "resources/dataset.json",
     log:
         "logs/data.log",
+    benchmark:
+        "logs/benchmark/data.tsv"
     conda:
         "../envs/allogrid.yaml"
     threads: 2
@@ -22,6 +24,8 @@ rule lpips_weights:
         "resources/lpips/alex_lpips_v0.1.pt",
     log:
         "logs/lpips_weights.log",
+    benchmark:
+        "logs/benchmark/lpips_weights.tsv"
     conda:
         "../envs/allogrid.yaml"
     params:

@@ -12,6 +12,8 @@ rule evaluate:
         predictions="results/predictions/{net}_{frame}.npz",
     log:
         "logs/evaluate/{net}_{frame}.log",
+    benchmark:
+        "logs/benchmark/evaluate/{net}_{frame}.tsv"
     conda:
         "../envs/allogrid.yaml"
     threads: 1
@@ -44,6 +46,8 @@ rule evaluate_baseline:
         predictions="results/predictions/{baseline}_{frame}.npz",
     log:
         "logs/evaluate/{baseline}_{frame}.log",
+    benchmark:
+        "logs/benchmark/evaluate/{baseline}_{frame}.tsv"
     conda:
         "../envs/allogrid.yaml"
     threads: 1

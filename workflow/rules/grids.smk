@@ -9,6 +9,8 @@ rule grids:
         accuracy="resources/grids/{scene}.accuracy.json",
     log:
         "logs/grids/{scene}.log",
+    benchmark:
+        "logs/benchmark/grids/{scene}.tsv"
     conda:
         "../envs/allogrid.yaml"
     threads: 1
@@ -43,6 +45,8 @@ rule grid_accuracy:
         "results/grid_accuracy.json",
     log:
         "logs/grid_accuracy.log",
+    benchmark:
+        "logs/benchmark/grid_accuracy.tsv"
     conda:
         "../envs/allogrid.yaml"
     params:
@@ -66,6 +70,8 @@ rule grids_figure:
         gif="results/grids/fig2_{scene}.gif",
     log:
         "logs/grids_figure/{scene}.log",
+    benchmark:
+        "logs/benchmark/grids_figure/{scene}.tsv"
     conda:
         "../envs/allogrid.yaml"
     params:

@@ -23,6 +23,8 @@ rule report:
         ),
     log:
         "logs/report.log",
+    benchmark:
+        "logs/benchmark/report.tsv"
     conda:
         "../envs/allogrid.yaml"
     params:

@@ -8,6 +8,8 @@ rule sequences:
         directory("resources/sequences/{frame}"),
     log:
         "logs/sequences/{frame}.log",
+    benchmark:
+        "logs/benchmark/sequences/{frame}.tsv"
     conda:
         "../envs/allogrid.yaml"
     params:

@@ -11,6 +11,8 @@ rule train:
         live_plots=directory("results/models/{net}_{frame}/dvclive/plots"),
     log:
         "logs/train/{net}_{frame}.log",
+    benchmark:
+        "logs/benchmark/train/{net}_{frame}.tsv"
     # the longest trainings first (allogrid.workflow.training_priority)
     priority: lambda w: training_priority(config, w.net)
     conda:
