@@ -61,9 +61,10 @@ def make_dataroot(root: Path, real_scenes: int) -> Path:
     params = load(ROOT / "params.yaml")
     params["dataset"].update(source="synth", version=SYNTH_VERSION, root=str(root / "synth"))
     params["synth"].update(scenes_train=real_scenes, scenes_test=real_scenes)
-    t0 = time.perf_counter()
-    generate_dataroot(validate(params), jobs=2)
-    print(f"synthetic dataroot of {2 * real_scenes} scenes: {time.perf_counter() - t0:.0f} s", flush=True)
+    if not (root / "synth" / SYNTH_VERSION / ".complete").is_file():
+        t0 = time.perf_counter()
+        generate_dataroot(validate(params), jobs=2)
+        print(f"synthetic dataroot of {2 * real_scenes} scenes: {time.perf_counter() - t0:.0f} s", flush=True)
     t0 = time.perf_counter()
     write_version(root / "synth", SYNTH_VERSION, out, "v1.0-trainval", real_scenes=real_scenes)
     write_version(root / "synth", SYNTH_VERSION, out, "v1.0-test", real_scenes=real_scenes, copy_from=real_scenes)
@@ -103,15 +104,16 @@ def timed(argv: list[str], stop_at: re.Pattern | None = None) -> tuple[float, fl
 
 
 def devkit_startup(params: Path, scene: str) -> list[str]:
-    code = (
-        "import time, yaml, sys; sys.path.insert(0, %r)\n"
-        "from allogrid.startup import seconds_since_process_start, peak_memory_gb, STARTUP_MESSAGE\n"
-        "from allogrid.data.reader import SceneReader\n"
-        "ds = yaml.safe_load(open(%r))['dataset']\n"
-        "reader = SceneReader(ds['root'], ds['version'], ds['test_version'])\n"
-        "next(iter(reader.frames(%r)))\n"
-        "print('devkit: ' + STARTUP_MESSAGE %% (seconds_since_process_start(), peak_memory_gb()), flush=True)\n"
-    ) % (str(ROOT / "src"), str(params), scene)
+    """A fresh interpreter that reads the scene's first sweep through nuscenes-devkit."""
+    code = "\n".join([
+        f"import sys, yaml; sys.path.insert(0, {str(ROOT / 'src')!r})",
+        "from allogrid.startup import seconds_since_process_start, peak_memory_gb, STARTUP_MESSAGE",
+        "from allogrid.data.reader import SceneReader",
+        f"ds = yaml.safe_load(open({str(params)!r}))['dataset']",
+        "reader = SceneReader(ds['root'], ds['version'], ds['test_version'])",
+        f"next(iter(reader.frames({scene!r})))",
+        "print('devkit: ' + STARTUP_MESSAGE % (seconds_since_process_start(), peak_memory_gb()), flush=True)",
+    ])
     return [sys.executable, "-c", code]
 
 

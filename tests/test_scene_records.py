@@ -165,8 +165,7 @@ def make_params_base(tmp_path: Path) -> dict:
     params["sequence"].update(warmup_s=0.5, window_stride=8)
     params["grids"]["resolution_m"] = 1.0
     params["grids"]["filter"]["particles"] = 5000
-    params["train"]["nets"] = ["predrnn"]
-    params["train"]["epochs"] = 1
+    params["train"].update(nets=["predrnn"], frames=["allo"], epochs=1)
     params["evaluate"].update(device="cpu", bootstrap_samples=20, baselines=["persistence"])
     return params
 
@@ -196,21 +195,23 @@ def test_the_paper_shape_runs_from_data_to_report(nuscenes_shaped, tmp_path):
     models = tmp_path / "models"
     assert cli.main(["train", "--params", p, "--net", "predrnn", "--frame", "allo", "--data", str(seq),
                      "--out", str(models / "predrnn_allo"), "--device", "cpu"]) == 0
-    from test_corrupt_inputs import save_lpips  # untrained LPIPS weights of the right shape
-
     import torch
 
     from allogrid.metrics.lpips import LPIPS
+    from test_corrupt_inputs import save_lpips  # untrained LPIPS weights of the right shape
 
     torch.manual_seed(0)
     params = yaml.safe_load(Path(p).read_text())
     save_lpips(LPIPS().state_dict(), tmp_path / "lpips.pt", params["evaluate"]["lpips_sha256"])
-    metrics = tmp_path / "metrics"
-    assert cli.main(["evaluate", "--params", p, "--net", "predrnn", "--frame", "allo", "--data", str(seq),
-                     "--models", str(models), "--lpips", str(tmp_path / "lpips.pt"),
-                     "--out", str(metrics / "predrnn_allo.json"), "--per-frame", str(metrics / "predrnn_allo.csv"),
-                     "--predictions", str(tmp_path / "pred" / "predrnn_allo.npz")]) == 0
-    assert json.loads((metrics / "predrnn_allo.json").read_text())
+    metrics, predictions = tmp_path / "metrics", tmp_path / "predictions"
+    for model in ("predrnn", "persistence"):
+        assert cli.main(["evaluate", "--params", p, "--net", model, "--frame", "allo", "--data", str(seq),
+                         "--models", str(models), "--lpips", str(tmp_path / "lpips.pt"),
+                         "--out", str(metrics / f"{model}_allo.json"), "--per-frame", str(metrics / f"{model}_allo.csv"),
+                         "--predictions", str(predictions / f"{model}_allo.npz")]) == 0
+    assert cli.main(["report", "--params", p, "--metrics", str(metrics), "--predictions", str(predictions),
+                     "--data", str(seq), "--out", str(tmp_path / "results")]) == 0
+    assert "predrnn" in (tmp_path / "results" / "table.md").read_text()
 
 
 def test_a_grid_job_reads_its_scene_alone(nuscenes_shaped, tmp_path):

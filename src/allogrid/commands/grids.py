@@ -39,8 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import dataclasses
-
-    import torch
+    import itertools
 
     from allogrid import startup
     from allogrid.atomic import write_text_atomic
@@ -48,8 +47,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.data import splits as splits_mod
     from allogrid.errors import AllogridError
     from allogrid.grids import storage
-    from allogrid.grids.config import grids_config, resolve_device, window_config
-    from allogrid.grids.scene import run_scene
+    from allogrid.grids.config import grids_config, window_config
     from allogrid.params import load
     from allogrid.writable import check_outputs
 
@@ -63,12 +61,14 @@ def run(args: argparse.Namespace) -> int:
     if not str(args.out).endswith(".npz"):
         raise AllogridError(f"--out must name a .npz file, got {args.out}")
     check_outputs(files=[args.out, accuracy_path(args.out)])
-    torch.set_num_threads(args.threads)
-    device = resolve_device(args.device or cfg.device)
     ds = params["dataset"]
-    # the scene's own records first: an unknown or broken scene is reported as such, not as
-    # a scene without ground truth
+    # the scene's own records and its first sweep before torch is imported: an unknown or
+    # broken scene is reported at once, and as such, not as a scene without ground truth
     scene = records.open_scene(ds, args.scene, args.dataset)
+    frames = scene.frames(rate_hz=1.0 / wcfg.dt_s)
+    first = next(frames)
+    log.info("scene %s: " + startup.STARTUP_MESSAGE, args.scene, startup.seconds_since_process_start(),
+             startup.peak_memory_gb())
     boxes_at = static_lookup = None
     if splits_mod.is_synthetic(ds["root"]):
         static_map = synth_truth.load_static_map(ds["root"], args.scene)
@@ -78,10 +78,18 @@ def run(args: argparse.Namespace) -> int:
     n_hint = scene.n_sweeps // max(1, round(20 * wcfg.dt_s))
     n_windows = storage.windows_in(n_hint, wcfg.frames, round(wcfg.warmup_s / wcfg.dt_s), wcfg.window_stride)
     storage.check_free_space(args.out, storage.expected_bytes(n_windows, wcfg.frames, cfg.view_cells))
+
+    import torch
+
+    from allogrid.grids.config import resolve_device
+    from allogrid.grids.scene import run_scene
+
+    torch.set_num_threads(args.threads)
+    device = resolve_device(args.device or cfg.device)
     log.info("scene %s: filter %d x %d cells at %.2f m on %s", args.scene, cfg.filter_cells,
              cfg.filter_cells, cfg.resolution_m, device)
-    result = run_scene(startup.first_frame_logged(scene.frames(rate_hz=1.0 / wcfg.dt_s), args.scene), cfg, wcfg, device,
-                       boxes_at, static_lookup, n_frames_hint=n_hint)
+    result = run_scene(itertools.chain([first], frames), cfg, wcfg, device, boxes_at, static_lookup,
+                       n_frames_hint=n_hint)
     meta = {
         "scene": args.scene,
         "dataset_version": ds["version"],

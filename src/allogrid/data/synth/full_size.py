@@ -50,10 +50,10 @@ def official_names(version: str) -> list[str]:
     return splits["train"] + splits["val"] if version == "v1.0-trainval" else splits["test"]
 
 
-def _tok(kind: int, scene: int, index: np.ndarray | int) -> np.ndarray:
+def _tok(kind: int, scene: int, index) -> list[str]:
     """32-hex-digit tokens, unique per table kind, scene and index (as nuScenes' are)."""
-    index = np.atleast_1d(np.asarray(index, dtype=np.int64))
-    return np.char.add(f"{kind:04x}{scene:08x}", np.char.zfill(np.char.mod("%x", index), 20))
+    prefix = f"{kind:04x}{scene:08x}"
+    return [f"{prefix}{int(i):020x}" for i in np.atleast_1d(index)]
 
 
 def _link(tokens: list[str]) -> tuple[list[str], list[str]]:
@@ -106,7 +106,7 @@ class _Writer:
         """A straight 20 s drive: samples, every sensor's records, boxes along tracks."""
         n_samples = int(SCENE_S * KEYFRAME_HZ)
         times = t0_us + np.arange(n_samples, dtype=np.int64) * int(1e6 / KEYFRAME_HZ)
-        tokens = list(_tok(2, k, np.arange(n_samples)))
+        tokens = _tok(2, k, np.arange(n_samples))
         prev, nxt = _link(tokens)
         scene_token, log_token = _tok(3, k, 0)[0], _tok(4, k, 0)[0]
         samples = [{"token": t, "timestamp": int(ts), "prev": p, "next": n, "scene_token": scene_token}
@@ -143,8 +143,8 @@ class _Writer:
             # a sweep belongs to the next keyframe at or after it (the devkit's convention)
             sample_of = np.clip(np.searchsorted(key_times, times), 0, len(samples) - 1)
             sample_of = np.where(is_key, key_of, sample_of)
-            sd_tokens = list(_tok(10 + c, k, np.arange(len(times))))
-            pose_tokens = list(_tok(40 + c, k, np.arange(len(times))))
+            sd_tokens = _tok(10 + c, k, np.arange(len(times)))
+            pose_tokens = _tok(40 + c, k, np.arange(len(times)))
             calib_token = _tok(70 + c, k, 0)[0]
             self.tables["calibrated_sensor"].append({
                 "token": calib_token, "sensor_token": self.sensors[channel]["token"],
@@ -153,27 +153,27 @@ class _Writer:
             xy, yaw = pose_at(times)
             prev, nxt = _link(sd_tokens)
             ext = "pcd.bin" if channel.startswith(("LIDAR", "RADAR")) else "jpg"
+            fileformat, height, width = ("pcd", 0, 0) if ext == "pcd.bin" else ("jpg", 900, 1600)
+            stamps, keys = times.tolist(), is_key.tolist()
+            sample_tokens = [samples[i]["token"] for i in sample_of.tolist()]
             self.tables["sample_data"].extend({
-                "token": sd_tokens[i], "sample_token": samples[sample_of[i]]["token"], "ego_pose_token": pose_tokens[i],
-                "calibrated_sensor_token": calib_token, "timestamp": int(times[i]),
-                "fileformat": "pcd" if ext == "pcd.bin" else "jpg", "is_key_frame": bool(is_key[i]),
-                "height": 0 if ext == "pcd.bin" else 900, "width": 0 if ext == "pcd.bin" else 1600,
-                "filename": f"{'samples' if is_key[i] else 'sweeps'}/{channel}/{k:05d}__{channel}__{int(times[i])}.{ext}",
-                "prev": prev[i], "next": nxt[i],
-            } for i in range(len(times)))
-            half = yaw / 2
+                "token": tok, "sample_token": st, "ego_pose_token": pose, "calibrated_sensor_token": calib_token,
+                "timestamp": t, "fileformat": fileformat, "is_key_frame": key, "height": height, "width": width,
+                "filename": f"{'samples' if key else 'sweeps'}/{channel}/{k:05d}__{channel}__{t}.{ext}",
+                "prev": p, "next": n,
+            } for tok, st, pose, t, key, p, n in zip(sd_tokens, sample_tokens, pose_tokens, stamps, keys, prev, nxt,
+                                                      strict=True))
             self.tables["ego_pose"].extend({
-                "token": pose_tokens[i], "timestamp": int(times[i]),
-                "rotation": [float(np.cos(half[i])), 0.0, 0.0, float(np.sin(half[i]))],
-                "translation": [float(xy[i, 0]), float(xy[i, 1]), 0.0],
-            } for i in range(len(times)))
+                "token": pose, "timestamp": t, "rotation": [c, 0.0, 0.0, sn], "translation": [x, y, 0.0],
+            } for pose, t, c, sn, x, y in zip(pose_tokens, stamps, np.cos(yaw / 2).tolist(), np.sin(yaw / 2).tolist(),
+                                              xy[:, 0].tolist(), xy[:, 1].tolist(), strict=True))
 
     def _boxes(self, k: int, samples: list[dict], pose_at) -> None:
         n_tracks = BOXES_PER_SAMPLE * len(samples) // SAMPLES_PER_TRACK
         rng = np.random.default_rng(k)
         start = rng.integers(0, len(samples) - SAMPLES_PER_TRACK + 1, n_tracks)
         ego_xy, _ = pose_at(np.array([s["timestamp"] for s in samples]))
-        ann_tokens = _tok(100, k, np.arange(n_tracks * SAMPLES_PER_TRACK)).reshape(n_tracks, SAMPLES_PER_TRACK)
+        ann_tokens = np.array(_tok(100, k, np.arange(n_tracks * SAMPLES_PER_TRACK))).reshape(n_tracks, SAMPLES_PER_TRACK)
         inst_tokens = _tok(101, k, np.arange(n_tracks))
         along = rng.uniform(-40, 40, n_tracks)
         side = rng.uniform(-15, 15, n_tracks)
