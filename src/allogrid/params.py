@@ -14,7 +14,7 @@ from typing import Any
 import yaml
 
 from allogrid.errors import AllogridError
-from allogrid.values import is_integer
+from allogrid.values import is_finite, is_integer
 
 SCHEMA_RESOURCE = "params.schema.yaml"
 
@@ -45,7 +45,11 @@ def validate(params: dict[str, Any], source: str = "params") -> dict[str, Any]:
     # JSON Schema counts 25.0 as an integer, but a YAML `25.0` reaches Python as a float,
     # which then fails deep inside (a slice, a range) with a traceback: only real integers
     base = jsonschema.Draft202012Validator
-    strict = base.TYPE_CHECKER.redefine("integer", lambda _checker, value: is_integer(value))
+    # and a number is finite: YAML's .nan and .inf are floats that every bound lets through
+    strict = base.TYPE_CHECKER.redefine_many({
+        "integer": lambda _checker, value: is_integer(value),
+        "number": lambda _checker, value: is_finite(value),
+    })
     validator = jsonschema.validators.extend(base, type_checker=strict)(load_schema())
     errors = sorted(validator.iter_errors(params), key=lambda e: list(e.absolute_path))
     if errors:
