@@ -84,9 +84,10 @@ def paper_params(dataroot: Path, work: Path) -> Path:
     return path
 
 
-def timed(argv: list[str], stop_at: re.Pattern | None = None) -> tuple[float, float, str]:
-    """Wall seconds, peak GB and the output of ``argv``; stopped once ``stop_at`` is printed."""
-    cmd = ["/usr/bin/time", "-f", "PEAK_KB %M", *argv]
+def timed(argv: list[str], stop_at: re.Pattern | None = None) -> tuple[float, float, float, str]:
+    """Wall seconds, CPU seconds, peak GB and the output of ``argv``; stopped once
+    ``stop_at`` is printed. On a loaded machine the CPU time is the steadier figure."""
+    cmd = ["/usr/bin/time", "-f", "PEAK_KB %M CPU_S %U %S", *argv]
     env = {**os.environ, "ALLOGRID_NO_PROGRESS": "1"}
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
@@ -99,8 +100,11 @@ def timed(argv: list[str], stop_at: re.Pattern | None = None) -> tuple[float, fl
     proc.wait()
     wall = time.perf_counter() - t0
     out = "".join(lines)
-    peak = re.findall(r"PEAK_KB (\d+)", out)
-    return wall, (int(peak[-1]) * 1024 / 1e9 if peak else float("nan")), out
+    found = re.findall(r"PEAK_KB (\d+) CPU_S ([0-9.]+) ([0-9.]+)", out)
+    if not found:
+        return wall, float("nan"), float("nan"), out
+    peak_kb, user_s, sys_s = found[-1]
+    return wall, float(user_s) + float(sys_s), int(peak_kb) * 1024 / 1e9, out
 
 
 def devkit_startup(params: Path, scene: str) -> list[str]:
@@ -130,25 +134,26 @@ def main() -> None:
     manifest = work / "dataset.json"
     scene = "scene-0001"  # the first official trainval scene, a copied one with sweeps
 
-    wall, peak, out = timed([_allogrid(), "data", "--params", str(params), "--out", str(manifest)])
+    wall, cpu, peak, out = timed([_allogrid(), "data", "--params", str(params), "--out", str(manifest)])
     if not manifest.is_file():
         sys.exit(f"allogrid data failed:\n{out[-3000:]}")
-    data = (wall, peak)
+    data = (wall, cpu, peak)
     grid = work / "grid.npz"
-    wall, peak, out = timed([_allogrid(), "grids", "--params", str(params), "--dataset", str(manifest),
+    _, _, peak, out = timed([_allogrid(), "grids", "--params", str(params), "--dataset", str(manifest),
                              "--scene", scene, "--out", str(grid)], stop_at=STARTUP_RE)
     found = STARTUP_RE.search(out)
     if found is None:
         sys.exit(f"the grid job did not reach its first sweep:\n{out[-3000:]}")
     startup = (float(found.group(1)), peak)
     if args.devkit:
-        _, peak, out = timed(devkit_startup(params, scene))
+        _, _, peak, out = timed(devkit_startup(params, scene))
         found = STARTUP_RE.search(out)
         if found is None:
             sys.exit(f"the devkit reader failed:\n{out[-3000:]}")
         print(f"grid job start-up through the devkit: {float(found.group(1)):.1f} s, {peak:.2f} GB peak")
-    print(f"machine: {os.cpu_count()} cores, {_cpu_name()}")
-    print(f"data: {data[0]:.1f} s, {data[1]:.2f} GB peak")
+    print(f"machine: {os.cpu_count()} cores, {_cpu_name()}, load average {os.getloadavg()[0]:.1f}")
+    print(f"data: {data[1]:.1f} s of CPU")
+    print(f"data: {data[0]:.1f} s, {data[2]:.2f} GB peak")
     print(f"grid job start-up: {startup[0]:.2f} s, {startup[1]:.2f} GB peak")
 
 

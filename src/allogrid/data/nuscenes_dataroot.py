@@ -128,13 +128,19 @@ def validate_version(root: Path, version: str) -> dict[str, int]:
         if not isinstance(records, list) or not all(isinstance(r, dict) for r in records):
             raise AllogridError(f"{path}: expected a JSON list of records, got {type(records).__name__}")
         counts[table] = len(records)
+        names = [r.get("filename") for r in records] if table in ("sample_data", "map") else []
+        if not all(isinstance(n, str) for n in names):
+            raise AllogridError(f"{path}: the 'filename' of some record is missing or not a string")
         if table == "sample_data":
-            lidar_files = {r.get("filename", "") for r in records if f"/{LIDAR}/" in r.get("filename", "")}
+            lidar_files = {n for n in names if f"/{LIDAR}/" in n}
         if table == "map":
             # the devkit opens every map's mask file when it loads the tables
-            for record in records:
-                if not (root / record.get("filename", "")).is_file():
-                    raise AllogridError(f"{path}: map file {root / record.get('filename', '')} is missing")
+            for name in names:
+                if not (root / name).is_file():
+                    raise AllogridError(f"{path}: map file {root / name} is missing")
+        # before the next table is parsed: two of trainval's large tables at once would
+        # double the peak
+        del records, names
     present = set()
     for sub in ("samples", "sweeps"):
         d = root / sub / LIDAR
