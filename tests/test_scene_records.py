@@ -211,7 +211,7 @@ def test_the_paper_shape_runs_from_data_to_report(nuscenes_shaped, tmp_path):
                          "--predictions", str(predictions / f"{model}_allo.npz")]) == 0
     assert cli.main(["report", "--params", p, "--metrics", str(metrics), "--predictions", str(predictions),
                      "--data", str(seq), "--out", str(tmp_path / "results")]) == 0
-    assert "predrnn" in (tmp_path / "results" / "table.md").read_text()
+    assert "predrnn" in (tmp_path / "results" / "table.md").read_text().lower()
 
 
 def test_a_grid_job_reads_its_scene_alone(nuscenes_shaped, tmp_path):

@@ -207,3 +207,14 @@ def _mtimes(root) -> dict:
             st = path.stat(follow_symlinks=False)
             times[path] = (st.st_atime_ns, st.st_mtime_ns)
     return times
+
+
+def measured_resources(path: str, params: dict[str, Any]) -> dict[str, dict[str, int]]:
+    """Each rule's ``mem_mb`` and ``runtime`` [min] for this run's profile (``report.profile``)
+    from the measured table at ``path`` (workflow/resources.yaml, which says how they were
+    measured); a profile the table does not name gets the paper's, its largest."""
+    import yaml
+
+    with open(path) as f:
+        table = yaml.safe_load(f)
+    return table.get(params["report"]["profile"], table["paper"])

@@ -8,6 +8,7 @@ from allogrid.scenes import scene_names
 from allogrid.workflow import (
     declared_values,
     input_size_keys,
+    measured_resources,
     record_in_dvc,
     training_priority,
     whole_dag,
@@ -42,6 +43,20 @@ wildcard_constraints:
     net="|".join(NETS),
     baseline="|".join(BASELINES) if BASELINES else "^$",
     frame="allo|ego",
+
+
+# memory and run time a job asks a cluster for, measured per profile (workflow/resources.yaml)
+RESOURCES = measured_resources(
+    os.path.join(workflow.basedir, "workflow", "resources.yaml"), config
+)
+
+
+def mem_mb(rule):
+    return RESOURCES[rule]["mem_mb"]
+
+
+def runtime(rule):
+    return RESOURCES[rule]["runtime"]
 
 
 def declared(*keys):

@@ -12,6 +12,9 @@ rule data:
     conda:
         "../envs/allogrid.yaml"
     threads: 2
+    resources:
+        mem_mb=mem_mb("data"),
+        runtime=runtime("data"),
     params:
         declared=declared("dataset", "synth", "download"),
         file=PARAMS_FILE,
@@ -28,6 +31,9 @@ rule lpips_weights:
         "logs/benchmark/lpips_weights.tsv"
     conda:
         "../envs/allogrid.yaml"
+    resources:
+        mem_mb=mem_mb("lpips_weights"),
+        runtime=runtime("lpips_weights"),
     params:
         declared=declared("evaluate.lpips_url", "evaluate.lpips_sha256"),
         file=PARAMS_FILE,

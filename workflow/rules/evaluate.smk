@@ -17,6 +17,9 @@ rule evaluate:
     conda:
         "../envs/allogrid.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb("evaluate"),
+        runtime=runtime("evaluate"),
     params:
         # the network's own parameters reach it through model.pt
         declared=declared(
@@ -51,6 +54,9 @@ rule evaluate_baseline:
     conda:
         "../envs/allogrid.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb("evaluate_baseline"),
+        runtime=runtime("evaluate_baseline"),
     params:
         declared=declared(
             "evaluate.bootstrap_samples",

@@ -15,7 +15,8 @@ rule grids:
         "../envs/allogrid.yaml"
     threads: 1
     resources:
-        mem_mb=4000,
+        mem_mb=mem_mb("grids"),
+        runtime=runtime("grids"),
     params:
         # every grids key but grids.device (where the filter runs, not what it gives)
         declared=declared(
@@ -49,6 +50,9 @@ rule grid_accuracy:
         "logs/benchmark/grid_accuracy.tsv"
     conda:
         "../envs/allogrid.yaml"
+    resources:
+        mem_mb=mem_mb("grid_accuracy"),
+        runtime=runtime("grid_accuracy"),
     params:
         # the test scenes it scores (allogrid.scenes); their grids are its inputs
         declared=declared(
@@ -74,6 +78,9 @@ rule grids_figure:
         "logs/benchmark/grids_figure/{scene}.tsv"
     conda:
         "../envs/allogrid.yaml"
+    resources:
+        mem_mb=mem_mb("grids_figure"),
+        runtime=runtime("grids_figure"),
     params:
         declared=declared(),
         file=PARAMS_FILE,

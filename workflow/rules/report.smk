@@ -27,6 +27,9 @@ rule report:
         "logs/benchmark/report.tsv"
     conda:
         "../envs/allogrid.yaml"
+    resources:
+        mem_mb=mem_mb("report"),
+        runtime=runtime("report"),
     params:
         declared=declared(
             "report",

@@ -12,6 +12,9 @@ rule sequences:
         "logs/benchmark/sequences/{frame}.tsv"
     conda:
         "../envs/allogrid.yaml"
+    resources:
+        mem_mb=mem_mb("sequences"),
+        runtime=runtime("sequences"),
     params:
         declared=declared(
             "sequence",

@@ -19,7 +19,8 @@ rule train:
         "../envs/allogrid.yaml"
     threads: 1
     resources:
-        mem_mb=8000,
+        mem_mb=mem_mb("train"),
+        runtime=runtime("train"),
         gpu=0,
     params:
         # not train.threads, train.device, train.checkpoint_steps: see allogrid.workflow

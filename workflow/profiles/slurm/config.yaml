@@ -10,31 +10,23 @@ retries: 1
 rerun-incomplete: true
 # squeue is enough where sacct has no database (tests/test_slurm.py's one-node cluster)
 slurm-status-command: squeue
+# Memory (mem_mb) and run time (runtime, minutes) come from each rule, per params profile:
+# workflow/resources.yaml holds the measured peaks and says how they were measured.
 default-resources:
-  mem_mb: 4000
-  runtime: 60        # minutes
   cpus_per_task: 1
 set-resources:
   data:
     cpus_per_task: 4
-    mem_mb: 8000
   grids:
-    mem_mb: 8000     # paper resolution: 600 x 600 cells, 1e6 particles
-    runtime: 30
     gpu: 1           # the filter runs in torch; drop to 0 on CPU-only partitions
   train:
     gpu: 1
     cpus_per_task: 8
-    mem_mb: 64000
-    runtime: 1440
   evaluate:
     gpu: 1
     cpus_per_task: 4
-    mem_mb: 32000
-    runtime: 120
   evaluate_baseline:
     cpus_per_task: 4
-    mem_mb: 32000
 set-threads:
   data: 4
   train: 8
