@@ -13,10 +13,10 @@ env: $(STAMP)
 
 # torch goes first and with its dependencies (a CUDA build pulls its nvidia-* wheels); the
 # rest comes from the lock without resolution, which keeps lpips from dragging in
-# torchvision (it breaks the torch build, see DESIGN.md). pip byte-compiles what it
+# torchvision (it breaks the torch build, docs/architecture.md). pip byte-compiles what it
 # installs one file at a time; compiling the whole environment afterwards on every core is
-# the same bytecode for less of the install's time (116 s against 88 s on 2 cores, README
-# "Tests and CI"), and the environments of CI and of this image do not write it lazily
+# the same bytecode for less of the install's time (116 s against 88 s on 2 cores,
+# docs/performance.md), and the environments of CI and of this image do not write it lazily
 # (PYTHONDONTWRITEBYTECODE), so without it every job would recompile torch on import. As
 # pip does, a source that does not compile under this interpreter (a test helper in newer
 # syntax) is skipped: the result of compile_dir is not the build's.
@@ -59,7 +59,7 @@ dvc-repro: scenes
 # end-to-end, kill and SLURM runs start together (the SLURM test mostly waits on the
 # executor's status checks), the files that copy the end-to-end run follow, and the
 # longest short files go first so that none is left alone at the end. More workers only
-# slowed every job by contention (README, "Tests and CI"). TEST_WORKERS=0 runs in one process.
+# slowed every job by contention (docs/performance.md). TEST_WORKERS=0 runs in one process.
 TEST_WORKERS ?= 4
 test: $(STAMP)
 	PATH=$(CURDIR)/$(BIN):$$PATH ALLOGRID_NO_PROGRESS=1 $(BIN)/python -m pytest $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder) $(PYTEST_ARGS)

@@ -1,6 +1,5 @@
 """PredRNN-V2 training step: ours against OpenSTL's PredRNNv2, same configuration, one process, interleaved.
 
-    python benchmarks/bench_predrnn_openstl.py /work/shared/reference/openstl
     python benchmarks/bench_predrnn_openstl.py OPENSTL_DIR --size 128 --layers 4 --hidden 32 --batch 4
 
 OPENSTL_DIR is a folder holding OpenSTL's two files ``openstl/modules/predrnnv2_modules.py`` and

@@ -23,7 +23,7 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 # that wait for that run, then the longest of the short files, so that no long file is
 # the last one left (longest first keeps the tail short). The rest follow in collection
 # order. Without xdist the order changes nothing. A file missing from the list only runs
-# later; the timings behind the order are in README, "Tests and CI".
+# later; the timings behind the order are in docs/performance.md.
 FILE_ORDER = [
     "test_workflow_e2e.py",
     "test_workflow_kill.py",

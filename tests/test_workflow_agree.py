@@ -87,7 +87,7 @@ def test_every_key_is_declared_or_run_only(steps):
 
 
 def test_plain_snakemake_reads_the_default_workflow_profile():
-    """`rerun-incomplete` must reach a plain `snakemake` (README: after an interruption)."""
+    """`rerun-incomplete` must reach a plain `snakemake` (docs/running.md: after an interruption)."""
     out = subprocess.run(["snakemake", "-n", "--cores", "1", "results/grid_accuracy.json"], cwd=ROOT,
                          capture_output=True, text=True, check=True)
     assert "Using workflow specific profile profiles/default" in out.stdout + out.stderr

@@ -54,7 +54,7 @@ def _exp_metrics(rev: dict, path: str) -> dict:
 
 
 def test_dvc_experiments_compare_variants(project):
-    """README's `dvc exp run -S ...` then `dvc exp show`, `dvc metrics diff`, `dvc plots diff`:
+    """docs/running.md's `dvc exp run -S ...` then `dvc exp show`, `dvc metrics diff`, `dvc plots diff`:
     the metrics and curves of the committed run and of the experiment are both read (they
     are in DVC's cache, not in git, which ignores results/), and show what changed. One
     model's evaluation is the target, so the experiment reruns that stage alone."""

@@ -1,4 +1,4 @@
-"""The common region of a sequence (paper, Section V-A; DESIGN.md, Conventions).
+"""The common region of a sequence (paper, Section V-A; docs/architecture.md, Conventions).
 
 At frame t it is the part of the allo grid that some ego grid of frames 0..t also
 covered: ``allo_rect ∩ (ego_rect_0 ∪ ... ∪ ego_rect_t)`` in the world. In allo pixels it

@@ -1,7 +1,7 @@
 """Where a view's pixels lie: the square, heading-up frame of an ego or allo view.
 
 The geometry of ``allogrid.grids.views`` without its rendering, in NumPy alone, so that the
-readers of a grid file (Fig. 2, the common region) need no torch (DESIGN.md, Conventions:
+readers of a grid file (Fig. 2, the common region) need no torch (docs/architecture.md, Conventions:
 row 0 is the far edge ahead, column 0 the left edge).
 """
 

@@ -1,7 +1,7 @@
 """Ego-centric and allo-centric images rendered from one filter state.
 
 Both views are square, ``size_m`` wide, ``resolution_m`` per pixel, heading up: row 0 is
-the far edge ahead, column 0 the left edge (DESIGN.md, Conventions). They differ only in
+the far edge ahead, column 0 the left edge (docs/architecture.md, Conventions). They differ only in
 the pose they hang from:
 
 - **ego**: the ego pose of the frame itself, the ego at the image centre;

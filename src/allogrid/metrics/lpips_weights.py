@@ -8,7 +8,7 @@ unpickler that can build numpy arrays and nothing else (a pickle can otherwise r
 code), converts it to :class:`allogrid.metrics.lpips.LPIPS`'s state dict, and requires
 its five linear layers to be equal to those of the installed ``lpips`` wheel
 (``lpips/weights/v0.1/alex.pth``), which is found without importing ``lpips`` (that
-imports torchvision, see DESIGN.md).
+imports torchvision, see docs/architecture.md, Install constraints).
 """
 
 from __future__ import annotations

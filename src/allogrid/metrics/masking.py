@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-# RGB = P(unknown), P(dynamic), P(static) (DESIGN.md, Channels); R is left out of the
+# RGB = P(unknown), P(dynamic), P(static) (docs/architecture.md, Conventions); R is left out of the
 # metrics because a zeroed R channel would score perfectly and inflate the mean.
 DYNAMIC, STATIC = 1, 2
 SCORED_CHANNELS = (DYNAMIC, STATIC)

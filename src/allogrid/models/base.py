@@ -38,7 +38,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-# P(static)'s place among the RGB channels, as the metrics name it (DESIGN.md, Channels)
+# P(static)'s place among the RGB channels, as the metrics name it (docs/architecture.md, Conventions)
 from allogrid.metrics.masking import STATIC as STATIC_CHANNEL
 from allogrid.models.baselines import check_spread_px
 from allogrid.models.registry import RESIDUAL_BASES

@@ -14,7 +14,7 @@ def per_channel(kind: str, pred: torch.Tensor, target: torch.Tensor) -> torch.Te
 
 def channel_weighted(kind: str, pred: torch.Tensor, target: torch.Tensor, alpha: float, beta: float,
                      dynamic_weight: float = 1.0, static_weight: float = 1.0) -> torch.Tensor:
-    # channels are R = unknown, G = dynamic, B = static (DESIGN.md); alpha < beta so the
+    # channels are R = unknown, G = dynamic, B = static (docs/architecture.md); alpha < beta so the
     # network spends its capacity on what is occupied rather than on what is unseen (Sec. III-C).
     # dynamic_weight = 1 is Eq. 1 exactly; above 1 it makes the sparse dynamic channel (about
     # 1 % of the cells) count in a short run (an option of the default profile, docs/models.md);
@@ -24,5 +24,5 @@ def channel_weighted(kind: str, pred: torch.Tensor, target: torch.Tensor, alpha:
 
 
 def occupancy_mse(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """The evaluation MSE: mean over the G and B channels only (DESIGN.md, evaluation channels)."""
+    """The evaluation MSE: mean over the G and B channels only (docs/architecture.md, Conventions)."""
     return per_channel("l2", pred, target)[1:].mean()
