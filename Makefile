@@ -31,12 +31,13 @@ $(STAMP): requirements/lock.txt pyproject.toml
 	$(BIN)/python -c "import importlib.util as u, torch, nuscenes, snakemake, dvc, allogrid; assert u.find_spec('lpips'), 'lpips missing'"
 	touch $(STAMP)
 
-# `make reproduce PROFILE=paper` makes profiles/paper.yaml the params.yaml of this checkout
-# (both Snakemake and DVC read params.yaml), then runs the study: `snakemake --cores N`
-# through `allogrid reproduce`, so that after an interruption the same command continues.
+# `make reproduce PROFILE=paper` writes params.yaml as its defaults with profiles/paper.yaml's
+# keys over them (both Snakemake and DVC read params.yaml; `git checkout params.yaml` brings
+# the defaults back), then runs the study: `snakemake --cores N` through `allogrid
+# reproduce`, so that after an interruption the same command continues.
 reproduce: $(STAMP)
 ifneq ($(PROFILE),)
-	cp profiles/$(PROFILE).yaml params.yaml
+	$(BIN)/allogrid profile $(PROFILE)
 endif
 	$(BIN)/allogrid scenes --write workflow/scenes.yaml
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/allogrid reproduce --cores $(CORES)

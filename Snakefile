@@ -1,5 +1,5 @@
 # allogrid: from lidar to Table I. `snakemake --cores 2` runs the whole study on params.yaml;
-# `snakemake --configfile profiles/paper.yaml ...` picks another profile. Every rule calls
+# `snakemake --configfile profiles/paper.yaml ...` merges a profile over it. Every rule calls
 # the `allogrid` command line; the logic lives in src/allogrid/.
 from snakemake.utils import min_version
 
@@ -9,8 +9,8 @@ min_version("9.0")
 
 
 # params.yaml read and validated by allogrid first: the `configfile:` line below would report
-# a YAML error without the file or the line. Files given with --configfile, which Snakemake
-# has parsed already, get the same schema check, with the key named.
+# a YAML error without the file or the line. Profiles given with --configfile, which Snakemake
+# merges over params.yaml, are merged the same way and the result gets the same check.
 check_params_files(["params.yaml", *workflow.overwrite_configfiles])
 
 

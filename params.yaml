@@ -2,7 +2,8 @@
 # One section per stage; every stage reads only the sections it declares in dvc.yaml and in
 # workflow/rules/*.smk. Validated against src/allogrid/params.schema.yaml at start-up.
 # Other profiles: profiles/paper.yaml (nuScenes trainval/test at the paper's scale) and
-# profiles/micro.yaml (the test suite). Select one with `make reproduce PROFILE=paper`.
+# profiles/micro.yaml (the test suite); each holds only the keys it changes from this file.
+# Select one with `make reproduce PROFILE=paper` (docs/configuration.md).
 
 dataset:
   source: synth            # synth | nuscenes

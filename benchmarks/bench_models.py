@@ -24,15 +24,15 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-# the paper's configuration of each network: the `models` blocks of profiles/paper.yaml, the
-# one place it is written (Sec. IV-B of the paper, official code where the paper is silent)
+# the paper's configuration of each network: the `models` blocks of params.yaml with
+# profiles/paper.yaml over them, the one place it is written (Sec. IV-B of the paper, official code where the paper is silent)
 PAPER_PROFILE = REPO / "profiles" / "paper.yaml"
 
 
 def paper_block(net: str) -> dict:
-    import yaml
+    from allogrid.params import load
 
-    return yaml.safe_load(PAPER_PROFILE.read_text())["models"][net]
+    return load([REPO / "params.yaml", PAPER_PROFILE])["models"][net]
 
 
 def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats: int, threads: int,

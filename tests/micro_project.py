@@ -38,6 +38,15 @@ def run(cmd, cwd, check=True, env_extra=None, **kw):
     return proc
 
 
+def write_profile_params(profile: str, dest: Path) -> None:
+    """``dest`` = params.yaml with ``profiles/<profile>.yaml`` merged over it, as
+    `make reproduce PROFILE=<profile>` writes it."""
+    from allogrid.commands.profile import merged_profile
+
+    merged = merged_profile(ROOT / "params.yaml", ROOT / "profiles" / f"{profile}.yaml", profile)
+    dest.write_text(yaml.safe_dump(merged, sort_keys=False))
+
+
 def make_project(dest: Path, profile: str = "micro") -> Path:
     for name in COPY:
         src = ROOT / name
@@ -45,7 +54,7 @@ def make_project(dest: Path, profile: str = "micro") -> Path:
             shutil.copytree(src, dest / name, symlinks=True, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
         else:
             shutil.copy2(src, dest / name)
-    shutil.copy2(ROOT / "profiles" / f"{profile}.yaml", dest / "params.yaml")
+    write_profile_params(profile, dest / "params.yaml")
     shutil.copytree(ROOT / "profiles" / "default", dest / "profiles" / "default")  # Snakemake's workflow profile
     (dest / ".gitignore").write_text("/resources/\n/results/\n/logs/\n.snakemake/\n")
     run(["allogrid", "scenes", "--write", "workflow/scenes.yaml"], dest)

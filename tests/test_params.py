@@ -18,10 +18,40 @@ def test_default_params_are_valid():
     params.load(ROOT / "params.yaml")
 
 
-@pytest.mark.parametrize("profile", sorted((ROOT / "profiles").glob("*.yaml")), ids=lambda p: p.stem)
-def test_profiles_are_valid(profile):
+PROFILES = sorted((ROOT / "profiles").glob("*.yaml"))
+
+
+def test_default_params_read_as_pyyaml_reads_them():
     # read with libyaml's parser: the same values as PyYAML's pure-Python safe_load
-    assert params.load(profile) == yaml.safe_load(profile.read_text())
+    assert params.load(ROOT / "params.yaml") == default()
+
+
+@pytest.mark.parametrize("profile", PROFILES, ids=lambda p: p.stem)
+def test_profiles_merged_over_the_defaults_are_valid(profile):
+    merged = params.load([ROOT / "params.yaml", profile])
+    assert merged["report"]["profile"] == profile.stem
+    assert merged == params.merge(default(), yaml.safe_load(profile.read_text()))
+
+
+def test_merge_replaces_leaves_and_merges_mappings():
+    base = {"a": {"b": 1, "c": [1, 2], "d": {"e": 0}}, "f": 2}
+    merged = params.merge(base, {"a": {"c": [3], "d": {"g": 1}}, "f": None})
+    assert merged == {"a": {"b": 1, "c": [3], "d": {"e": 0, "g": 1}}, "f": None}
+    assert base["a"]["c"] == [1, 2]  # the base is left as it was
+
+
+def test_a_misspelt_profile_key_is_named(tmp_path):
+    overlay = tmp_path / "typo.yaml"
+    overlay.write_text("grids:\n  resolutoin_m: 0.2\n")
+    with pytest.raises(AllogridError, match=r"(?s)params.yaml \+ .*typo.yaml.*resolutoin_m"):
+        params.load([ROOT / "params.yaml", overlay])
+
+
+def test_allo_ahead_must_be_the_rest_of_the_view(tmp_path):
+    overlay = tmp_path / "ahead.yaml"
+    overlay.write_text("grids:\n  allo_ahead_m: 45.0\n")
+    with pytest.raises(AllogridError, match="grids.allo_ahead_m must be grids.size_m - grids.allo_behind_m"):
+        params.load([ROOT / "params.yaml", overlay])
 
 
 def test_unknown_key_is_named():
@@ -87,12 +117,24 @@ def _dotted_keys(node, prefix=""):
     return keys
 
 
-@pytest.mark.parametrize("profile", sorted((ROOT / "profiles").glob("*.yaml")), ids=lambda p: p.stem)
-def test_profiles_have_the_default_keys(profile):
-    """A key added to params.yaml must be added to every profile too (no silent defaults)."""
+@pytest.mark.parametrize("profile", PROFILES, ids=lambda p: p.stem)
+def test_profiles_name_only_default_keys_they_change(profile):
+    """A profile is an overlay: every key it names exists in params.yaml (a misspelt or
+    removed key would otherwise be a silent no-op or an addition), and none repeats its
+    default (a repeated default would hide a later change of params.yaml)."""
+    from allogrid.workflow import lookup
+
     ours = _dotted_keys(yaml.safe_load(profile.read_text()))
-    expected = _dotted_keys(default())
-    assert ours == expected, f"{profile.name}: missing {sorted(expected - ours)}, extra {sorted(ours - expected)}"
+    defaults = default()
+    unknown = sorted(ours - _dotted_keys(defaults))
+    # a value given per frame kind ({allo: ..., ego: ...}) is one value: the profile may
+    # spell it where the default is one flag
+    unknown = [k for k in unknown if k.rsplit(".", 1)[-1] not in ("allo", "ego")]
+    assert not unknown, f"{profile.name} names keys params.yaml does not have: {unknown}"
+    overlay = yaml.safe_load(profile.read_text())
+    same = sorted(k for k in ours if k.rsplit(".", 1)[-1] not in ("allo", "ego")
+                  and lookup(overlay, k) == lookup(defaults, k))
+    assert not same, f"{profile.name} repeats defaults of params.yaml: {same}"
 
 
 def test_paper_smoke_differs_from_paper_only_in_counts():
@@ -100,8 +142,8 @@ def test_paper_smoke_differs_from_paper_only_in_counts():
     training windows, on synthetic data (its header says why each key may differ)."""
     from allogrid.workflow import leaf_keys, lookup
 
-    paper = yaml.safe_load((ROOT / "profiles/paper.yaml").read_text())
-    smoke = yaml.safe_load((ROOT / "profiles/paper-smoke.yaml").read_text())
+    paper = params.load([ROOT / "params.yaml", ROOT / "profiles/paper.yaml"])
+    smoke = params.load([ROOT / "params.yaml", ROOT / "profiles/paper-smoke.yaml"])
     allowed = {"dataset.source", "dataset.version", "dataset.root", "dataset.test_version",
                "synth.scenes_train", "synth.scenes_test", "synth.duration_s", "sequence.per_scene",
                "train.epochs", "train.max_train_sequences", "report.profile"}

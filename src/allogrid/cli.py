@@ -14,6 +14,7 @@ import logging
 import sys
 
 from allogrid.errors import AllogridError
+from allogrid.params import ParamsFiles
 
 # subcommand -> module under allogrid.commands; adding a stage is one line here.
 COMMANDS: dict[str, str] = {
@@ -30,9 +31,11 @@ COMMANDS: dict[str, str] = {
     "evaluate": "evaluate",
     "report": "report",
     "reproduce": "reproduce",
+    "profile": "profile",
 }
 
 log = logging.getLogger("allogrid")
+
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -43,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
         module = importlib.import_module(f"allogrid.commands.{module_name}")
         doc = (module.__doc__ or "").strip()
         p = sub.add_parser(name, help=doc.splitlines()[0] if doc else None, description=doc)
-        p.add_argument("--params", default="params.yaml", help="params file (default: params.yaml)")
+        p.add_argument("--params", action="append", type=str,
+                       help="params file (default: params.yaml); given again, a profile merged over it")
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser
@@ -61,6 +65,7 @@ def configure_logging(verbose: bool) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.params = ParamsFiles(args.params or ["params.yaml"])
     configure_logging(args.verbose)
     try:
         result = args._run(args)

@@ -8,6 +8,7 @@ at start-up with its dotted name, before any work is done.
 from __future__ import annotations
 
 from importlib import resources
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -57,9 +58,7 @@ def validate(params: dict[str, Any], source: str = "params") -> dict[str, Any]:
     return params
 
 
-def load(path: str | Path = "params.yaml") -> dict[str, Any]:
-    """Read and validate a params file."""
-    path = Path(path)
+def _read(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise AllogridError(f"params file not found: {path} (expected a YAML file like params.yaml)")
     try:
@@ -69,7 +68,67 @@ def load(path: str | Path = "params.yaml") -> dict[str, Any]:
         raise AllogridError(f"params file {path} is not valid YAML: {str(exc).replace('<unicode string>', str(path))}") from exc
     if not isinstance(params, dict):
         raise AllogridError(f"params file {path} must hold a mapping of sections, got {type(params).__name__}")
-    return validate(params, source=str(path))
+    return params
+
+
+def merge(base: dict[str, Any], overlay: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``overlay`` over it: mappings merge key by key, any other value (a list,
+    a number, a string, null) replaces the base's whole. Snakemake's ``--configfile`` merges
+    the same way, so a profile means the same to it and to the commands."""
+    out = dict(base)
+    for key, value in overlay.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def check_consistent(params: dict[str, Any], source: str) -> None:
+    """Values that must agree with each other (the schema checks each alone)."""
+    g = params["grids"]
+    if abs(g["allo_behind_m"] + g["allo_ahead_m"] - g["size_m"]) > 1e-6:
+        raise AllogridError(
+            f"invalid parameters in {source}: grids.allo_ahead_m must be grids.size_m - grids.allo_behind_m "
+            f"({g['size_m']} - {g['allo_behind_m']}), got {g['allo_ahead_m']}")
+
+
+def describe(paths: str | Path | Sequence[str | Path]) -> str:
+    """How an error message names one params file or a file with overlays."""
+    return str(paths) if isinstance(paths, (str, Path)) else " + ".join(str(p) for p in paths)
+
+
+class ParamsFiles(str):
+    """A command's ``--params``: a params file and the profiles merged over it, in order. As a
+    string it is how messages name them (one path alone, as without profiles); ``load``
+    reads ``.paths``."""
+
+    def __new__(cls, paths: Sequence[str]):
+        self = super().__new__(cls, describe(paths[0] if len(paths) == 1 else paths))
+        self.paths = [str(p) for p in paths]
+        return self
+
+
+def params_argv(paths: str | Path | Sequence[str | Path]) -> list[str]:
+    """The ``--params`` arguments that hand these files on to another command."""
+    paths = getattr(paths, "paths", paths)
+    files = [paths] if isinstance(paths, (str, Path)) else paths
+    return [arg for path in files for arg in ("--params", str(path))]
+
+
+def load(paths: str | Path | Sequence[str | Path] = "params.yaml") -> dict[str, Any]:
+    """Read and validate a params file, or a params file with overlays (profiles) merged over
+    it in order: the merged values are validated, so a key a profile misspells is named."""
+    # a command's --params (allogrid.cli.ParamsFiles) is a str that carries its files
+    paths = getattr(paths, "paths", paths)
+    files = [Path(paths)] if isinstance(paths, (str, Path)) else [Path(p) for p in paths]
+    params: dict[str, Any] = {}
+    for path in files:
+        params = merge(params, _read(path))
+    source = describe(paths)
+    validate(params, source=source)
+    check_consistent(params, source)
+    return params
 
 
 def model_epochs(params: dict[str, Any], net: str) -> int:

@@ -28,13 +28,21 @@ RUN_ONLY = frozenset({
 
 
 def check_params_files(paths: Iterable[str]) -> None:
-    """Read and validate each params file the workflow is given (the Snakefile's first act),
-    so that a YAML error or a wrong value is refused with the file, the line or the key, as
-    the `allogrid` commands refuse it, before Snakemake's own parser meets it."""
+    """Read the params file and the profiles the workflow is given, merged in order as
+    Snakemake merges them, and validate the result (the Snakefile's first act), so that a
+    YAML error or a wrong value is refused with the file, the line or the key, as the
+    `allogrid` commands refuse it, before Snakemake's own parser meets it."""
     from allogrid.params import load
 
-    for path in dict.fromkeys(str(p) for p in paths):
-        load(path)
+    load(list(dict.fromkeys(str(p) for p in paths)))
+
+
+def params_files(configfiles: Iterable[str]) -> list[str]:
+    """The `--params {params.file:q}` words of every job: params.yaml, then each
+    --configfile in order (`params.yaml --params profiles/x.yaml`), so that the commands
+    merge what Snakemake merged."""
+    files = list(dict.fromkeys(["params.yaml", *(str(p) for p in configfiles)]))
+    return [files[0], *(word for path in files[1:] for word in ("--params", path))]
 
 
 def lookup(params: dict[str, Any], dotted: str) -> Any:
@@ -145,10 +153,10 @@ def reproduce(snakemake_args: list[str], workdir: str = ".", snakemake: str = "s
 
 # --- one state for both tools: record a complete Snakemake run in DVC's dvc.lock ----------
 
-def whole_dag(dag_settings, params_file: str) -> bool:
-    """Whether a Snakemake run built the whole DAG (default target) on params.yaml."""
+def whole_dag(dag_settings, params_file: list[str]) -> bool:
+    """Whether a Snakemake run built the whole DAG (default target) on params.yaml alone."""
     targets = set(dag_settings.targets) - {"all"}
-    return not targets and not dag_settings.until and not dag_settings.omit_from and params_file == "params.yaml"
+    return not targets and not dag_settings.until and not dag_settings.omit_from and params_file == ["params.yaml"]
 
 
 def record_in_dvc(workdir: str = ".", dvc: str = "dvc") -> bool:

@@ -8,23 +8,21 @@ from allogrid.scenes import scene_names
 from allogrid.workflow import (
     declared_values,
     input_size_keys,
+    params_files,
     record_in_dvc,
     training_priority,
     whole_dag,
 )
 
-# The command line reads the same file Snakemake read, so both see one set of values.
-# `--config key=value` overrides would not reach it, so they are refused, before the schema
-# check (an override of a section replaces all of it, which the schema would report first).
-PARAMS_FILE = (
-    workflow.overwrite_configfiles[-1]
-    if workflow.overwrite_configfiles
-    else "params.yaml"
-)
+# The command line reads the same files Snakemake read (params.yaml, then each --configfile
+# merged over it), so both see one set of values. `--config key=value` overrides would not
+# reach it, so they are refused, before the schema check (an override of a section replaces
+# all of it, which the schema would report first).
+PARAMS_FILE = params_files(workflow.overwrite_configfiles)
 if workflow.config_settings.config:
     raise ValueError(
         "allogrid takes its parameters from a params file only: put the change in "
-        f"{PARAMS_FILE} (or a copy passed with --configfile) instead of --config"
+        f"{PARAMS_FILE[-1]} (or a profile passed with --configfile) instead of --config"
     )
 
 validate(config, "../schemas/params.schema.yaml")

@@ -50,9 +50,9 @@ def run(args) -> int:
     dataset = params["dataset"]
     check_outputs(files=[args.out], folders=[dataset["root"]])
     if dataset["source"] == "synth":
-        argv = ["synth", "--params", str(args.params), "--jobs", str(args.jobs)]
+        argv = ["synth", *P.params_argv(args.params), "--jobs", str(args.jobs)]
     else:
-        argv = ["download", "--params", str(args.params)]
+        argv = ["download", *P.params_argv(args.params)]
     if cli_main(argv) != 0:
         raise AllogridError(f"`allogrid {' '.join(argv)}` failed (see its message above)")
 

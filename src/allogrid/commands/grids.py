@@ -52,10 +52,7 @@ def run(args: argparse.Namespace) -> int:
     params = load(args.params)
     cfg = grids_config(params)
     wcfg = window_config(params)
-    if abs(cfg.allo_behind_m + cfg.allo_ahead_m - cfg.size_m) > 1e-6:
-        raise AllogridError(
-            f"{args.params}: grids.allo_behind_m + grids.allo_ahead_m must equal grids.size_m "
-            f"({cfg.allo_behind_m} + {cfg.allo_ahead_m} != {cfg.size_m})")
+    # grids.allo_ahead_m = size_m - allo_behind_m is checked by load, with every other command
     if not str(args.out).endswith(".npz"):
         raise AllogridError(f"--out must name a .npz file, got {args.out}")
     check_outputs(files=[args.out, accuracy_path(args.out)])

@@ -18,5 +18,6 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from allogrid.workflow import reproduce
 
-    extra = ["--configfile", args.params] if args.params != "params.yaml" else []
+    # profiles after params.yaml go to Snakemake, which merges them over it as the jobs do
+    extra = [arg for path in args.params.paths if path != "params.yaml" for arg in ("--configfile", path)]
     return reproduce(["--cores", str(args.cores), *extra, *args.snakemake_args])
