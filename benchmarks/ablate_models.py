@@ -44,7 +44,7 @@ def score(predictor, frame_dir: Path, size: int, fin, fout):
     import numpy as np
 
     from allogrid.metrics.evaluate import evaluate_sequences
-    from allogrid.sequences import load_last_input_velocity
+    from allogrid.sequence_files import load_last_input_velocity
 
     frames = np.load(frame_dir / f"test_{size}.npy", mmap_mode="r")
     masks = np.load(frame_dir / f"test_mask_{size}.npy", mmap_mode="r")

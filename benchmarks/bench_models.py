@@ -40,8 +40,9 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
     import torch
     import yaml
 
+    from allogrid.devices import resolve_device
     from allogrid.models import registry
-    from allogrid.training.devices import autocast, resolve_device, to_channels_last
+    from allogrid.training.devices import autocast, to_channels_last
     from allogrid.training.methods import create_method
     from allogrid.training.trainer import TRAINER_KEYS
 
@@ -53,7 +54,7 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
     size = block["input_size"]
     # the allo frame's network (with the default profile, its residual head on the filter's extrapolation)
     net_cfg, method_cfg = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS}, "allo")
-    device = resolve_device(device_name)
+    device = resolve_device(device_name, "--device", local_rank=0)
     torch.manual_seed(0)
     model = registry.create(net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
     if channels_last:

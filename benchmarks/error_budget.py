@@ -51,7 +51,7 @@ def main() -> None:
     from allogrid.models.baselines import baseline_config
     from allogrid.models.predict import load_predictor
     from allogrid.params import load
-    from allogrid.sequences import load_last_input_velocity
+    from allogrid.sequence_files import load_last_input_velocity
 
     fin, fout = 10, 25
     folder = Path(args.data) / args.frame

@@ -30,7 +30,7 @@ from ablate_models import paired_ratio_ci  # noqa: E402
 
 from allogrid.metrics.evaluate import evaluate_sequences  # noqa: E402
 from allogrid.models.baselines import filter_extrapolation  # noqa: E402
-from allogrid.sequences import load_last_input_velocity  # noqa: E402
+from allogrid.sequence_files import load_last_input_velocity  # noqa: E402
 
 DYNAMIC = 1  # G
 

@@ -77,7 +77,7 @@ def main() -> None:
     from allogrid.models.predict import load_predictor
     from allogrid.npy import open_npy
     from allogrid.params import load
-    from allogrid.sequences import load_last_input_velocity
+    from allogrid.sequence_files import load_last_input_velocity
 
     params = load(args.params)
     fin, fout = params["sequence"]["frames_in"], params["sequence"]["frames_out"]

@@ -620,7 +620,7 @@ def test_a_test_set_of_another_run_is_refused(run, tmp_path):
     meta["frame"] = "ego"
     (data / "allo" / "meta.json").write_text(json.dumps(meta))
     with pytest.raises(AllogridError, match="describes 'ego' sequences, expected 'allo'"):
-        from allogrid.sequences import read_meta
+        from allogrid.sequence_files import read_meta
 
         read_meta(data / "allo", "allo")
 

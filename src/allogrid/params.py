@@ -7,8 +7,8 @@ at start-up with its dotted name, before any work is done.
 
 from __future__ import annotations
 
-from importlib import resources
 from collections.abc import Sequence
+from importlib import resources
 from pathlib import Path
 from typing import Any
 

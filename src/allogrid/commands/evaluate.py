@@ -38,20 +38,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="qualitative predictions npz, e.g. results/predictions/NET_FRAME.npz")
 
 
-def resolve_device(name: str):
-    import torch
-
-    from allogrid.errors import AllogridError
-
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise AllogridError("evaluate.device is cuda but torch sees no CUDA device")
-    if name == "mps" and not torch.backends.mps.is_available():
-        raise AllogridError("evaluate.device is mps but torch sees no MPS device")
-    return torch.device(name)
-
-
 def available_sizes(frame_dir: Path) -> list[int]:
     sizes = []
     for p in frame_dir.glob("test_*.npy"):
@@ -106,38 +92,28 @@ def json_default(obj):
     raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
 
 
-def run(args: argparse.Namespace) -> int:
-    import numpy as np
+def evaluation_device(name: str):
+    """``evaluate.device`` as a torch device; on the CPU, one thread."""
     import torch
 
-    from allogrid.atomic import atomic_path, write_text_atomic
-    from allogrid.errors import AllogridError
-    from allogrid.metrics.evaluate import evaluate_sequences, per_frame_table, summarise
-    from allogrid.metrics.lpips import load_lpips
-    from allogrid.models import registry
-    from allogrid.models.baselines import baseline_config
-    from allogrid.models.predict import load_predictor
-    from allogrid.params import load
-    from allogrid.report.selection import heading_change_rad, qualitative_indices
-    from allogrid.sequences import check_meta_fits_run, load_last_input_velocity, read_meta
-    from allogrid.writable import check_outputs
+    from allogrid.devices import resolve_device
 
-    params = load(args.params)
-    check_outputs(files=[args.out, args.per_frame, args.predictions])
-    ev, seq = params["evaluate"], params["sequence"]
-    frames_in, frames_out, dt_s = seq["frames_in"], seq["frames_out"], seq["dt_s"]
-    device = resolve_device(ev["device"])
+    device = resolve_device(name, "evaluate.device")
     if device.type == "cpu":
         # one thread: float32 reductions split across threads round differently, so scores
         # moved in the 7th digit with the core count (Snakemake runs a job with
         # OMP_NUM_THREADS=1, DVC with all cores); single-threaded, both write the same bytes
         torch.set_num_threads(1)
-    frame_dir = Path(args.sequences) if args.sequences else Path(args.data) / args.frame
-    if not frame_dir.is_dir():
-        raise AllogridError(f"no sequences for frame {args.frame!r}: {frame_dir} does not exist")
-    if args.net not in registry.names():
-        raise AllogridError(f"--net {args.net!r} is not registered; known: {registry.names()}")
+    return device
 
+
+def checked_predictor(args, ev: dict, seq: dict, device):
+    """The model or baseline to score, refused if it predicts another horizon than the run's."""
+    from allogrid.errors import AllogridError
+    from allogrid.models.baselines import baseline_config
+    from allogrid.models.predict import load_predictor
+
+    frames_in, frames_out = seq["frames_in"], seq["frames_out"]
     # Baselines take no parameters from `models` (only networks have blocks there), so a
     # network's learning rate never reruns a baseline's evaluation.
     predictor = load_predictor(args.net, args.frame, models_dir=args.models, model_path=args.model, device=device,
@@ -149,13 +125,16 @@ def run(args: argparse.Namespace) -> int:
             f"{args.net}_{args.frame} was trained with frames_in = {predictor.frames_in}, frames_out = "
             f"{predictor.frames_out}, but sequence.frames_in = {frames_in}, sequence.frames_out = {frames_out} "
             f"in {args.params}: retrain it, or evaluate it with the parameters it was trained with")
-    size = predictor.input_size or ev["baseline_input_size"]
-    if size is None:
-        sizes = available_sizes(frame_dir)
-        if not sizes:
-            raise AllogridError(f"no test_<size>.npy in {frame_dir}")
-        size = sizes[-1]
-    frames, masks, pose = load_test_set(frame_dir, int(size))
+    return predictor
+
+
+def checked_test_set(args, frame_dir: Path, seq: dict, size: int):
+    """The test frames, masks and ego poses at ``size``, refused unless its folder's
+    ``meta.json`` describes them and this run made them."""
+    from allogrid.errors import AllogridError
+    from allogrid.sequence_files import check_meta_fits_run, read_meta
+
+    frames, masks, pose = load_test_set(frame_dir, size)
     # arrays of one sequences run: a test set copied in from another would be scored under
     # this run's scene list
     meta = read_meta(frame_dir, args.frame)
@@ -164,8 +143,72 @@ def run(args: argparse.Namespace) -> int:
     if listed != len(frames):
         raise AllogridError(f"{frame_dir / f'test_{size}.npy'} holds {len(frames)} test sequences but "
                             f"{frame_dir / 'meta.json'} lists {listed}: the folder mixes two runs of `allogrid sequences`")
+    return frames, masks, pose
+
+
+def write_outputs(args, summary: dict, terms, frames, masks, pose, keep: list[int], size: int) -> None:
+    """The per-frame CSV, the qualitative predictions and, last, the metrics JSON."""
+    import numpy as np
+
+    from allogrid.atomic import atomic_path, write_text_atomic
+    from allogrid.metrics.evaluate import per_frame_table
+    from allogrid.report.selection import heading_change_rad
+
+    frames_in, frames_out, dt_s = summary["frames_in"], summary["frames_out"], summary["dt_s"]
+    header, rows = per_frame_table(terms, dt_s)
+    with atomic_path(Path(args.per_frame)) as tmp:
+        np.savetxt(tmp, rows, delimiter=",", header=",".join(header), comments="",
+                   fmt=["%d", "%d", "%.6g"] + ["%.8g"] * (len(header) - 3))
+    idx = np.asarray(keep, dtype=np.int64)
+    kept = (np.stack([terms.kept[i] for i in keep]) if keep
+            else np.zeros((0, frames_out, 3, size, size), np.uint8))
+    with atomic_path(Path(args.predictions)) as tmp:
+        np.savez_compressed(
+            tmp, indices=idx, predictions=kept,
+            inputs=np.asarray(frames[idx, :frames_in]),
+            targets=np.asarray(frames[idx, frames_in:frames_in + frames_out]),
+            masks=np.asarray(masks[idx, frames_in:frames_in + frames_out]),
+            heading_change_rad=heading_change_rad(pose[idx]) if pose is not None else np.full(len(idx), np.nan),
+            dt_s=np.float64(dt_s),
+        )
+    # JSON last: it is the file the workflow waits for
+    write_text_atomic(Path(args.out), json.dumps(summary, indent=1, default=json_default) + "\n")
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from allogrid.errors import AllogridError
+    from allogrid.metrics.evaluate import evaluate_sequences, summarise
+    from allogrid.metrics.lpips import load_lpips
+    from allogrid.models import registry
+    from allogrid.params import load
+    from allogrid.report.selection import qualitative_indices
+    from allogrid.sequence_files import load_last_input_velocity
+    from allogrid.writable import check_outputs
+
+    params = load(args.params)
+    check_outputs(files=[args.out, args.per_frame, args.predictions])
+    ev, seq = params["evaluate"], params["sequence"]
+    frames_in, frames_out, dt_s = seq["frames_in"], seq["frames_out"], seq["dt_s"]
+    device = evaluation_device(ev["device"])
+    frame_dir = Path(args.sequences) if args.sequences else Path(args.data) / args.frame
+    if not frame_dir.is_dir():
+        raise AllogridError(f"no sequences for frame {args.frame!r}: {frame_dir} does not exist")
+    if args.net not in registry.names():
+        raise AllogridError(f"--net {args.net!r} is not registered; known: {registry.names()}")
+
+    predictor = checked_predictor(args, ev, seq, device)
+    size = predictor.input_size or ev["baseline_input_size"]
+    if size is None:
+        sizes = available_sizes(frame_dir)
+        if not sizes:
+            raise AllogridError(f"no test_<size>.npy in {frame_dir}")
+        size = sizes[-1]
+    size = int(size)
+    frames, masks, pose = checked_test_set(args, frame_dir, seq, size)
     keep = qualitative_indices(len(frames), ev["qualitative_sequences"], pose)
-    velocity = (load_last_input_velocity(frame_dir, "test", int(size), frames_in, frames.shape, frame=args.frame)
+    velocity = (load_last_input_velocity(frame_dir, "test", size, frames_in, frames.shape, frame=args.frame)
                 if predictor.needs_velocity else None)
     lpips_net = load_lpips(args.lpips, device, source_sha256=ev["lpips_sha256"])
     torch.manual_seed(ev["seed"])
@@ -189,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
     summary = {
         "net": args.net, "frame": args.frame, "baseline": not registry.is_trainable(args.net),
         "net_config": predictor.net_config,
-        "input_size": int(size), "n_sequences": int(len(frames)), "frames_in": frames_in,
+        "input_size": size, "n_sequences": int(len(frames)), "frames_in": frames_in,
         "frames_out": frames_out, "dt_s": dt_s, "device": str(device),
         "mse_over": ev["mse_over"], "static_threshold": ev["static_threshold"],
         "bootstrap_samples": ev["bootstrap_samples"], "seed": ev["seed"],
@@ -203,27 +246,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError:
         raise AllogridError(f"{args.net}_{args.frame}: its scores hold NaN or infinite values, so its predictions "
                             f"do not (a model whose weights diverged?): retrain it") from None
-    out = Path(args.out)
-    per_frame, pred_path = Path(args.per_frame), Path(args.predictions)
-
-    header, rows = per_frame_table(terms, dt_s)
-    with atomic_path(per_frame) as tmp:
-        np.savetxt(tmp, rows, delimiter=",", header=",".join(header), comments="",
-                   fmt=["%d", "%d", "%.6g"] + ["%.8g"] * (len(header) - 3))
-    idx = np.asarray(keep, dtype=np.int64)
-    kept = (np.stack([terms.kept[i] for i in keep]) if keep
-            else np.zeros((0, frames_out, 3, size, size), np.uint8))
-    with atomic_path(pred_path) as tmp:
-        np.savez_compressed(
-            tmp, indices=idx, predictions=kept,
-            inputs=np.asarray(frames[idx, :frames_in]),
-            targets=np.asarray(frames[idx, frames_in:frames_in + frames_out]),
-            masks=np.asarray(masks[idx, frames_in:frames_in + frames_out]),
-            heading_change_rad=heading_change_rad(pose[idx]) if pose is not None else np.full(len(idx), np.nan),
-            dt_s=np.float64(dt_s),
-        )
-    # JSON last: it is the file the workflow waits for
-    write_text_atomic(out, json.dumps(summary, indent=1, default=json_default) + "\n")
+    write_outputs(args, summary, terms, frames, masks, pose, keep, size)
     m = summary["metrics"]
     log.info("%s/%s: MSE %.4f x1e-2, SSIM %.4f, LPIPS %s (%.1f s, %.1f frames/s)", args.net, args.frame,
              100 * (m["mse"]["mean"] or float("nan")), m["ssim"]["mean"] or float("nan"),

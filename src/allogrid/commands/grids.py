@@ -42,9 +42,10 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.atomic import write_text_atomic
     from allogrid.data import synth_truth
     from allogrid.data.reader import SceneReader
+    from allogrid.devices import resolve_device
     from allogrid.errors import AllogridError
     from allogrid.grids import storage
-    from allogrid.grids.config import grids_config, resolve_device, window_config
+    from allogrid.grids.config import grids_config, window_config
     from allogrid.grids.scene import run_scene
     from allogrid.params import load
     from allogrid.writable import check_outputs
@@ -57,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
         raise AllogridError(f"--out must name a .npz file, got {args.out}")
     check_outputs(files=[args.out, accuracy_path(args.out)])
     torch.set_num_threads(args.threads)
-    device = resolve_device(args.device or cfg.device)
+    # the filter's float64 tensors have no MPS form
+    device = resolve_device(args.device or cfg.device, "grids.device (or --device)", supports=("cuda", "cpu"))
     ds = params["dataset"]
     reader = SceneReader(ds["root"], ds["version"], ds.get("test_version"))
     # the scene's own records first: an unknown or broken scene is reported as such, not as

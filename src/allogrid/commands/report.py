@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.report import dvc_outputs, figures, paired, plots, table
     from allogrid.report.provenance import describe
     from allogrid.report.results import load_entries, load_predictions
-    from allogrid.sequences import read_meta
+    from allogrid.sequence_files import read_meta
     from allogrid.writable import check_outputs
 
     params = load(args.params)

@@ -139,18 +139,3 @@ def default_grids_config(params_path: str | Path = "params.yaml") -> GridsConfig
     from allogrid import params as params_mod
 
     return grids_config(params_mod.load(params_path))
-
-
-def resolve_device(name: str):
-    """``auto`` picks CUDA when present; asking for CUDA without one is an error."""
-    import torch
-
-    from allogrid.errors import AllogridError
-
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise AllogridError("grids.device / --device is 'cuda' but torch sees no CUDA device")
-    if name not in ("cpu", "cuda"):
-        raise AllogridError(f"grids.device / --device must be auto, cpu or cuda, got {name!r}")
-    return torch.device(name)

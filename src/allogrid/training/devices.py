@@ -7,28 +7,7 @@ import logging
 
 import torch
 
-from allogrid.errors import AllogridError
-
 log = logging.getLogger(__name__)
-
-
-def resolve_device(name: str, local_rank: int = 0) -> torch.device:
-    """auto: CUDA, then Apple MPS, then CPU (issue 4)."""
-    if name == "auto":
-        if torch.cuda.is_available():
-            return torch.device("cuda", local_rank)
-        if getattr(torch.backends, "mps", None) is not None and torch.backends.mps.is_available():
-            return torch.device("mps")
-        return torch.device("cpu")
-    if name == "cuda":
-        if not torch.cuda.is_available():
-            raise AllogridError("train.device (or --device) is cuda but no CUDA device is visible")
-        return torch.device("cuda", local_rank)
-    if name == "mps" and not (getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()):
-        raise AllogridError("train.device (or --device) is mps but Apple MPS is not available")
-    if name not in ("cpu", "mps"):
-        raise AllogridError(f"unknown device {name!r}: expected auto, cpu, cuda or mps")
-    return torch.device(name)
 
 
 def cpu_has_amx() -> bool:

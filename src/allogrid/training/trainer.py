@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from allogrid.atomic import atomic_path, write_text_atomic
+from allogrid.devices import resolve_device
 from allogrid.errors import AllogridError
 from allogrid.models import registry
 from allogrid.models.predict import MODEL_FORMAT
@@ -30,7 +31,6 @@ from allogrid.training import distributed
 from allogrid.training.devices import (
     amp_enabled,
     autocast,
-    resolve_device,
     set_threads,
     to_channels_last,
 )
@@ -184,45 +184,44 @@ def network_block(job: Job) -> tuple[dict[str, Any], dict[str, Any], dict[str, A
     return trainer, net_cfg, method_cfg
 
 
-def set_up(job: Job) -> Session:
-    """Data, device, processes, network, optimiser, schedule and method of one run."""
-    train, seq = job.train, job.params["sequence"]
-    fin, fout = seq["frames_in"], seq["frames_out"]
-    keys, net_cfg, method_cfg = network_block(job)
-    size, batch_size = keys["input_size"], keys["batch_size"]
-
+def place(job: Job, batch_size: int) -> tuple[torch.device, Any, bool]:
+    """The run's device, its processes (DDP) and whether it trains in bf16."""
+    train = job.train
     set_threads(train.get("threads", 0))
     torch.use_deterministic_algorithms(True, warn_only=True)
     device_name = job.device or train["device"]
-    device = resolve_device(device_name)
+    device = resolve_device(device_name, "train.device (or --device)", local_rank=0)
     world = distributed.init_from_env(device.type)
     if world.size > 1:
-        device = resolve_device(device_name, world.local_rank)
+        device = resolve_device(device_name, "train.device (or --device)", local_rank=world.local_rank)
     if batch_size % world.size:
         raise AllogridError(f"models.{job.net}.batch_size = {batch_size} must be divisible by the {world.size} processes")
-    use_amp = amp_enabled(train.get("amp", "auto"), device)
+    return device, world, amp_enabled(train.get("amp", "auto"), device)
 
+
+def training_windows(job: Job, size: int) -> tuple[Path, np.ndarray]:
+    """``train_<size>.npy`` of the job's sequences folder, refused unless its record says it
+    is this frame kind, made for this run's horizon."""
+    seq = job.params["sequence"]
     data_path = job.sequences_dir / f"train_{size}.npy"
-    arr = load_windows(data_path, fin + fout, size)
+    arr = load_windows(data_path, seq["frames_in"] + seq["frames_out"], size)
     # the windows' record says which frame kind they are: an ego model trained on allo
     # grids (a folder passed by mistake) would otherwise be trained and scored silently
     # (training reads no sequence.dt_s: the velocities are converted with the folder's own)
-    from allogrid.sequences import check_meta_fits_run, read_meta
+    from allogrid.sequence_files import check_meta_fits_run, read_meta
 
     meta = read_meta(job.sequences_dir, job.frame)
     check_meta_fits_run(meta, job.sequences_dir, seq, "train", arr.shape[1], "the params file", check_dt=False)
-    train_rows, val_rows = split_rows(arr.shape[0], train.get("val_fraction", 0.1), train.get("max_train_sequences", 0))
-    global_batch = min(batch_size, len(train_rows))
-    global_batch -= global_batch % world.size
-    if global_batch < 1:
-        raise AllogridError(f"{len(train_rows)} training windows cannot be shared by {world.size} processes")
-    steps_per_epoch = len(train_rows) // global_batch
-    total_steps = keys["epochs"] * steps_per_epoch
-    seed = train["seed"]
+    return data_path, arr
 
-    torch.manual_seed(seed)
+
+def build_network(job: Job, net_cfg: dict[str, Any], size: int, device: torch.device) -> tuple[torch.nn.Module, bool]:
+    """The network of ``models.<net>`` on ``device`` (torch's seed set first), and whether its
+    convolution weights are channels-last."""
+    seq = job.params["sequence"]
+    torch.manual_seed(job.train["seed"])
     try:
-        model = registry.create(job.net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
+        model = registry.create(job.net, frames_in=seq["frames_in"], frames_out=seq["frames_out"], **net_cfg).to(device)
     except ValueError as exc:  # a combination of network keys the constructor refuses
         raise AllogridError(f"models.{job.net} ({job.frame} frame): {exc}") from exc
     if size % model.size_multiple:
@@ -232,9 +231,31 @@ def set_up(job: Job) -> Session:
     # layout; the weights agree with an NCHW run's to float rounding only. Off in every
     # profile: on the CPUs measured its gain was within the noise between runs, and
     # LMC-Memory lost (docs/models.md, "Channels-last")
-    channels_last = bool(train.get("channels_last", False))
+    channels_last = bool(job.train.get("channels_last", False))
     if channels_last:
         to_channels_last(model)
+    return model, channels_last
+
+
+def set_up(job: Job) -> Session:
+    """Data, device, processes, network, optimiser, schedule and method of one run."""
+    train, seq = job.train, job.params["sequence"]
+    fin, fout = seq["frames_in"], seq["frames_out"]
+    keys, net_cfg, method_cfg = network_block(job)
+    size, batch_size = keys["input_size"], keys["batch_size"]
+
+    device, world, use_amp = place(job, batch_size)
+    data_path, arr = training_windows(job, size)
+    train_rows, val_rows = split_rows(arr.shape[0], train.get("val_fraction", 0.1), train.get("max_train_sequences", 0))
+    global_batch = min(batch_size, len(train_rows))
+    global_batch -= global_batch % world.size
+    if global_batch < 1:
+        raise AllogridError(f"{len(train_rows)} training windows cannot be shared by {world.size} processes")
+    steps_per_epoch = len(train_rows) // global_batch
+    total_steps = keys["epochs"] * steps_per_epoch
+    seed = train["seed"]
+
+    model, channels_last = build_network(job, net_cfg, size, device)
     wrapped = distributed.wrap(model, world, device)
     optimizer = torch.optim.Adam(model.parameters(), lr=keys["lr"])
     scheduler = torch.optim.lr_scheduler.LambdaLR(
@@ -243,7 +264,7 @@ def set_up(job: Job) -> Session:
     method.rank, method.world = world.rank, world.size
     velocity, velocity_sha = None, None
     if model.needs_velocity:
-        from allogrid.sequences import load_last_input_velocity
+        from allogrid.sequence_files import load_last_input_velocity
 
         velocity = load_last_input_velocity(job.sequences_dir, "train", size, fin, arr.shape, frame=job.frame)
         velocity_sha = file_sha256(job.sequences_dir / f"train_velocity_{size}.npy")
