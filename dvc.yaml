@@ -90,11 +90,9 @@ stages:
         - src/allogrid/sequences.py
       params:
         - sequence
-        # one line per block of `models` (a new network adds its line here; Snakemake
-        # derives the list, tests/test_workflow_agree.py checks the two agree)
-        - models.prednet.input_size
-        - models.predrnn.input_size
-        - models.lmc.input_size
+        # the set of every models.<net>.input_size (allogrid.workflow.DERIVED)
+        - workflow/scenes.yaml:
+            - input_sizes
         # which scenes are train and which test (allogrid.scenes)
         - dataset.source
         - dataset.version
@@ -105,34 +103,42 @@ stages:
         - resources/sequences/${item}
 
   train:
-    matrix:
-      net: ${train.nets}
-      frame: ${train.frames}
-    cmd: allogrid train --params params.yaml --net ${item.net} --frame ${item.frame} --sequences resources/sequences/${item.frame} --out results/models/${item.net}_${item.frame}
-    deps:
-      - resources/sequences/${item.frame}
-      - src/allogrid/models
-      - src/allogrid/training
-    params:
-      # not train.threads, train.device, train.checkpoint_steps: see allogrid.workflow
-      - models.${item.net}
-      - train.epochs
-      - train.seed
-      - train.amp
-      - train.max_train_sequences
-      - train.val_fraction
-      - train.lr_schedule
-      - train.warmup_frac
-      - sequence.frames_in
-      - sequence.frames_out
-    outs:
-      - results/models/${item.net}_${item.frame}/model.pt
-      - results/models/${item.net}_${item.frame}/train.json:
-          cache: false
-    metrics:
-      - results/models/${item.net}_${item.frame}/dvclive/metrics.json
-    plots:
-      - results/models/${item.net}_${item.frame}/dvclive/plots
+    # one stage per entry of workflow/scenes.yaml's `trainings` (train@<net>-<frame>): each
+    # depends on its own network's file, so that editing it retrains that network only
+    foreach: ${trainings}
+    do:
+      cmd: allogrid train --params params.yaml --net ${item.net} --frame ${item.frame} --sequences resources/sequences/${item.frame} --out results/models/${item.net}_${item.frame}
+      deps:
+        - resources/sequences/${item.frame}
+        - ${item.source}
+        # what every network shares: its base class, the residual head's extrapolation, the
+        # registry, the ConvLSTM cell, the training methods and loop
+        - src/allogrid/models/base.py
+        - src/allogrid/models/baselines.py
+        - src/allogrid/models/convlstm.py
+        - src/allogrid/models/predict.py
+        - src/allogrid/models/registry.py
+        - src/allogrid/training
+      params:
+        # not train.threads, train.device, train.checkpoint_steps: see allogrid.workflow
+        - models.${item.net}
+        - train.epochs
+        - train.seed
+        - train.amp
+        - train.max_train_sequences
+        - train.val_fraction
+        - train.lr_schedule
+        - train.warmup_frac
+        - sequence.frames_in
+        - sequence.frames_out
+      outs:
+        - results/models/${item.net}_${item.frame}/model.pt
+        - results/models/${item.net}_${item.frame}/train.json:
+            cache: false
+      metrics:
+        - results/models/${item.net}_${item.frame}/dvclive/metrics.json
+      plots:
+        - results/models/${item.net}_${item.frame}/dvclive/plots
 
   evaluate:
     matrix:

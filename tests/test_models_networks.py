@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -35,10 +36,34 @@ def test_output_shape_non_square_frames_in(name):
 
 
 @pytest.mark.parametrize("name", registry.names(trainable=True))
-def test_every_trainable_network_has_a_method_and_tiny_config(name):
-    assert name in TINY_CONFIGS
+def test_every_trainable_network_builds_from_its_tiny_config_and_has_a_method(name):
     net = registry.create(name, frames_in=3, frames_out=3, **TINY_CONFIGS[name])
-    create_method(name, net, 3, 3, 10, alpha=0.2, beta=0.8)
+    method = create_method(name, net, 3, 3, 10, alpha=0.2, beta=0.8)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    assert np.isfinite(method.train_step(_frames(n=2, t=6), 0, opt, torch.Generator().manual_seed(0))["loss"])
+
+
+def _offers(name, key):
+    if key not in registry.network_keys(name):
+        pytest.skip(f"{name} offers no {key}")
+
+
+def test_a_network_without_a_method_of_its_own_trains_on_eq_1_of_its_outputs():
+    from allogrid.training.methods import OutputsMethod
+
+    net = registry.create("predrnn", frames_in=3, frames_out=3, **TINY_CONFIGS["predrnn"])
+    method = create_method("a-network-without-a-method", net, 3, 3, 10)
+    assert isinstance(method, OutputsMethod) and (method.alpha, method.beta) == (0.2, 0.8)
+    from allogrid.training.losses import channel_weighted
+
+    x = _frames(n=2, t=6)
+    with torch.no_grad():
+        expected = float(channel_weighted("l2", net(x[:, :3]), x[:, 3:], 0.2, 0.8))
+    before = [p.detach().clone() for p in net.parameters()]
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    # the step's loss is Eq. 1 (L2 terms) on the outputs, and the step updates the network
+    assert method.train_step(x, 0, opt, torch.Generator().manual_seed(0))["loss"] == pytest.approx(expected, rel=1e-5)
+    assert any(not torch.equal(a, b) for a, b in zip(before, net.parameters(), strict=True))
 
 
 # (network, input size, steps, learning rate, method keys): sizes where the network has room
@@ -47,11 +72,13 @@ def test_every_trainable_network_has_a_method_and_tiny_config(name):
 # 0.24 and 0.78, close to the bound, and 1.4x the time); PredNet at 16 px only reaches 0.32
 # of its first loss in 200 steps, at 32 px 0.13 (measured 2026-12-18, this test's steps and
 # seeds at each size)
-OVERFIT = [("predrnn", 16, 150, 1e-2, {}), ("prednet", 32, 200, 3e-3, {}), ("lmc", 16, 200, 1e-3, {"l1_weight": 0.1})]
+# A network without an entry is tried at 16 px, 200 steps, 3e-3.
+OVERFIT = {"predrnn": (16, 150, 1e-2, {}), "prednet": (32, 200, 3e-3, {}), "lmc": (16, 200, 1e-3, {"l1_weight": 0.1})}
 
 
-@pytest.mark.parametrize(("name", "size", "steps", "lr", "keys"), OVERFIT)
-def test_overfits_a_tiny_set(name, size, steps, lr, keys):
+@pytest.mark.parametrize("name", registry.names(trainable=True))
+def test_overfits_a_tiny_set(name):
+    size, steps, lr, keys = OVERFIT.get(name, (16, 200, 3e-3, {}))
     torch.manual_seed(0)
     x = _frames(n=2, t=6, size=size, seed=3)
     net = registry.create(name, frames_in=3, frames_out=3, **TINY_CONFIGS[name])
@@ -132,6 +159,7 @@ def test_unknown_network_key_is_rejected():
 def test_residual_head_starts_as_persistence(name):
     # difference learning: the untrained change is zero, so the first prediction is exactly
     # the last input and every later one the frame fed back, i.e. persistence
+    _offers(name, "residual")
     torch.manual_seed(0)
     net = registry.create(name, frames_in=3, frames_out=4, residual=True, **TINY_CONFIGS[name])
     x = _frames(n=2, t=3, size=32, seed=1)
@@ -145,6 +173,7 @@ def test_residual_head_starts_as_persistence(name):
 @pytest.mark.parametrize("name", registry.names(trainable=True))
 def test_residual_head_learns(name):
     # the zero-initialised head still receives gradients, so the change it predicts moves
+    _offers(name, "residual")
     torch.manual_seed(0)
     net = registry.create(name, frames_in=3, frames_out=3, residual=True, **TINY_CONFIGS[name])
     method = create_method(name, net, 3, 3, 20, alpha=0.2, beta=0.8)

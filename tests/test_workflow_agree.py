@@ -40,8 +40,12 @@ def test_same_inputs(steps):
     for job in smk:
         stage = by_output[job.outputs]
         data_deps = {d for d in stage.inputs if not d.startswith("src/")}
-        # DVC may name a folder (resources/grids) where Snakemake lists its files
+        # DVC may name a folder (resources/grids) where Snakemake lists its files; a source
+        # file Snakemake lists (a network's own, for its trainings) is a DVC dep as it is
         for path in job.inputs:
+            if path.startswith("src/"):
+                assert path in stage.inputs, f"{stage.rule}: source {path} is not a DVC dep"
+                continue
             assert _covers(data_deps, path), f"{stage.rule}: input {path} is not a DVC dep"
         for dep in data_deps:
             assert any(_covers({dep}, p) for p in job.inputs), f"{stage.rule}: DVC dep {dep} is not a Snakemake input"

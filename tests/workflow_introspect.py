@@ -104,6 +104,7 @@ def dvc_steps(workdir: Path) -> list[Step]:
                 if getattr(dep, "params", None) is not None:
                     # workflow/scenes.yaml's `nets` is train.nets as a set (allogrid.workflow.ORDER_FREE)
                     from_vars = str(dep.def_path) == "workflow/scenes.yaml"
+                    # and `input_sizes` the derived value of allogrid.workflow.DERIVED
                     params.update("train.nets" if from_vars and key == "nets" else key for key in dep.params)
                 else:
                     inputs.add(str(dep.def_path))

@@ -6,6 +6,35 @@ nets:
   - lmc
   - prednet
   - predrnn
+# the input sizes the sequences stage writes: its parameter (allogrid.workflow.DERIVED)
+input_sizes: [64]
+# one training per network and frame kind, with the file of the network's module
+# (allogrid.workflow.network_source), a dependency of its trainings only
+trainings:
+  lmc-allo:
+    net: lmc
+    frame: allo
+    source: src/allogrid/models/lmc.py
+  lmc-ego:
+    net: lmc
+    frame: ego
+    source: src/allogrid/models/lmc.py
+  prednet-allo:
+    net: prednet
+    frame: allo
+    source: src/allogrid/models/prednet.py
+  prednet-ego:
+    net: prednet
+    frame: ego
+    source: src/allogrid/models/prednet.py
+  predrnn-allo:
+    net: predrnn
+    frame: allo
+    source: src/allogrid/models/predrnn.py
+  predrnn-ego:
+    net: predrnn
+    frame: ego
+    source: src/allogrid/models/predrnn.py
 scenes:
   - synth-train-0000
   - synth-train-0001

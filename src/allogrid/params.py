@@ -134,3 +134,14 @@ def load(paths: str | Path | Sequence[str | Path] = "params.yaml") -> dict[str, 
 def model_epochs(params: dict[str, Any], net: str) -> int:
     """Epochs of ``net``'s training: ``models.<net>.epochs``, or ``train.epochs`` where that is null."""
     return params["models"].get(net, {}).get("epochs") or params["train"]["epochs"]
+
+
+def input_sizes(params: dict[str, Any]) -> list[int]:
+    """Every input size a network block of ``models`` asks for (one array per size is written).
+
+    All blocks, not only ``train.nets``: which networks a run trains, and in what order,
+    then changes nothing in the sequences. The sequences stage declares this set
+    (``input_sizes``, allogrid.workflow.DERIVED), not each block's key, so that a new network
+    of an existing size reruns nothing of the others.
+    """
+    return sorted({int(block["input_size"]) for block in params["models"].values() if "input_size" in block})

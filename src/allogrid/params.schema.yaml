@@ -291,8 +291,10 @@ properties:
           static_weight: {$ref: "#/$defs/posnum"}
     additionalProperties:
       type: object
-      required: [input_size, lr, batch_size, alpha, beta]
+      required: [input_size, lr, batch_size]
       properties:
+        # a network outside the package: the module that registers it (allogrid.models.registry)
+        module: {type: string, pattern: "^[A-Za-z_][A-Za-z0-9_]*([.][A-Za-z_][A-Za-z0-9_]*)*$"}
         input_size: {type: integer, minimum: 8}
         lr: {$ref: "#/$defs/posnum"}
         batch_size: {$ref: "#/$defs/posint"}

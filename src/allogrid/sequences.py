@@ -313,12 +313,3 @@ def build_sequences(
         (tmp_dir / "meta.json").write_text(json.dumps(meta, indent=1))
     log.info("%s: %d train and %d test windows at sizes %s", frame, meta["train"]["count"], meta["test"]["count"], sizes)
     return meta
-
-
-def input_sizes(params: dict) -> list[int]:
-    """Every input size a network block of ``models`` asks for (one array per size is written).
-
-    All blocks, not only ``train.nets``: which networks a run trains, and in what order,
-    then changes nothing in the sequences (the workflow declares ``models.<net>.input_size``).
-    """
-    return sorted({int(block["input_size"]) for block in params["models"].values() if "input_size" in block})

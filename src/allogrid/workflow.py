@@ -13,7 +13,7 @@ import json
 from collections.abc import Iterable
 from typing import Any
 
-from allogrid.params import model_epochs
+from allogrid.params import input_sizes, model_epochs
 
 # Keys no stage declares because they change no output. Every other leaf key of params.yaml
 # is declared by some stage (tests/test_workflow_agree.py checks that none is forgotten).
@@ -55,9 +55,31 @@ def lookup(params: dict[str, Any], dotted: str) -> Any:
     return node
 
 
-def input_size_keys(params: dict[str, Any]) -> list[str]:
-    """``models.<net>.input_size`` of every block that has one: the sizes the sequences stage writes."""
-    return [f"models.{net}.input_size" for net, block in params["models"].items() if "input_size" in block]
+def network_source(params: dict[str, Any], net: str) -> str:
+    """The file of the module that registers network ``net`` (``models.<net>.module``, else
+    ``allogrid.models.<net>``), relative to the working directory where it lies under it: a
+    dependency of that network's trainings in both tools, so that editing one network's file
+    retrains that network only. Found without importing the module itself (no torch)."""
+    import importlib.util
+    import os
+    import sys
+
+    from allogrid.errors import AllogridError
+
+    block = params["models"].get(net, {})
+    module = block.get("module") or f"allogrid.models.{net}"
+    if os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())  # as allogrid.models.registry.import_modules finds it
+    try:
+        spec = importlib.util.find_spec(module)
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None or not spec.origin or not os.path.isfile(spec.origin):
+        where = f"models.{net}.module = {module!r}" if "module" in block else f"no file src/allogrid/models/{net}.py"
+        raise AllogridError(f"train.nets names {net!r}, but {where}: a network outside the package names "
+                            "its module in models.<name>.module")
+    path = os.path.relpath(spec.origin)
+    return spec.origin if path.startswith("..") else path
 
 
 # Training time per sequence of each network, relative (fp32, one thread, the default
@@ -82,8 +104,16 @@ def training_priority(params: dict[str, Any], net: str) -> float:
 ORDER_FREE = frozenset({"train.nets"})
 
 
+# Values a job declares that no single key holds: the set of input sizes the sequences stage
+# writes (every models.<net>.input_size: a network added at an existing size changes none of
+# the sequences). DVC reads the same value from workflow/scenes.yaml.
+DERIVED = {"input_sizes": input_sizes}
+
+
 def declared_value(params: dict[str, Any], key: str) -> Any:
     """The value of ``key`` as a job declares it: sorted and without repeats if order-free."""
+    if key in DERIVED:
+        return DERIVED[key](params)
     value = lookup(params, key)
     return sorted(set(value)) if key in ORDER_FREE else value
 

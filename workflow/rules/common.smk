@@ -7,7 +7,7 @@ from snakemake.utils import validate
 from allogrid.scenes import scene_names
 from allogrid.workflow import (
     declared_values,
-    input_size_keys,
+    network_source,
     params_files,
     record_in_dvc,
     training_priority,
@@ -73,6 +73,10 @@ def prediction_files(wildcards=None):
     return expand(
         "results/predictions/{model}_{frame}.npz", model=NETS + BASELINES, frame=FRAMES
     )
+
+
+def network_source_file(wildcards):
+    return network_source(config, wildcards.net)
 
 
 def folder_of(name):

@@ -13,7 +13,7 @@ rule sequences:
     params:
         declared=declared(
             "sequence",
-            *input_size_keys(config),
+            "input_sizes",
             "dataset.source",
             "dataset.version",
             "dataset.test_version",

@@ -3,7 +3,9 @@
 
 rule train:
     input:
-        "resources/sequences/{frame}",
+        sequences="resources/sequences/{frame}",
+        # the network's own file: editing it retrains this network only
+        source=network_source_file,
     output:
         model="results/models/{net}_{frame}/model.pt",
         log="results/models/{net}_{frame}/train.json",
@@ -36,4 +38,4 @@ rule train:
         file=PARAMS_FILE,
         out=folder_of("model"),
     shell:
-        "allogrid train --params {params.file:q} --net {wildcards.net} --frame {wildcards.frame} --sequences {input:q} --out {params.out:q} > {log:q} 2>&1"
+        "allogrid train --params {params.file:q} --net {wildcards.net} --frame {wildcards.frame} --sequences {input.sequences:q} --out {params.out:q} > {log:q} 2>&1"

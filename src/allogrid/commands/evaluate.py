@@ -195,6 +195,7 @@ def run(args: argparse.Namespace) -> int:
     frame_dir = Path(args.sequences) if args.sequences else Path(args.data) / args.frame
     if not frame_dir.is_dir():
         raise AllogridError(f"no sequences for frame {args.frame!r}: {frame_dir} does not exist")
+    registry.import_modules(params)
     if args.net not in registry.names():
         raise AllogridError(f"--net {args.net!r} is not registered; known: {registry.names()}")
 

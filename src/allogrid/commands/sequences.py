@@ -18,8 +18,9 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from allogrid import params as P
+    from allogrid.params import input_sizes
     from allogrid.scenes import scene_names
-    from allogrid.sequences import build_sequences, input_sizes
+    from allogrid.sequences import build_sequences
     from allogrid.writable import check_outputs
 
     params = P.load(args.params)

@@ -31,7 +31,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from allogrid.models.registry import register
+from allogrid.models.registry import register_model
 
 
 class _Baseline(nn.Module):
@@ -43,7 +43,7 @@ class _Baseline(nn.Module):
         self.frames_out = frames_out
 
 
-@register("persistence", trainable=False)
+@register_model("persistence", trainable=False)
 class Persistence(_Baseline):
     def forward(self, inputs: torch.Tensor) -> torch.Tensor:
         last = inputs[:, -1:]  # (B, 1, C, H, W)
@@ -83,7 +83,7 @@ def translate(images: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
     return out * inside
 
 
-@register("cv", trainable=False)
+@register_model("cv", trainable=False)
 class ConstantVelocity(_Baseline):
     def __init__(self, frames_in: int, frames_out: int, max_shift: int = 8):
         super().__init__(frames_in, frames_out)
@@ -188,7 +188,7 @@ def filter_extrapolation(last: torch.Tensor, velocity: torch.Tensor, steps: int,
     return out
 
 
-@register("extrapolation", trainable=False)
+@register_model("extrapolation", trainable=False)
 class FilterExtrapolation(_Baseline):
     needs_velocity = True
 
@@ -196,7 +196,7 @@ class FilterExtrapolation(_Baseline):
         return filter_extrapolation(inputs[:, -1], velocity, self.frames_out)
 
 
-@register("extrapolation_spread", trainable=False)
+@register_model("extrapolation_spread", trainable=False)
 class SpreadExtrapolation(FilterExtrapolation):
     def __init__(self, frames_in: int, frames_out: int, spread_px: float = 0.0):
         super().__init__(frames_in, frames_out)

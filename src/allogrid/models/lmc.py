@@ -20,7 +20,7 @@ from torch import nn
 
 from allogrid.models.base import Network
 from allogrid.models.convlstm import ConvLSTMCell
-from allogrid.models.registry import register
+from allogrid.models.registry import register_model
 
 
 def _motion_encoder(in_channels: int, width: int) -> nn.Sequential:
@@ -70,8 +70,11 @@ class MotionMemory(nn.Module):
         return self.embedder(recalled), address
 
 
-@register("lmc")
+@register_model("lmc")
 class LMCMemory(Network):
+    # the smallest configuration that still exercises every part (tests)
+    tiny_config = {"layers": 1, "hidden": 8, "encoder_width": 8, "motion_width": 2, "slots": 10}
+
     def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 128,
                  encoder_width: int = 64, motion_width: int = 64, slots: int = 100, residual: bool = False,
                  residual_base: str = "fed", hold_static: bool = False, base_spread_px: float = 0.0,

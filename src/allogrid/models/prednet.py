@@ -16,11 +16,13 @@ from torch import nn
 
 from allogrid.models.base import Network
 from allogrid.models.convlstm import ConvLSTMCell
-from allogrid.models.registry import register
+from allogrid.models.registry import register_model
 
 
-@register("prednet")
+@register_model("prednet")
 class PredNet(Network):
+    tiny_config = {"channels": [8]}  # one level: every unit type, seconds to train (tests)
+
     def __init__(self, frames_in: int, frames_out: int, channels: tuple[int, ...] | list[int] = (48, 96, 192),
                  kernel: int = 3, output: str = "linear", residual: bool = False, residual_base: str = "fed",
                  hold_static: bool = False, base_spread_px: float = 0.0, input_base: bool = False,

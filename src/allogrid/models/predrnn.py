@@ -15,7 +15,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from allogrid.models.base import Network
-from allogrid.models.registry import register
+from allogrid.models.registry import register_model
 
 
 class STLSTMCell(nn.Module):
@@ -95,8 +95,11 @@ class STLSTMCell(nn.Module):
         return h_new, c_new, m_new, delta_c, delta_m
 
 
-@register("predrnn")
+@register_model("predrnn")
 class PredRNN(Network):
+    # two layers (the zigzag memory between them), patch 2 (tests)
+    tiny_config = {"layers": 2, "hidden": 8, "patch": 2, "kernel": 3}
+
     def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 64,
                  patch: int = 4, kernel: int = 5, layer_norm: bool = False, residual: bool = False,
                  residual_base: str = "fed", hold_static: bool = False, base_spread_px: float = 0.0,

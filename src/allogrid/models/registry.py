@@ -5,6 +5,12 @@ Every registered class maps ``(B, frames_in, 3, H, W)`` floats in [0, 1] to
 keyword arguments; :func:`split_config` separates those from the training keys of a
 ``models.<net>`` block (lr, batch size, loss weights, schedule constants), which belong to the
 method in :mod:`allogrid.training`, not to the network (OpenSTL's split).
+
+A network registers itself with ``@register_model("name")``. Every module of this package is
+imported on the first look-up, so a file added here is found without a list; a network
+outside the package is named by its block (``models.<name>.module: mypkg.mynet``) and
+imported by :func:`import_modules`. A class may carry ``tiny_config``: the smallest keyword
+arguments that still exercise all of it, which the registry-parametrised tests build it with.
 """
 
 from __future__ import annotations
@@ -19,8 +25,8 @@ _REGISTRY: dict[str, type] = {}
 _TRAINABLE: dict[str, bool] = {}
 
 
-def register(name: str, *, trainable: bool = True) -> Callable[[type], type]:
-    """Class decorator: ``@register("predrnn")``. Baselines pass ``trainable=False``."""
+def register_model(name: str, *, trainable: bool = True) -> Callable[[type], type]:
+    """Class decorator: ``@register_model("predrnn")``. Baselines pass ``trainable=False``."""
 
     def deco(cls: type) -> type:
         if name in _REGISTRY and _REGISTRY[name] is not cls:
@@ -33,15 +39,57 @@ def register(name: str, *, trainable: bool = True) -> Callable[[type], type]:
     return deco
 
 
-# modules whose import runs their @register decorators; a new network adds its module here
-_MODULES = ("baselines", "lmc", "prednet", "predrnn")
+_LOADED: list[bool] = []
 
 
 def _ensure_loaded() -> None:
+    """Import every module of this package once, which runs their @register_model decorators."""
+    if _LOADED:
+        return
     import importlib
+    import pkgutil
 
-    for module in _MODULES:
-        importlib.import_module(f"allogrid.models.{module}")
+    import allogrid.models as package
+
+    for info in pkgutil.iter_modules(package.__path__):
+        importlib.import_module(f"{package.__name__}.{info.name}")
+    _LOADED.append(True)
+
+
+def module_of(name: str, block: dict[str, Any]) -> str:
+    """The module that registers network ``name``: its block's ``module``, else this package's."""
+    return block.get("module") or f"allogrid.models.{name}"
+
+
+def import_modules(params: dict[str, Any]) -> None:
+    """Import the modules that ``models.<name>.module`` names (networks outside the package),
+    from the working directory (the project) or the installed packages, and check that each
+    registers its network."""
+    import importlib
+    import os
+    import sys
+
+    _ensure_loaded()
+    for name, block in params["models"].items():
+        if not isinstance(block, dict) or "module" not in block:
+            continue
+        if os.getcwd() not in sys.path:
+            sys.path.append(os.getcwd())
+        try:
+            importlib.import_module(block["module"])
+        except ImportError as exc:
+            raise AllogridError(f"models.{name}.module: cannot import {block['module']!r} ({exc}); expected a "
+                                "module under the project folder or an installed one") from exc
+        if name not in _REGISTRY:
+            raise AllogridError(f"models.{name}.module: {block['module']} registers no network {name!r} "
+                                f"(expected @register_model({name!r}) on its class)")
+
+
+def tiny_config(name: str) -> dict[str, Any]:
+    """The network's smallest configuration (its class's ``tiny_config``), for tests."""
+    _ensure_loaded()
+    _check_name(name)
+    return dict(getattr(_REGISTRY[name], "tiny_config", {}))
 
 
 def names(trainable: bool | None = None) -> list[str]:

@@ -9,6 +9,8 @@ With ``with_velocity``, also the boxes' true velocity on their cells, float32
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 
@@ -52,12 +54,26 @@ def moving_boxes(n: int, frames: int, size: int, *, boxes: int = 3, blocks: int 
     return (frames_u8, flow) if with_velocity else frames_u8
 
 
-# the smallest configurations that still exercise every part of each network (tests, probes)
-TINY_CONFIGS: dict[str, dict] = {
-    "predrnn": {"layers": 2, "hidden": 8, "patch": 2, "kernel": 3},
-    "prednet": {"channels": [8]},
-    "lmc": {"layers": 1, "hidden": 8, "encoder_width": 8, "motion_width": 2, "slots": 10},
-}
+class _TinyConfigs(Mapping):
+    """Every trainable network's ``tiny_config``, read from the registry when first asked
+    (the smallest configuration that still exercises every part: tests, probes)."""
+
+    def _all(self) -> dict[str, dict]:
+        from allogrid.models import registry
+
+        return {name: registry.tiny_config(name) for name in registry.names(trainable=True)}
+
+    def __getitem__(self, name: str) -> dict:
+        return self._all()[name]
+
+    def __iter__(self):
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+
+TINY_CONFIGS: Mapping[str, dict] = _TinyConfigs()
 
 
 def tiny_params(params: dict, size: int = 16, frames_in: int = 3, frames_out: int = 4) -> dict:
@@ -68,7 +84,8 @@ def tiny_params(params: dict, size: int = 16, frames_in: int = 3, frames_out: in
     p["sequence"].update(frames_in=frames_in, frames_out=frames_out)
     for net, cfg in TINY_CONFIGS.items():
         # epochs: None, so that train.epochs below sets every network's length
-        p["models"][net].update(cfg, input_size=size, batch_size=2, epochs=None)
+        if net in p["models"]:
+            p["models"][net].update(cfg, input_size=size, batch_size=2, epochs=None)
     p["models"]["lmc"]["long_len"] = frames_in + frames_out
     # fp32: bf16 rounding differs between a batch and its halves, which the DDP test compares
     p["train"].update(epochs=2, threads=1, val_fraction=0.2, checkpoint_steps=0, amp="off")

@@ -167,7 +167,21 @@ class LMCMethod(Method):
         return {"loss": float(loss1.detach() + loss2.detach()), "phase1": float(loss1.detach()), "phase2": float(loss2.detach())}
 
 
+class OutputsMethod(Method):
+    """The method of a network that has none of its own: Eq. 1 (L2 terms) on the frames it
+    predicts from the inputs, one update a batch. alpha and beta default to PredRNN's and
+    LMC-Memory's 0.2 and 0.8."""
+
+    def __init__(self, net, frames_in, frames_out, total_steps, alpha: float = 0.2, beta: float = 0.8, **extra):
+        super().__init__(net, frames_in, frames_out, total_steps, alpha, beta, **extra)
+
+    def train_step(self, frames, step, optimizer, generator, velocity=None):
+        pred = self.net(frames[:, :self.frames_in], velocity)
+        loss = self.weighted("l2", pred, frames[:, self.frames_in:self.frames_in + self.frames_out])
+        self.optimize(loss, optimizer)
+        return {"loss": float(loss.detach())}
+
+
 def create_method(name: str, net: nn.Module, frames_in: int, frames_out: int, total_steps: int, **cfg) -> Method:
-    if name not in _METHODS:
-        raise AllogridError(f"no training method for network {name!r}: expected one of {sorted(_METHODS)}")
-    return _METHODS[name](net, frames_in, frames_out, total_steps, **cfg)
+    """The training method registered for network ``name`` (``@method_for``), else :class:`OutputsMethod`."""
+    return _METHODS.get(name, OutputsMethod)(net, frames_in, frames_out, total_steps, **cfg)

@@ -41,7 +41,8 @@ log = logging.getLogger(__name__)
 
 CHECKPOINT_FORMAT = 1
 # keys of models.<net> that the trainer consumes; the rest go to the network or its method
-TRAINER_KEYS = ("input_size", "lr", "batch_size", "epochs", "keep")
+# `module`: where a network outside the package is registered (allogrid.models.registry)
+TRAINER_KEYS = ("input_size", "lr", "batch_size", "epochs", "keep", "module")
 KEEP_CHOICES = ("last", "best_val")
 
 
@@ -170,6 +171,7 @@ def fresh_state() -> dict[str, Any]:
 def network_block(job: Job) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     """models.<net> split three ways: trainer keys, network constructor keys, method keys."""
     params = job.params
+    registry.import_modules(params)
     if not registry.is_trainable(job.net):
         raise AllogridError(f"{job.net} is a baseline: it needs no training (evaluate it directly)")
     if job.net not in params["models"]:
