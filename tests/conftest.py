@@ -32,6 +32,7 @@ FILE_ORDER = [
     "test_workflow_dvc_handover.py",
     "test_workflow_interrupt.py",
     "test_extend.py",
+    "test_analyses.py",
     "test_corrupt_inputs.py",
     "test_corrupt_grid_files.py",
     "test_corrupt_report.py",

@@ -32,6 +32,11 @@ COMMANDS: dict[str, str] = {
     "report": "report",
     "reproduce": "reproduce",
     "profile": "profile",
+    # analyses of a finished run (allogrid.analysis): they print, and the workflow runs none
+    "error-budget": "error_budget",
+    "train-fit": "train_fit",
+    "extrapolation-spread": "extrapolation_spread",
+    "ablate": "ablate",
 }
 
 log = logging.getLogger("allogrid")

@@ -171,7 +171,7 @@ def filter_extrapolation(last: torch.Tensor, velocity: torch.Tensor, steps: int,
     ``spread_px`` > 0 then blurs step k's moved mass by a Gaussian of sigma ``spread_px`` x k
     pixels (:func:`spread`): the grid files keep each cell's mean velocity, while the
     filter's particles there disagree on it, so what they predict spreads with the horizon
-    (``benchmarks/extrapolation_spread.py`` measures what that is worth; the networks'
+    (``allogrid extrapolation-spread`` measures what that is worth; the networks'
     ``base_spread_px``). 0, the default and the baseline's, is the sharp projection.
     """
     b, c, h, w = last.shape
