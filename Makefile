@@ -70,7 +70,7 @@ lint: $(STAMP)
 	$(BIN)/snakefmt --check Snakefile workflow/rules
 	$(BIN)/snakemake --lint
 
-# The small figures the README shows, copied from the last default run's results/.
+# The figures README.md and docs/results.md show, copied from the last default run's results/.
 readme-figures:
 	mkdir -p docs/figures
 	cp results/plots/fig3.png results/figures/fig4_allo_0.png docs/figures/
