@@ -33,7 +33,8 @@ def test_error_budget_and_spread_sweep_agree_on_the_spread_base(project, capsys)
     spread = _run(project, capsys, "extrapolation-spread", "--frame", "allo", "--spreads", "0.06", "--decays", "1")
     # the micro profile's evaluate.extrapolation_spread_px is 0.06: the same predictor, scored twice
     test_part = spread.split("test:")[1]
-    assert re.search(r"MSE / persistence's ([\d.]+)", test_part).group(1)[:5] == rows["extrapolation_spread"]
+    swept = float(re.search(r"MSE / persistence's ([\d.]+)", test_part).group(1))
+    assert f"{swept:.3f}" == rows["extrapolation_spread"]
 
 
 def test_train_fit_scores_every_network_against_its_base(project, capsys):
