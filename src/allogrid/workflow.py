@@ -13,7 +13,7 @@ import json
 from collections.abc import Iterable
 from typing import Any
 
-from allogrid.params import model_epochs
+from allogrid.params import input_sizes, model_epochs
 
 # Keys no stage declares because they change no output. Every other leaf key of params.yaml
 # is declared by some stage (tests/test_workflow_agree.py checks that none is forgotten).
@@ -28,13 +28,21 @@ RUN_ONLY = frozenset({
 
 
 def check_params_files(paths: Iterable[str]) -> None:
-    """Read and validate each params file the workflow is given (the Snakefile's first act),
-    so that a YAML error or a wrong value is refused with the file, the line or the key, as
-    the `allogrid` commands refuse it, before Snakemake's own parser meets it."""
+    """Read the params file and the profiles the workflow is given, merged in order as
+    Snakemake merges them, and validate the result (the Snakefile's first act), so that a
+    YAML error or a wrong value is refused with the file, the line or the key, as the
+    `allogrid` commands refuse it, before Snakemake's own parser meets it."""
     from allogrid.params import load
 
-    for path in dict.fromkeys(str(p) for p in paths):
-        load(path)
+    load(list(dict.fromkeys(str(p) for p in paths)))
+
+
+def params_files(configfiles: Iterable[str]) -> list[str]:
+    """The `--params {params.file:q}` words of every job: params.yaml, then each
+    --configfile in order (`params.yaml --params profiles/x.yaml`), so that the commands
+    merge what Snakemake merged."""
+    files = list(dict.fromkeys(["params.yaml", *(str(p) for p in configfiles)]))
+    return [files[0], *(word for path in files[1:] for word in ("--params", path))]
 
 
 def lookup(params: dict[str, Any], dotted: str) -> Any:
@@ -47,9 +55,31 @@ def lookup(params: dict[str, Any], dotted: str) -> Any:
     return node
 
 
-def input_size_keys(params: dict[str, Any]) -> list[str]:
-    """``models.<net>.input_size`` of every block that has one: the sizes the sequences stage writes."""
-    return [f"models.{net}.input_size" for net, block in params["models"].items() if "input_size" in block]
+def network_source(params: dict[str, Any], net: str) -> str:
+    """The file of the module that registers network ``net`` (``models.<net>.module``, else
+    ``allogrid.models.<net>``), relative to the working directory where it lies under it: a
+    dependency of that network's trainings in both tools, so that editing one network's file
+    retrains that network only. Found without importing the module itself (no torch)."""
+    import importlib.util
+    import os
+    import sys
+
+    from allogrid.errors import AllogridError
+
+    block = params["models"].get(net, {})
+    module = block.get("module") or f"allogrid.models.{net}"
+    if os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())  # as allogrid.models.registry.import_modules finds it
+    try:
+        spec = importlib.util.find_spec(module)
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None or not spec.origin or not os.path.isfile(spec.origin):
+        where = f"models.{net}.module = {module!r}" if "module" in block else f"no file src/allogrid/models/{net}.py"
+        raise AllogridError(f"train.nets names {net!r}, but {where}: a network outside the package names "
+                            "its module in models.<name>.module")
+    path = os.path.relpath(spec.origin)
+    return spec.origin if path.startswith("..") else path
 
 
 # Training time per sequence of each network, relative (fp32, one thread, the default
@@ -74,8 +104,16 @@ def training_priority(params: dict[str, Any], net: str) -> float:
 ORDER_FREE = frozenset({"train.nets"})
 
 
+# Values a job declares that no single key holds: the set of input sizes the sequences stage
+# writes (every models.<net>.input_size: a network added at an existing size changes none of
+# the sequences). DVC reads the same value from workflow/scenes.yaml.
+DERIVED = {"input_sizes": input_sizes}
+
+
 def declared_value(params: dict[str, Any], key: str) -> Any:
     """The value of ``key`` as a job declares it: sorted and without repeats if order-free."""
+    if key in DERIVED:
+        return DERIVED[key](params)
     value = lookup(params, key)
     return sorted(set(value)) if key in ORDER_FREE else value
 
@@ -145,10 +183,10 @@ def reproduce(snakemake_args: list[str], workdir: str = ".", snakemake: str = "s
 
 # --- one state for both tools: record a complete Snakemake run in DVC's dvc.lock ----------
 
-def whole_dag(dag_settings, params_file: str) -> bool:
-    """Whether a Snakemake run built the whole DAG (default target) on params.yaml."""
+def whole_dag(dag_settings, params_file: list[str]) -> bool:
+    """Whether a Snakemake run built the whole DAG (default target) on params.yaml alone."""
     targets = set(dag_settings.targets) - {"all"}
-    return not targets and not dag_settings.until and not dag_settings.omit_from and params_file == "params.yaml"
+    return not targets and not dag_settings.until and not dag_settings.omit_from and params_file == ["params.yaml"]
 
 
 def record_in_dvc(workdir: str = ".", dvc: str = "dvc") -> bool:
@@ -162,7 +200,7 @@ def record_in_dvc(workdir: str = ".", dvc: str = "dvc") -> bool:
     Skipped where the caller says dvc.lock is already current (``ALLOGRID_DVC_LOCK_CURRENT``
     set, as `make dvc-repro` does for the `snakemake --touch` after `dvc repro`): the commit
     would hash every output again to write the same lock (on a micro project after `dvc repro`,
-    the touch takes 19-19.5 s with the commit and 4-5 s without; README, "Tests and CI").
+    the touch takes 19-19.5 s with the commit and 4-5 s without, on a 2-core machine).
     """
     import os
     import shutil

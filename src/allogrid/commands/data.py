@@ -51,9 +51,9 @@ def run(args) -> int:
     folder = records.folder_of(args.out)
     check_outputs(files=[args.out], folders=[dataset["root"], folder])
     if dataset["source"] == "synth":
-        argv = ["synth", "--params", str(args.params), "--jobs", str(args.jobs)]
+        argv = ["synth", *P.params_argv(args.params), "--jobs", str(args.jobs)]
     else:
-        argv = ["download", "--params", str(args.params)]
+        argv = ["download", *P.params_argv(args.params)]
     if cli_main(argv) != 0:
         raise AllogridError(f"`allogrid {' '.join(argv)}` failed (see its message above)")
 

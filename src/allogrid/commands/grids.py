@@ -54,10 +54,7 @@ def run(args: argparse.Namespace) -> int:
     params = load(args.params)
     cfg = grids_config(params)
     wcfg = window_config(params)
-    if abs(cfg.allo_behind_m + cfg.allo_ahead_m - cfg.size_m) > 1e-6:
-        raise AllogridError(
-            f"{args.params}: grids.allo_behind_m + grids.allo_ahead_m must equal grids.size_m "
-            f"({cfg.allo_behind_m} + {cfg.allo_ahead_m} != {cfg.size_m})")
+    # grids.allo_ahead_m = size_m - allo_behind_m is checked by load, with every other command
     if not str(args.out).endswith(".npz"):
         raise AllogridError(f"--out must name a .npz file, got {args.out}")
     check_outputs(files=[args.out, accuracy_path(args.out)])
@@ -81,11 +78,12 @@ def run(args: argparse.Namespace) -> int:
 
     import torch
 
-    from allogrid.grids.config import resolve_device
+    from allogrid.devices import resolve_device
     from allogrid.grids.scene import run_scene
 
     torch.set_num_threads(args.threads)
-    device = resolve_device(args.device or cfg.device)
+    # the filter's float64 tensors have no MPS form
+    device = resolve_device(args.device or cfg.device, "grids.device (or --device)", supports=("cuda", "cpu"))
     log.info("scene %s: filter %d x %d cells at %.2f m on %s", args.scene, cfg.filter_cells,
              cfg.filter_cells, cfg.resolution_m, device)
     result = run_scene(itertools.chain([first], frames), cfg, wcfg, device, boxes_at, static_lookup,
