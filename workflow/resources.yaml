@@ -26,13 +26,13 @@ default: &default
   report: {mem_mb: 1000, runtime: 30}         # 147 MB, 103 s
 micro: *default
 paper: &paper
-  data: {mem_mb: DATA_MEM, runtime: 60}       # DATA_NOTE
+  data: {mem_mb: 12000, runtime: 60}          # 7.40 GB, 136 s of CPU (730 s wall at load 12) for 850 + 150 scenes
   lpips_weights: {mem_mb: 1000, runtime: 10}
   grids: {mem_mb: 4500, runtime: 60}          # 2.90 GB, 1,345 s a 20 s scene at 0.1 m with 1e6 particles on one loaded CPU thread
   grid_accuracy: {mem_mb: 2000, runtime: 10}  # reads 150 small records
   grids_figure: {mem_mb: 4000, runtime: 20}   # one 0.1 m grid file (not measured)
   sequences: {mem_mb: 16000, runtime: 240}    # not measured: its train and test arrays (27 GB at 160 and 192 px) are memory-mapped files, written window by window
-  train: {mem_mb: TRAIN_MEM, runtime: 1440}   # TRAIN_NOTE
+  train: {mem_mb: 64000, runtime: 1440}       # not measured (no GPU here): on the CPU one PredNet step of batch 4 at 160 px passed 8.5 GB
   evaluate: {mem_mb: 32000, runtime: 120}     # not measured: 750 test windows, the network and LPIPS
   evaluate_baseline: {mem_mb: 32000, runtime: 120}
   report: {mem_mb: 8000, runtime: 60}         # not measured
