@@ -366,11 +366,13 @@ def versions_of(version: str, test_version: str | None) -> list[tuple[str, str]]
 
 
 def find_scene(dataroot: str | Path, version: str, test_version: str | None, name: str) -> dict[str, Any]:
-    """One scene's record, read from whichever version folder holds it."""
+    """One scene's record, read from whichever version folder holds it (its small scene
+    table says which, so the other version's large tables are not read)."""
     for v, param in versions_of(version, test_version):
-        tables = VersionTables(dataroot, v, param)
-        if name in tables.scene_by_name:
-            return tables.record(name)
+        root = Path(dataroot) / v
+        check_version_folder(root, param)
+        names = _strings(root / "scene.json", _parse(root / "scene.json"), "name")
+        if name in names:
+            return VersionTables(dataroot, v, param).record(name)
     raise AllogridError(f"scene {name!r} not found in {dataroot} "
                         f"(versions {[v for v, _ in versions_of(version, test_version)]})")
-
