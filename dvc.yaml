@@ -46,7 +46,7 @@ stages:
         - grids.allo_ahead_m
         - grids.filter_size_m
         - grids.seed
-        - grids.fused
+        - grids.backend
         - grids.ground
         - grids.sensor
         - grids.filter

@@ -65,9 +65,9 @@ grids:
                            # (42 m) and the allo view while the ego drives away from its anchor
   device: auto             # auto | cpu | cuda (the same torch code runs on either)
   seed: 0                  # particle noise
-  fused: false             # true: the step after the measurement is compiled (torch.compile): 1.2x a frame at
-                           # 0.1 m on a quiet machine, but a start-up per job and, on synth-test-0001, another
-                           # outcome (docs/grids.md "How fast"); false: the same code run op by op, the reference
+  backend: auto            # auto | torch | numba: the step after the measurement; auto = numba on the CPU
+                           # (compiled loops over particles kept in cell order), torch on CUDA; torch is the
+                           # reference, the same particle order and arithmetic (docs/grids.md "How fast")
   ground:
     sector_deg: 2.0        # polar sectors of the ground envelope: ~1 m wide at 30 m
     bin_m: 2.0             # range bins: a few returns of the lowest ring in each

@@ -56,7 +56,7 @@ grids:
   filter_size_m: 120.0
   device: auto
   seed: 0
-  fused: false
+  backend: auto
   ground:
     sector_deg: 2.0
     bin_m: 2.0

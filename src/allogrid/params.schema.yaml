@@ -124,7 +124,7 @@ properties:
   grids:
     type: object
     additionalProperties: false
-    required: [size_m, resolution_m, allo_behind_m, allo_ahead_m, filter_size_m, device, seed, fused, ground, sensor, filter, accuracy]
+    required: [size_m, resolution_m, allo_behind_m, allo_ahead_m, filter_size_m, device, seed, backend, ground, sensor, filter, accuracy]
     properties:
       size_m: {$ref: "#/$defs/posnum"}
       resolution_m: {$ref: "#/$defs/posnum"}
@@ -133,7 +133,7 @@ properties:
       filter_size_m: {$ref: "#/$defs/posnum"}
       device: {enum: [auto, cpu, cuda]}
       seed: {$ref: "#/$defs/nonnegint"}
-      fused: {type: boolean}
+      backend: {enum: [auto, torch, numba]}
       ground:
         type: object
         additionalProperties: false

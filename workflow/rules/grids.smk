@@ -25,7 +25,7 @@ rule grids:
             "grids.allo_ahead_m",
             "grids.filter_size_m",
             "grids.seed",
-            "grids.fused",
+            "grids.backend",
             "grids.ground",
             "grids.sensor",
             "grids.filter",

@@ -80,7 +80,7 @@ class GridsConfig:
     filter_size_m: float
     device: str
     seed: int
-    fused: bool
+    backend: str
     ground: GroundConfig
     sensor: SensorConfig
     filter: FilterConfig

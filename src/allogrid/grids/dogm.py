@@ -49,7 +49,6 @@ the host inside it, so on a GPU the host only queues kernels.
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 from dataclasses import dataclass
@@ -74,6 +73,19 @@ class StepInfo:
     hits: torch.Tensor  # obstacle returns per cell
     m_occ: torch.Tensor
     m_free: torch.Tensor
+
+
+def resolve_backend(name: str, device: torch.device) -> str:
+    """``grids.backend``: ``auto`` is numba on the CPU and torch on CUDA; numba runs on the CPU only."""
+    from allogrid.errors import AllogridError
+
+    if name not in ("auto", "torch", "numba"):
+        raise AllogridError(f"grids.backend must be auto, torch or numba, got {name!r}")
+    if name == "auto":
+        return "numba" if device.type == "cpu" else "torch"
+    if name == "numba" and device.type != "cpu":
+        raise AllogridError(f"grids.backend is 'numba', which runs on the CPU only, but the filter runs on {device}")
+    return name
 
 
 def _upload(points, device: torch.device) -> torch.Tensor:
@@ -123,7 +135,13 @@ class DynamicGridFilter:
         self.particles = particles.Particles.empty(cfg.filter.particles, self.device)
         self._offsets = None  # cell centres relative to the grid's own origin (constant)
         self._origin = torch.zeros(2, **kw)  # the grid's corner, local metres (geom.origin_m)
-        self._advance = compiled_advance() if cfg.fused else advance
+        self.backend = resolve_backend(cfg.backend, self.device)
+        if self.backend == "numba":
+            from allogrid.grids import ordered
+
+            self._advance = ordered.advance
+        else:
+            self._advance = advance
         self.steps = 0
 
     # -- state ---------------------------------------------------------------------
@@ -233,8 +251,8 @@ def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: t
             origin_m: torch.Tensor, n: int, res: float, fc: FilterConfig, dt_s: float
             ) -> tuple[Cells, particles.Particles]:
     """Prediction, update, motion confirmation, birth, resampling and the cells' velocity:
-    the part of a step after the measurement, a function of tensors and constants only
-    (so that ``torch.compile`` can fuse it; ``grids.fused``)."""
+    the part of a step after the measurement, in torch (``grids.backend: torch``: on CUDA,
+    and the reference of the CPU step ``allogrid.grids.ordered.advance``)."""
     with record_function("grids.predict"):
         scale = None
         if fc.silent_noise_scale != 1.0 or fc.confirmed_noise_scale != 1.0:
@@ -249,6 +267,8 @@ def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: t
             scale = scale * torch.where(p.age >= fc.velocity_min_age, fc.confirmed_noise_scale, 1.0)
         particles.predict(p, dt_s, fc, draws.motion, scale)
         flat, inside = cell_index(p.xy_m, origin_m, n, res)
+        # in cell order from here on, as the CPU step (``allogrid.grids.ordered``) keeps them
+        p, flat, inside, key = particles.sort_by_cell(p, flat, inside, n)
         s_aged = cells.static * fc.static_keep
         # nothing moves into static structure: a particle predicted into a cell is
         # discounted by the static mass there (so walls do not collect dynamic mass)
@@ -339,11 +359,12 @@ def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: t
             # last step's confirmed cell velocities (already shifted with the grid)
             radius = int(round(fc.birth_velocity_radius_m / res))
             prior = neighbourhood.confirmed_velocity(cells.velocity, cells.velocity_mass, radius)
-        newborn = particles.birth(born, evidence, n, res, origin_m, fc, draws.birth, prior)
-        pool = particles.Particles.cat(p, newborn)
+        newborn, newborn_cell = particles.birth(born, evidence, n, res, origin_m, fc, draws.birth, prior)
+        # each cell's survivors, then its newborns: the resampled set comes out in cell order
+        pool = particles.merge_by_cell(p, key, newborn, newborn_cell)
         # no host-side test of the total (a GPU synchronisation): with no dynamic mass
         # left, every resampled particle gets weight zero, which acts as an empty set
-        total = pool.weight.sum()
+        total = pool.weight.double().sum().float()
         idx = particles.systematic_indices(pool.weight, fc.particles, draws.resample)
         p = pool.take(idx)
         p.weight = (total / fc.particles).expand(fc.particles).clone()
@@ -352,20 +373,6 @@ def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: t
     with record_function("grids.velocity"):
         velocity, velocity_mass = cell_velocity(p, m_occ > 0, origin_m, n, res, fc.velocity_min_age)
     return Cells(static, dynamic, free, velocity, velocity_mass, silent), p
-
-
-@functools.cache
-def compiled_advance():
-    """:func:`advance` through ``torch.compile`` (Inductor: on the CPU, C++ loops that read
-    each array once for many of the plain code's operations; on CUDA, Triton kernels).
-
-    Its shapes are fixed for a run (the grid, the particle count), so one graph serves every
-    step (``dynamic=False``); every value that changes between steps, the grid's corner
-    included, enters as a tensor. The compiled code is cached on disk (``TORCHINDUCTOR_CACHE_DIR``,
-    by default under the system's temporary folder), so that later scene jobs on the same
-    machine only trace it (docs/grids.md, "How fast").
-    """
-    return torch.compile(advance, dynamic=False)
 
 
 def cell_velocity(p: particles.Particles, observed: torch.Tensor, origin_m: torch.Tensor, n: int, res: float,

@@ -7,8 +7,10 @@ tensors so that every step is a handful of whole-array operations:
 - prediction: constant velocity with white acceleration noise (position noise
   ``position_noise_m``, velocity noise ``velocity_noise_mps`` per step), speeds clipped at
   ``max_speed_mps``, weights times the survival probability;
-- per-cell sums with ``scatter_add_`` on unsorted particles (the issue measured sorting by
-  cell to cost more than it saves);
+- per-cell sums with ``scatter_add_``; the particles are kept in cell order (a stable sort
+  by cell after the prediction, newborns merged into their cells: :func:`sort_by_cell`,
+  :func:`merge_by_cell`), the order in which the CPU step of ``allogrid.grids.ordered``
+  keeps them, so that both give each particle the same random numbers;
 - systematic resampling (one uniform draw, a linear pass over the cumulative weights;
   the issue measured ``torch.multinomial`` 6x slower);
 - birth: new particles drawn over cells in proportion to the birth mass, uniformly inside
@@ -100,6 +102,21 @@ def cell_sum(flat: torch.Tensor, values: torch.Tensor, n_cells: int) -> torch.Te
     return out.scatter_add_(0, flat, values)
 
 
+def sort_by_cell(p: Particles, flat: torch.Tensor, inside: torch.Tensor, n: int
+                 ) -> tuple[Particles, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The particles, their flat cells and inside mask in cell order (stable: a cell keeps its
+    particles' order), and each one's key: its cell, ``n * n`` outside the grid (last)."""
+    key = torch.where(inside, flat, torch.full_like(flat, n * n))
+    order = torch.sort(key, stable=True).indices
+    return p.take(order), flat.index_select(0, order), inside.index_select(0, order), key.index_select(0, order)
+
+
+def merge_by_cell(a: Particles, a_key: torch.Tensor, b: Particles, b_key: torch.Tensor) -> Particles:
+    """Two cell-ordered sets as one in cell order, ``a``'s particles of a cell before ``b``'s."""
+    order = torch.sort(torch.cat([a_key, b_key]), stable=True).indices
+    return Particles.cat(a, b).take(order)
+
+
 def uniform_offset(gen: torch.Generator, device) -> torch.Tensor:
     """The one random number of a systematic draw: (1,) float64, uniform in [0, 1).
 
@@ -172,8 +189,9 @@ def birth(
     cfg: FilterConfig,
     draws: BirthDraws,
     prior: tuple[torch.Tensor, torch.Tensor] | None = None,
-) -> Particles:
-    """``len(draws)`` newborn particles spread over cells in proportion to ``birth_mass``.
+) -> tuple[Particles, torch.Tensor]:
+    """``len(draws)`` newborn particles spread over cells in proportion to ``birth_mass``,
+    in cell order, and the (B,) flat cell of each.
 
     ``prior``: ((2, n, n) velocity, (n, n) mask) of a confirmed velocity around each cell;
     where the mask holds, ``cfg.birth_velocity_share`` of the newborns start near it
@@ -182,9 +200,10 @@ def birth(
     device = birth_mass.device
     count = len(draws)
     flat_mass = birth_mass.reshape(-1)
-    total = flat_mass.sum()
+    # summed in float64, as the CPU step sums it in order: the same newborn weight
+    total = flat_mass.double().sum().float()
     if count <= 0:
-        return Particles.empty(0, device)
+        return Particles.empty(0, device), torch.zeros((0,), dtype=torch.long, device=device)
     # drawn even when there is no birth mass (they then weigh nothing): testing the total
     # on the host would synchronise a GPU every step
     cell = systematic_indices(flat_mass, count, draws.offset)
@@ -208,4 +227,4 @@ def birth(
         informed = gather(has, cell) & (draws.informed < cfg.birth_velocity_share)
         v = torch.where(informed[:, None], _clip_speed(near, cfg.max_speed_mps), v)
     w = (total / count).expand(count).clone()
-    return Particles(xy, v, w, torch.zeros((count,), device=device), gather(evidence, cell))
+    return Particles(xy, v, w, torch.zeros((count,), device=device), gather(evidence, cell)), cell

@@ -1,0 +1,294 @@
+"""The compiled loops of the cell-ordered CPU step (``allogrid.grids.ordered``).
+
+Particles are kept physically sorted by cell (row-major flat index; those outside the
+grid last, in a sentinel bucket ``n * n``), so that every per-cell sum is a running sum
+over a contiguous run of particles, written once, with no atomics, and every gather of a
+cell value reads the cells in order. Floats are float32 as in the torch step; the
+resampling's running sums are float64 as there, so the two choose the same particles.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from allogrid.grids.jit import numba
+
+EPS = np.float32(1e-6)
+F0, F1 = np.float32(0.0), np.float32(1.0)
+_jit = numba.njit(cache=True, nogil=True)
+_pjit = numba.njit(cache=True, nogil=True, parallel=True)
+
+
+@_jit
+def _cell_of(x, y, ox, oy, res, n):
+    """(flat index, or ``n * n`` outside) of a local point; float32 as ``geometry.cell_index``."""
+    col = math.floor((x - ox) / res)
+    row = math.floor((y - oy) / res)
+    if col < 0 or col >= n or row < 0 or row >= n:
+        return n * n
+    return int(row) * n + int(col)
+
+
+@_pjit
+def predict(xy, v, weight, age, noise, silent, s_aged, ox, oy, res, n, dt, pos_noise, vel_noise,
+            silent_scale, confirmed_scale, min_age, max_speed, survival, key):
+    """``particles.predict`` and the discount by the static mass of the cell entered, in
+    place; ``key`` (N,) receives each particle's new cell (``n * n`` outside)."""
+    scaled = silent_scale != F1 or confirmed_scale != F1
+    for i in numba.prange(weight.shape[0]):
+        scale = F1
+        if scaled:
+            was = _cell_of(xy[i, 0], xy[i, 1], ox, oy, res, n)
+            if was < n * n and silent[was]:
+                scale = silent_scale
+            if age[i] >= min_age:
+                scale = scale * confirmed_scale
+        xy[i, 0] += v[i, 0] * dt + noise[i, 0] * scale * pos_noise
+        xy[i, 1] += v[i, 1] * dt + noise[i, 1] * scale * pos_noise
+        vx = v[i, 0] + noise[i, 2] * scale * vel_noise
+        vy = v[i, 1] + noise[i, 3] * scale * vel_noise
+        clip = min(max_speed / max(math.sqrt(vx * vx + vy * vy), EPS), F1)
+        v[i, 0], v[i, 1] = vx * clip, vy * clip
+        k = _cell_of(xy[i, 0], xy[i, 1], ox, oy, res, n)
+        key[i] = k
+        weight[i] = weight[i] * survival * (F1 - s_aged[k]) if k < n * n else F0
+
+
+@_jit
+def counting_sort(key, n_buckets, xy, v, weight, age, evidence, out_xy, out_v, out_weight, out_age, out_evidence):
+    """Stable scatter of every field into bucket order; returns (n_buckets + 1,) starts."""
+    start = np.zeros(n_buckets + 1, np.int64)
+    for i in range(key.shape[0]):
+        start[key[i] + 1] += 1
+    for b in range(n_buckets):
+        start[b + 1] += start[b]
+    cursor = start[:-1].copy()
+    for i in range(key.shape[0]):
+        j = cursor[key[i]]
+        cursor[key[i]] = j + 1
+        out_xy[j, 0], out_xy[j, 1] = xy[i, 0], xy[i, 1]
+        out_v[j, 0], out_v[j, 1] = v[i, 0], v[i, 1]
+        out_weight[j], out_age[j], out_evidence[j] = weight[i], age[i], evidence[i]
+    return start
+
+
+@_pjit
+def update(start, weight, age, evidence, v, static, dynamic, free, m_occ, m_free, c, out):
+    """Prediction of the cells' own mass, the update, the streak bonus and motion
+    confirmation (``dogm.advance``), one cell at a time over its contiguous particles;
+    parallel over rows (a row's cells and particles belong to one thread).
+
+    ``c``: float32 constants (see ``ordered.constants``); ``out`` (5, n * n) float32:
+    static, free, dynamic, born mass and the evidence-of-motion flag of each cell.
+    """
+    n = int(math.sqrt(static.shape[0]) + 0.5)
+    for row in numba.prange(n):
+        for cell in range(row * n, row * n + n):
+            _update_cell(cell, start[cell], start[cell + 1], weight, age, evidence, v,
+                         static[cell], dynamic[cell], free[cell], m_occ[cell], m_free[cell], c, out)
+
+
+@_jit
+def _update_cell(cell, a, b, weight, age, evidence, v, s, d, fr, o, f, c, out):
+    static_keep, free_keep, max_dynamic, evidence_min, birth_prior = c[0], c[1], c[2], c[3], c[4]
+    from_free_share, from_unknown_share, streak_bonus, streak_holds = c[5], c[6], c[7], c[8]
+    s_aged = s * static_keep
+    d_sum = F0
+    for i in range(a, b):
+        d_sum += weight[i]
+    d_cap = min(F1 - s_aged, max_dynamic)
+    cap = min(d_cap / max(d_sum, EPS), F1)
+    d_pred = min(d_sum, d_cap)
+    f_aged = fr * free_keep
+    u_s, u_f = s - s_aged, fr - f_aged
+    u_0 = max(F1 - s - d - fr, F0)
+    u_d = max(d - d_pred, F0)
+    squeeze = min(max((F1 - s_aged - d_pred) / max(F1 - s_aged - d, EPS), F0), F1)
+    f_aged, u_s, u_f, u_0 = f_aged * squeeze, u_s * squeeze, u_f * squeeze, u_0 * squeeze
+    keep = F1 - f
+    from_free = (f_aged + u_f) * o
+    ev_cell = from_free > evidence_min
+    confirmed = o > F0
+    holds = streak_holds != F0 and o <= F0 and f <= F0
+    d_evident = F0
+    for i in range(a, b):
+        weight[i] = weight[i] * cap
+        evidence[i] = evidence[i] or ev_cell
+        age[i] = age[i] + F1 if confirmed else (age[i] if holds else F0)
+        if evidence[i]:
+            d_evident += weight[i]
+    share_0 = d_evident / max(d_evident + birth_prior * u_0, EPS)
+    share_d = d_evident / max(d_evident + birth_prior * u_d, EPS)
+    persistent = (share_0 * u_0 + share_d * u_d) * o
+    from_unknown = (F1 - share_0) * u_0 * o
+    born = from_free_share * from_free + from_unknown_share * from_unknown + (F1 - share_d) * u_d * o
+    static_new = (s_aged * keep + u_s * o + (F1 - from_free_share) * from_free
+                  + (F1 - from_unknown_share) * from_unknown)
+    out[1, cell] = f_aged * (F1 - o) + (s_aged + d_pred + u_s + u_f + u_0 + u_d) * f
+    dyn_kept = d_pred * keep + persistent
+    gain_evident = (d_evident * keep + persistent) / max(d_evident * keep, EPS)
+    for i in range(a, b):
+        weight[i] = weight[i] * (gain_evident if evidence[i] else keep)
+    if streak_bonus > F0:
+        _streak_bonus(a, b, weight, age, streak_bonus)
+    handed = _motion(a, b, weight, evidence, v, confirmed, static_new, c)
+    out[0, cell] = static_new - handed
+    out[2, cell] = dyn_kept + handed + born
+    out[3, cell] = born
+    out[4, cell] = F1 if ev_cell else F0
+
+
+@_jit
+def _streak_bonus(a, b, weight, age, streak_bonus):
+    """Within a cell, mass shifted towards long confirmation runs (its total unchanged)."""
+    before, after = F0, F0
+    for i in range(a, b):
+        before += weight[i]
+        after += weight[i] * (F1 + streak_bonus * (min(age[i], np.float32(10.0)) / np.float32(10.0)))
+    ratio = before / max(after, EPS)
+    for i in range(a, b):
+        weight[i] = weight[i] * (F1 + streak_bonus * (min(age[i], np.float32(10.0)) / np.float32(10.0))) * ratio
+
+
+@_jit
+def _motion(a, b, weight, evidence, v, confirmed, static_new, c):
+    """Motion confirmation: the static mass handed to the cell's evident particles, whose
+    weights take it in place; returns it."""
+    motion_min_speed, motion_mahalanobis, motion_min_mass, motion_transfer = c[9], c[10], c[11], c[12]
+    w_sum, mx, my, mx2, my2 = F0, F0, F0, F0, F0
+    if confirmed:
+        for i in range(a, b):
+            if evidence[i]:
+                w = weight[i]
+                w_sum += w
+                mx += w * v[i, 0]
+                my += w * v[i, 1]
+                mx2 += w * v[i, 0] ** 2
+                my2 += w * v[i, 1] ** 2
+    w_sum = max(w_sum, EPS)
+    mx, my, mx2, my2 = mx / w_sum, my / w_sum, mx2 / w_sum, my2 / w_sum
+    var = (max(mx2 - mx ** 2, F0) + max(my2 - my ** 2, F0)) * np.float32(0.5) + np.float32(0.05)
+    speed2 = mx ** 2 + my ** 2
+    moving = (speed2 > motion_min_speed ** 2 and speed2 > motion_mahalanobis ** 2 * var
+              and w_sum > motion_min_mass)
+    handed = static_new * motion_transfer if moving else F0
+    ev_mass = F0
+    for i in range(a, b):
+        if evidence[i]:
+            ev_mass += weight[i]
+    gain = (ev_mass + handed) / max(ev_mass, EPS)
+    for i in range(a, b):
+        if evidence[i]:
+            weight[i] = weight[i] * gain
+    return handed
+
+
+@_jit
+def newborn_starts(born, count, offset):
+    """(n * n + 1,) first newborn of each cell: ``count`` systematic draws over the cells
+    in proportion to ``born`` (``particles.systematic_indices``: cell c gets the draws
+    from ``reached[c - 1]`` to ``reached[c]``, the last cell every draw beyond), and the
+    float64 total of ``born``."""
+    cells = born.shape[0]
+    total = 0.0
+    for k in range(cells):
+        total += np.float64(born[k])
+    spacing = max(total / count, 1e-300)
+    starts = np.empty(cells + 1, np.int64)
+    starts[0] = 0
+    cum = 0.0
+    for k in range(cells - 1):
+        cum += np.float64(born[k])
+        starts[k + 1] = min(max(math.ceil(cum / spacing - offset), 0), count)
+    starts[cells] = count
+    return starts, total
+
+
+@_jit
+def pool_total(start, weight, nb_starts, newborn_weight):
+    """float64 sum of the pool's weights in pool order: each cell's survivors, then its
+    newborns; the particles outside the grid last (as ``dogm.advance`` merges them)."""
+    cells = nb_starts.shape[0] - 1
+    cum = 0.0
+    w_new = np.float64(newborn_weight)
+    for cell in range(cells):
+        for i in range(start[cell], start[cell + 1]):
+            cum += np.float64(weight[i])
+        for _ in range(nb_starts[cell], nb_starts[cell + 1]):
+            cum += w_new
+    for i in range(start[cells], start[cells + 1]):
+        cum += np.float64(weight[i])
+    return cum
+
+
+@_jit
+def _newborn(j, cell, n, ox, oy, res, draws, prior_v, has_prior, bc):
+    """Position and velocity of newborn ``j`` of ``cell`` (``particles.birth``)."""
+    jitter, uniform, prior_noise, informed = draws
+    birth_speed, share, spread, max_speed, use_prior = bc[0], bc[1], bc[2], bc[3], bc[4]
+    row = cell // n
+    col = cell - row * n
+    x = ox + (np.float32(col) + jitter[j, 0]) * res
+    y = oy + (np.float32(row) + jitter[j, 1]) * res
+    speed = birth_speed * math.sqrt(uniform[j, 0])
+    angle = uniform[j, 1] * np.float32(2 * math.pi)
+    vx, vy = speed * math.cos(angle), speed * math.sin(angle)
+    if use_prior != F0 and has_prior[cell] and informed[j] < share:
+        nx = prior_v[0, cell] + spread * prior_noise[j, 0]
+        ny = prior_v[1, cell] + spread * prior_noise[j, 1]
+        clip = min(max_speed / max(math.sqrt(nx * nx + ny * ny), EPS), F1)
+        vx, vy = nx * clip, ny * clip
+    return x, y, vx, vy
+
+
+@_jit
+def resample(start, xy, v, weight, age, evidence, nb_starts, newborn_weight, draws, prior_v, has_prior, ev_cell,
+             observed, spacing, offset, n, ox, oy, res, bc, min_age, new_weight, out, velocity):
+    """Systematic resampling of the pool (each cell's survivors, then its newborns, then
+    the particles outside; ``particles.systematic_indices``) in one pass: the drawn
+    indices are monotone, so the survivors are read in order and the newborns are made
+    only when drawn. ``out``: (xy, v, weight, age, evidence) of ``count`` particles, in
+    cell order. ``velocity`` (3, n * n): each cell's voters' mean velocity and mass
+    (``dogm.cell_velocity``), summed while the cell's particles are written."""
+    out_xy, out_v, out_w, out_age, out_ev = out
+    count = out_w.shape[0]
+    cells = n * n
+    entries = start[cells + 1] + nb_starts[cells]
+    cum, done, entry = 0.0, 0, 0
+    for cell in range(cells + 1):
+        w_sum, sx, sy = F0, F0, F0
+        vote = cell < cells and observed[cell]
+        for i in range(start[cell], start[cell + 1]):
+            cum += np.float64(weight[i])
+            entry += 1
+            end = count if entry == entries else min(max(math.ceil(cum / spacing - offset), 0), count)
+            for k in range(done, end):
+                out_xy[k, 0], out_xy[k, 1], out_v[k, 0], out_v[k, 1] = xy[i, 0], xy[i, 1], v[i, 0], v[i, 1]
+                out_w[k], out_age[k], out_ev[k] = new_weight, age[i], evidence[i]
+                if vote and age[i] >= min_age and evidence[i]:
+                    w_sum += new_weight
+                    sx += new_weight * v[i, 0]
+                    sy += new_weight * v[i, 1]
+            done = max(done, end)
+        if cell == cells:
+            break
+        for j in range(nb_starts[cell], nb_starts[cell + 1]):
+            cum += np.float64(newborn_weight)
+            entry += 1
+            end = count if entry == entries else min(max(math.ceil(cum / spacing - offset), 0), count)
+            if end > done:
+                x, y, vx, vy = _newborn(j, cell, n, ox, oy, res, draws, prior_v, has_prior, bc)
+                born_votes = vote and min_age <= 0 and ev_cell[cell] != F0
+                for k in range(done, end):
+                    out_xy[k, 0], out_xy[k, 1], out_v[k, 0], out_v[k, 1] = x, y, vx, vy
+                    out_w[k], out_age[k], out_ev[k] = new_weight, F0, ev_cell[cell] != F0
+                    if born_votes:
+                        w_sum += new_weight
+                        sx += new_weight * vx
+                        sy += new_weight * vy
+                done = end
+        velocity[2, cell] = w_sum
+        w_sum = max(w_sum, EPS)
+        velocity[0, cell], velocity[1, cell] = sx / w_sum, sy / w_sum
