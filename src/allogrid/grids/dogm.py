@@ -199,8 +199,14 @@ class DynamicGridFilter:
             tx, ty = float(ego_local[0]), float(ego_local[1])
             xy_local = torch.stack([c * pts[:, 0] - s * pts[:, 1] + tx, s * pts[:, 0] + c * pts[:, 1] + ty], dim=1)
             sensor_local = (c * sensor[0] - s * sensor[1] + tx, s * sensor[0] + c * sensor[1] + ty)
-            m_occ, m_free, hits = sensor_model.measurement_masses(
-                xy_local, is_obs, is_gnd, sensor_local, geom, cfg.sensor, self._cell_centres())
+            if self.backend == "numba":
+                from allogrid.grids import sensor_kernels
+
+                m_occ, m_free, hits = sensor_kernels.measurement_masses(
+                    xy_local, is_obs, is_gnd, sensor_local, geom, cfg.sensor)
+            else:
+                m_occ, m_free, hits = sensor_model.measurement_masses(
+                    xy_local, is_obs, is_gnd, sensor_local, geom, cfg.sensor, self._cell_centres())
 
         draws = self._draw(predict=self.steps > 0)
         # the grid's corner as data on the device (a fill, not an upload), so that a compiled

@@ -88,23 +88,21 @@ def _resample(cells, sorted_p, start, out, m_occ, draws, ox, oy, n, res, fc: Fil
         newborn_weight = f32(f32(born_total) / f32(n_birth))
     else:
         nb_starts, newborn_weight = np.zeros(n * n + 1, np.int64), f32(0.0)
+    bd = draws.birth
+    radius = int(round(fc.birth_velocity_radius_m / float(res)))
     if fc.birth_velocity_share > 0:
-        radius = int(round(fc.birth_velocity_radius_m / float(res)))
-        prior_v, has = neighbourhood.confirmed_velocity(cells.velocity, cells.velocity_mass, radius)
-        prior_v, has = prior_v.reshape(2, -1).numpy(), _flat(has)
-        bd = draws.birth
+        table = ordered_kernels.velocity_table(cells.velocity.contiguous().numpy(), cells.velocity_mass.contiguous().numpy())
         birth_draws = (bd.jitter.numpy(), bd.velocity.numpy(), bd.prior_noise.numpy(), bd.informed.numpy())
     else:
-        prior_v, has = np.zeros((2, 1), np.float32), np.zeros(1, bool)
-        bd = draws.birth
+        table = np.zeros((3, 1, 1), np.float64)
         birth_draws = (bd.jitter.numpy(), bd.velocity.numpy(), np.zeros((0, 2), np.float32), np.zeros(0, np.float32))
     bc = np.array([fc.birth_speed_mps, fc.birth_velocity_share, fc.birth_velocity_noise_mps, fc.max_speed_mps,
-                   float(fc.birth_velocity_share > 0)], dtype=np.float32)
+                   float(fc.birth_velocity_share > 0), radius, neighbourhood.MIN_MASS], dtype=np.float32)
     total = ordered_kernels.pool_total(start, sorted_p[2], nb_starts, newborn_weight)
     spacing = max(total / count, 1e-300)
     new_p = tuple(np.empty_like(a) for a in sorted_p)
     velocity = np.empty((3, n * n), np.float32)
-    ordered_kernels.resample(start, *sorted_p, nb_starts, newborn_weight, birth_draws, prior_v, has, out[4],
+    ordered_kernels.resample(start, *sorted_p, nb_starts, newborn_weight, birth_draws, table, out[4],
                              _flat(m_occ > 0), spacing, float(draws.resample[0]), n, ox, oy, res, bc,
                              f32(fc.velocity_min_age), f32(f32(total) / f32(count)), new_p, velocity)
     return new_p, velocity

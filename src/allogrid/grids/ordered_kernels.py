@@ -17,11 +17,16 @@ from allogrid.grids.jit import numba
 
 EPS = np.float32(1e-6)
 F0, F1 = np.float32(0.0), np.float32(1.0)
-_jit = numba.njit(cache=True, nogil=True)
-_pjit = numba.njit(cache=True, nogil=True, parallel=True)
+# numpy's error model: a float division by zero gives inf or NaN instead of raising, which
+# spares a test before every division (8x on the cell loops); none of ours divides by zero
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+_pjit = numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+# helpers inlined into their callers: a call passes each array with a reference count
+# taken and dropped (atomics), which costs more than a cell's arithmetic
+_inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 
 
-@_jit
+@_inline
 def _cell_of(x, y, ox, oy, res, n):
     """(flat index, or ``n * n`` outside) of a local point; float32 as ``geometry.cell_index``."""
     col = math.floor((x - ox) / res)
@@ -77,27 +82,32 @@ def counting_sort(key, n_buckets, xy, v, weight, age, evidence, out_xy, out_v, o
 @_pjit
 def update(start, weight, age, evidence, v, static, dynamic, free, m_occ, m_free, c, out):
     """Prediction of the cells' own mass, the update, the streak bonus and motion
-    confirmation (``dogm.advance``), one cell at a time over its contiguous particles;
-    parallel over rows (a row's cells and particles belong to one thread).
+    confirmation (``dogm.advance``), one cell at a time over its contiguous particles.
 
-    ``c``: float32 constants (see ``ordered.constants``); ``out`` (5, n * n) float32:
-    static, free, dynamic, born mass and the evidence-of-motion flag of each cell.
+    ``c``: float32 constants (``ordered.constants``); ``out`` (5, n * n) float32: static,
+    free, dynamic, born mass and the evidence-of-motion flag of each cell.
+
+    Two passes, parallel over rows: every cell as if it held no particle (branch-free, so
+    the compiler runs it on vector lanes: most cells hold none), then the cells that hold
+    some, again with the same arithmetic and their particles' sums.
     """
-    n = int(math.sqrt(static.shape[0]) + 0.5)
-    for row in numba.prange(n):
-        for cell in range(row * n, row * n + n):
-            _update_cell(cell, start[cell], start[cell + 1], weight, age, evidence, v,
-                         static[cell], dynamic[cell], free[cell], m_occ[cell], m_free[cell], c, out)
+    n_cells = static.shape[0]
+    rows = int(math.sqrt(n_cells) + 0.5)
+    for row in numba.prange(rows):
+        for cell in range(row * rows, row * rows + rows):
+            _empty_cell(cell, static[cell], dynamic[cell], free[cell], m_occ[cell], m_free[cell], c, out)
+    for row in numba.prange(rows):
+        for cell in range(row * rows, row * rows + rows):
+            if start[cell + 1] > start[cell]:
+                _update_cell(cell, start[cell], start[cell + 1], weight, age, evidence, v,
+                             static[cell], dynamic[cell], free[cell], m_occ[cell], m_free[cell], c, out)
 
 
-@_jit
-def _update_cell(cell, a, b, weight, age, evidence, v, s, d, fr, o, f, c, out):
-    static_keep, free_keep, max_dynamic, evidence_min, birth_prior = c[0], c[1], c[2], c[3], c[4]
-    from_free_share, from_unknown_share, streak_bonus, streak_holds = c[5], c[6], c[7], c[8]
+@_inline
+def _predicted(s, d, fr, o, f, d_sum, c):
+    """The cell's predicted masses (see ``dogm.advance``), given its particles' mass."""
+    static_keep, free_keep, max_dynamic = c[0], c[1], c[2]
     s_aged = s * static_keep
-    d_sum = F0
-    for i in range(a, b):
-        d_sum += weight[i]
     d_cap = min(F1 - s_aged, max_dynamic)
     cap = min(d_cap / max(d_sum, EPS), F1)
     d_pred = min(d_sum, d_cap)
@@ -106,19 +116,16 @@ def _update_cell(cell, a, b, weight, age, evidence, v, s, d, fr, o, f, c, out):
     u_0 = max(F1 - s - d - fr, F0)
     u_d = max(d - d_pred, F0)
     squeeze = min(max((F1 - s_aged - d_pred) / max(F1 - s_aged - d, EPS), F0), F1)
-    f_aged, u_s, u_f, u_0 = f_aged * squeeze, u_s * squeeze, u_f * squeeze, u_0 * squeeze
+    return s_aged, cap, d_pred, f_aged * squeeze, u_s * squeeze, u_f * squeeze, u_0 * squeeze, u_d
+
+
+@_inline
+def _posterior(d_evident, s_aged, d_pred, f_aged, u_s, u_f, u_0, u_d, o, f, c, out, cell):
+    """The update of a cell given its evident particles' mass: writes its free mass and
+    returns (static, kept dynamic, born, the evident particles' gain, the others' gain)."""
+    birth_prior, from_free_share, from_unknown_share = c[4], c[5], c[6]
     keep = F1 - f
     from_free = (f_aged + u_f) * o
-    ev_cell = from_free > evidence_min
-    confirmed = o > F0
-    holds = streak_holds != F0 and o <= F0 and f <= F0
-    d_evident = F0
-    for i in range(a, b):
-        weight[i] = weight[i] * cap
-        evidence[i] = evidence[i] or ev_cell
-        age[i] = age[i] + F1 if confirmed else (age[i] if holds else F0)
-        if evidence[i]:
-            d_evident += weight[i]
     share_0 = d_evident / max(d_evident + birth_prior * u_0, EPS)
     share_d = d_evident / max(d_evident + birth_prior * u_d, EPS)
     persistent = (share_0 * u_0 + share_d * u_d) * o
@@ -127,12 +134,43 @@ def _update_cell(cell, a, b, weight, age, evidence, v, s, d, fr, o, f, c, out):
     static_new = (s_aged * keep + u_s * o + (F1 - from_free_share) * from_free
                   + (F1 - from_unknown_share) * from_unknown)
     out[1, cell] = f_aged * (F1 - o) + (s_aged + d_pred + u_s + u_f + u_0 + u_d) * f
-    dyn_kept = d_pred * keep + persistent
     gain_evident = (d_evident * keep + persistent) / max(d_evident * keep, EPS)
+    return static_new, d_pred * keep + persistent, born, gain_evident, keep
+
+
+@_inline
+def _empty_cell(cell, s, d, fr, o, f, c, out):
+    """A cell without particles: no dynamic mass predicted, none evident, nothing handed."""
+    s_aged, _, d_pred, f_aged, u_s, u_f, u_0, u_d = _predicted(s, d, fr, o, f, F0, c)
+    static_new, dyn_kept, born, _, _ = _posterior(F0, s_aged, d_pred, f_aged, u_s, u_f, u_0, u_d, o, f, c, out, cell)
+    out[0, cell] = static_new
+    out[2, cell] = dyn_kept + born
+    out[3, cell] = born
+    out[4, cell] = F1 if (f_aged + u_f) * o > c[3] else F0
+
+
+@_inline
+def _update_cell(cell, a, b, weight, age, evidence, v, s, d, fr, o, f, c, out):
+    d_sum = F0
+    for i in range(a, b):
+        d_sum += weight[i]
+    s_aged, cap, d_pred, f_aged, u_s, u_f, u_0, u_d = _predicted(s, d, fr, o, f, d_sum, c)
+    ev_cell = (f_aged + u_f) * o > c[3]
+    confirmed = o > F0
+    holds = c[8] != F0 and o <= F0 and f <= F0
+    d_evident = F0
+    for i in range(a, b):
+        weight[i] = weight[i] * cap
+        evidence[i] = evidence[i] or ev_cell
+        age[i] = age[i] + F1 if confirmed else (age[i] if holds else F0)
+        if evidence[i]:
+            d_evident += weight[i]
+    static_new, dyn_kept, born, gain_evident, keep = _posterior(
+        d_evident, s_aged, d_pred, f_aged, u_s, u_f, u_0, u_d, o, f, c, out, cell)
     for i in range(a, b):
         weight[i] = weight[i] * (gain_evident if evidence[i] else keep)
-    if streak_bonus > F0:
-        _streak_bonus(a, b, weight, age, streak_bonus)
+    if c[7] > F0:
+        _streak_bonus(a, b, weight, age, c[7])
     handed = _motion(a, b, weight, evidence, v, confirmed, static_new, c)
     out[0, cell] = static_new - handed
     out[2, cell] = dyn_kept + handed + born
@@ -140,7 +178,7 @@ def _update_cell(cell, a, b, weight, age, evidence, v, s, d, fr, o, f, c, out):
     out[4, cell] = F1 if ev_cell else F0
 
 
-@_jit
+@_inline
 def _streak_bonus(a, b, weight, age, streak_bonus):
     """Within a cell, mass shifted towards long confirmation runs (its total unchanged)."""
     before, after = F0, F0
@@ -152,7 +190,7 @@ def _streak_bonus(a, b, weight, age, streak_bonus):
         weight[i] = weight[i] * (F1 + streak_bonus * (min(age[i], np.float32(10.0)) / np.float32(10.0))) * ratio
 
 
-@_jit
+@_inline
 def _motion(a, b, weight, evidence, v, confirmed, static_new, c):
     """Motion confirmation: the static mass handed to the cell's evident particles, whose
     weights take it in place; returns it."""
@@ -165,13 +203,14 @@ def _motion(a, b, weight, evidence, v, confirmed, static_new, c):
                 w_sum += w
                 mx += w * v[i, 0]
                 my += w * v[i, 1]
-                mx2 += w * v[i, 0] ** 2
-                my2 += w * v[i, 1] ** 2
+                mx2 += w * (v[i, 0] * v[i, 0])
+                my2 += w * (v[i, 1] * v[i, 1])
     w_sum = max(w_sum, EPS)
     mx, my, mx2, my2 = mx / w_sum, my / w_sum, mx2 / w_sum, my2 / w_sum
-    var = (max(mx2 - mx ** 2, F0) + max(my2 - my ** 2, F0)) * np.float32(0.5) + np.float32(0.05)
-    speed2 = mx ** 2 + my ** 2
-    moving = (speed2 > motion_min_speed ** 2 and speed2 > motion_mahalanobis ** 2 * var
+    # squares by hand: ``x ** 2`` compiles to a call of pow (20-40 ns, 40x the cell's other work)
+    var = (max(mx2 - mx * mx, F0) + max(my2 - my * my, F0)) * np.float32(0.5) + np.float32(0.05)
+    speed2 = mx * mx + my * my
+    moving = (speed2 > motion_min_speed * motion_min_speed and speed2 > motion_mahalanobis * motion_mahalanobis * var
               and w_sum > motion_min_mass)
     handed = static_new * motion_transfer if moving else F0
     ev_mass = F0
@@ -223,11 +262,11 @@ def pool_total(start, weight, nb_starts, newborn_weight):
     return cum
 
 
-@_jit
-def _newborn(j, cell, n, ox, oy, res, draws, prior_v, has_prior, bc):
+@_inline
+def _newborn(j, cell, n, ox, oy, res, draws, table, bc):
     """Position and velocity of newborn ``j`` of ``cell`` (``particles.birth``)."""
     jitter, uniform, prior_noise, informed = draws
-    birth_speed, share, spread, max_speed, use_prior = bc[0], bc[1], bc[2], bc[3], bc[4]
+    birth_speed, share, spread, max_speed, use_prior, radius, min_mass = bc[0], bc[1], bc[2], bc[3], bc[4], bc[5], bc[6]
     row = cell // n
     col = cell - row * n
     x = ox + (np.float32(col) + jitter[j, 0]) * res
@@ -235,16 +274,19 @@ def _newborn(j, cell, n, ox, oy, res, draws, prior_v, has_prior, bc):
     speed = birth_speed * math.sqrt(uniform[j, 0])
     angle = uniform[j, 1] * np.float32(2 * math.pi)
     vx, vy = speed * math.cos(angle), speed * math.sin(angle)
-    if use_prior != F0 and has_prior[cell] and informed[j] < share:
-        nx = prior_v[0, cell] + spread * prior_noise[j, 0]
-        ny = prior_v[1, cell] + spread * prior_noise[j, 1]
+    if use_prior != F0 and informed[j] < share:
+        has, px, py = _prior(table, cell, n, int(radius), min_mass)
+        if not has:
+            return x, y, vx, vy
+        nx = px + spread * prior_noise[j, 0]
+        ny = py + spread * prior_noise[j, 1]
         clip = min(max_speed / max(math.sqrt(nx * nx + ny * ny), EPS), F1)
         vx, vy = nx * clip, ny * clip
     return x, y, vx, vy
 
 
 @_jit
-def resample(start, xy, v, weight, age, evidence, nb_starts, newborn_weight, draws, prior_v, has_prior, ev_cell,
+def resample(start, xy, v, weight, age, evidence, nb_starts, newborn_weight, draws, table, ev_cell,
              observed, spacing, offset, n, ox, oy, res, bc, min_age, new_weight, out, velocity):
     """Systematic resampling of the pool (each cell's survivors, then its newborns, then
     the particles outside; ``particles.systematic_indices``) in one pass: the drawn
@@ -279,7 +321,7 @@ def resample(start, xy, v, weight, age, evidence, nb_starts, newborn_weight, dra
             entry += 1
             end = count if entry == entries else min(max(math.ceil(cum / spacing - offset), 0), count)
             if end > done:
-                x, y, vx, vy = _newborn(j, cell, n, ox, oy, res, draws, prior_v, has_prior, bc)
+                x, y, vx, vy = _newborn(j, cell, n, ox, oy, res, draws, table, bc)
                 born_votes = vote and min_age <= 0 and ev_cell[cell] != F0
                 for k in range(done, end):
                     out_xy[k, 0], out_xy[k, 1], out_v[k, 0], out_v[k, 1] = x, y, vx, vy
@@ -292,3 +334,36 @@ def resample(start, xy, v, weight, age, evidence, nb_starts, newborn_weight, dra
         velocity[2, cell] = w_sum
         w_sum = max(w_sum, EPS)
         velocity[0, cell], velocity[1, cell] = sx / w_sum, sy / w_sum
+
+
+@_jit
+def velocity_table(velocity, velocity_mass):
+    """(3, n + 1, n + 1) float64 summed-area table of the voters' ``v_x m``, ``v_y m``, ``m``
+    (``m`` floored at zero): the sum over any square of cells in four reads, so that a
+    newborn's prior (``neighbourhood.confirmed_velocity``) is looked up only where one is born."""
+    n = velocity_mass.shape[0]
+    table = np.zeros((3, n + 1, n + 1), np.float64)
+    for r in range(n):
+        a0, a1, a2 = 0.0, 0.0, 0.0
+        for c in range(n):
+            m = max(np.float64(velocity_mass[r, c]), 0.0)
+            a0 += np.float64(velocity[0, r, c]) * m
+            a1 += np.float64(velocity[1, r, c]) * m
+            a2 += m
+            table[0, r + 1, c + 1] = table[0, r, c + 1] + a0
+            table[1, r + 1, c + 1] = table[1, r, c + 1] + a1
+            table[2, r + 1, c + 1] = table[2, r, c + 1] + a2
+    return table
+
+
+@_inline
+def _prior(table, cell, n, radius, min_mass):
+    """(has, v_x, v_y): the voter-weighted mean velocity of the square around ``cell``."""
+    row = cell // n
+    col = cell - row * n
+    r0, r1 = max(row - radius, 0), min(row + radius + 1, n)
+    c0, c1 = max(col - radius, 0), min(col + radius + 1, n)
+    vx = table[0, r1, c1] - table[0, r0, c1] - table[0, r1, c0] + table[0, r0, c0]
+    vy = table[1, r1, c1] - table[1, r0, c1] - table[1, r1, c0] + table[1, r0, c0]
+    m = table[2, r1, c1] - table[2, r0, c1] - table[2, r1, c0] + table[2, r0, c0]
+    return m > min_mass, np.float32(vx / max(m, min_mass)), np.float32(vy / max(m, min_mass))

@@ -1,0 +1,102 @@
+"""A view sampled directly from the filter's cells on the CPU (``grids.backend: numba``).
+
+The torch path (``allogrid.grids.views``) builds seven whole-grid layers (unknown,
+dynamic, static, coverage, velocity times mass, mass) and samples them with
+``grid_sample``; at 0.1 m that is 10 million cell values written and read for 720,000
+pixels. Here each pixel reads its four cells' state and writes its stored values at once:
+the same bilinear weights (``align_corners=False``, zero beyond the grid, the uncovered
+share counted as unknown), the same quantisation, the velocity weighted by its voters'
+mass and turned into the image's axes (``allogrid.grids.velocity``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from allogrid.grids.jit import numba
+
+F0, F1 = np.float32(0.0), np.float32(1.0)
+EPS = np.float32(1e-6)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _pixel(static, dynamic, free, vx, vy, vm, fx, fy, n):
+    """Bilinear samples at fractional cell (fx, fy): unknown, dynamic, static, coverage,
+    v_x m, v_y m, m."""
+    ix, iy = math.floor(fx), math.floor(fy)
+    tx, ty = fx - np.float32(ix), fy - np.float32(iy)
+    u, dyn, st, cov, px, py, pm = F0, F0, F0, F0, F0, F0, F0
+    for dy in range(2):
+        r = iy + dy
+        if r < 0 or r >= n:
+            continue
+        wy = ty if dy else F1 - ty
+        for dx in range(2):
+            col = ix + dx
+            if col < 0 or col >= n:
+                continue
+            w = wy * (tx if dx else F1 - tx)
+            s, d, f, m = static[r, col], dynamic[r, col], free[r, col], vm[r, col]
+            u += w * max(F1 - s - d - f, F0)
+            dyn += w * d
+            st += w * s
+            cov += w
+            px += w * (vx[r, col] * m)
+            py += w * (vy[r, col] * m)
+            pm += w * m
+    return u, dyn, st, cov, px, py, pm
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _u8(p):
+    return np.uint8(min(max(p * np.float32(255.0) + np.float32(0.5), F0), np.float32(255.0)))
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def render(static, dynamic, free, velocity, vm, x0, y0, cos_yaw, sin_yaw, fwd, left, ox, oy, res, image, flow):
+    """One view: ``image`` (3, H, W) uint8 (R unknown, G dynamic, B static) and ``flow``
+    (2, H, W) float32 (v_col, v_row), zero where no mass voted or G is zero.
+
+    The pose (x0, y0) and the grid's corner (ox, oy) are local metres; ``fwd`` (H,) and
+    ``left`` (W,) are the pixel centres' offsets in the view's frame."""
+    n = static.shape[0]
+    for row in numba.prange(fwd.shape[0]):
+        for col in range(left.shape[0]):
+            x = x0 + cos_yaw * fwd[row] - sin_yaw * left[col]
+            y = y0 + sin_yaw * fwd[row] + cos_yaw * left[col]
+            u, dyn, st, cov, px, py, pm = _pixel(static, dynamic, free, velocity[0], velocity[1], vm,
+                                                 (x - ox) / res - np.float32(0.5), (y - oy) / res - np.float32(0.5), n)
+            image[0, row, col] = _u8(min(max(u + (F1 - cov), F0), F1))
+            image[1, row, col] = _u8(min(max(dyn, F0), F1))
+            image[2, row, col] = _u8(min(max(st, F0), F1))
+            if pm > EPS and image[1, row, col] > 0:
+                wx, wy = px / pm, py / pm
+                # image axes: columns run right (minus the view's left), rows backwards
+                flow[0, row, col] = -(-sin_yaw * wx + cos_yaw * wy)
+                flow[1, row, col] = -(cos_yaw * wx + sin_yaw * wy)
+            else:
+                flow[0, row, col] = F0
+                flow[1, row, col] = F0
+
+
+def render_view(filt, spec, pose_xyyaw) -> tuple[np.ndarray, np.ndarray]:
+    """The stored image (uint8, (3, H, W)) and velocity (float16, (2, H, W)) of one view of
+    a CPU filter's present state (``scene.render_views`` of the torch path)."""
+    from allogrid.grids import jit
+
+    jit.match_torch_threads()
+    f32 = np.float32
+    x0 = float(pose_xyyaw[0]) - float(filt.reference_xy_m[0])
+    y0 = float(pose_xyyaw[1]) - float(filt.reference_xy_m[1])
+    yaw = float(pose_xyyaw[2])
+    ox, oy = filt.geom.origin_m
+    h = spec.cells
+    image = np.empty((3, h, h), np.uint8)
+    flow = np.empty((2, h, h), np.float32)
+    render(filt.static.numpy(), filt.dynamic.numpy(), filt.free.numpy(), filt.velocity.numpy(),
+           filt.velocity_mass.numpy(), f32(x0), f32(y0), f32(math.cos(yaw)), f32(math.sin(yaw)),
+           spec.forward_m().astype(f32), spec.left_m().astype(f32), f32(ox), f32(oy), f32(filt.geom.resolution_m),
+           image, flow)
+    return image, flow.astype(np.float16)
