@@ -61,21 +61,36 @@ def predict(xy, v, weight, age, noise, silent, s_aged, ox, oy, res, n, dt, pos_n
         weight[i] = weight[i] * survival * (F1 - s_aged[k]) if k < n * n else F0
 
 
-@_jit
+@_pjit
 def counting_sort(key, n_buckets, xy, v, weight, age, evidence, out_xy, out_v, out_weight, out_age, out_evidence):
-    """Stable scatter of every field into bucket order; returns (n_buckets + 1,) starts."""
-    start = np.zeros(n_buckets + 1, np.int64)
-    for i in range(key.shape[0]):
-        start[key[i] + 1] += 1
+    """Stable scatter of every field into bucket order; returns (n_buckets + 1,) starts.
+
+    The particles are split into one contiguous part per thread: each part counts its
+    buckets, a prefix pass gives each part its first slot in each bucket (parts in order,
+    so the scatter stays stable), and each part scatters its own particles."""
+    count = key.shape[0]
+    parts = numba.get_num_threads()
+    size = (count + parts - 1) // parts
+    hist = np.zeros((parts, n_buckets), np.int32)
+    for part in numba.prange(parts):
+        for i in range(part * size, min(count, (part + 1) * size)):
+            hist[part, key[i]] += 1
+    start = np.empty(n_buckets + 1, np.int64)
+    total = 0
     for b in range(n_buckets):
-        start[b + 1] += start[b]
-    cursor = start[:-1].copy()
-    for i in range(key.shape[0]):
-        j = cursor[key[i]]
-        cursor[key[i]] = j + 1
-        out_xy[j, 0], out_xy[j, 1] = xy[i, 0], xy[i, 1]
-        out_v[j, 0], out_v[j, 1] = v[i, 0], v[i, 1]
-        out_weight[j], out_age[j], out_evidence[j] = weight[i], age[i], evidence[i]
+        start[b] = total
+        for part in range(parts):
+            here = hist[part, b]
+            hist[part, b] = total
+            total += here
+    start[n_buckets] = total
+    for part in numba.prange(parts):
+        for i in range(part * size, min(count, (part + 1) * size)):
+            j = hist[part, key[i]]
+            hist[part, key[i]] = j + 1
+            out_xy[j, 0], out_xy[j, 1] = xy[i, 0], xy[i, 1]
+            out_v[j, 0], out_v[j, 1] = v[i, 0], v[i, 1]
+            out_weight[j], out_age[j], out_evidence[j] = weight[i], age[i], evidence[i]
     return start
 
 
@@ -336,23 +351,33 @@ def resample(start, xy, v, weight, age, evidence, nb_starts, newborn_weight, dra
         velocity[0, cell], velocity[1, cell] = sx / w_sum, sy / w_sum
 
 
-@_jit
+@_pjit
 def velocity_table(velocity, velocity_mass):
     """(3, n + 1, n + 1) float64 summed-area table of the voters' ``v_x m``, ``v_y m``, ``m``
     (``m`` floored at zero): the sum over any square of cells in four reads, so that a
-    newborn's prior (``neighbourhood.confirmed_velocity``) is looked up only where one is born."""
+    newborn's prior (``neighbourhood.confirmed_velocity``) is looked up only where one is born.
+    Running sums along the rows (parallel over rows), then down the columns (over bands of
+    columns, row by row so that the reads stay sequential)."""
     n = velocity_mass.shape[0]
-    table = np.zeros((3, n + 1, n + 1), np.float64)
-    for r in range(n):
+    table = np.empty((3, n + 1, n + 1), np.float64)
+    table[:, 0, :] = 0.0
+    for r in numba.prange(n):
         a0, a1, a2 = 0.0, 0.0, 0.0
+        table[0, r + 1, 0], table[1, r + 1, 0], table[2, r + 1, 0] = 0.0, 0.0, 0.0
         for c in range(n):
             m = max(np.float64(velocity_mass[r, c]), 0.0)
             a0 += np.float64(velocity[0, r, c]) * m
             a1 += np.float64(velocity[1, r, c]) * m
             a2 += m
-            table[0, r + 1, c + 1] = table[0, r, c + 1] + a0
-            table[1, r + 1, c + 1] = table[1, r, c + 1] + a1
-            table[2, r + 1, c + 1] = table[2, r, c + 1] + a2
+            table[0, r + 1, c + 1], table[1, r + 1, c + 1], table[2, r + 1, c + 1] = a0, a1, a2
+    bands = 8
+    width = (n + bands) // bands
+    for band in numba.prange(bands):
+        c0, c1 = 1 + band * width, min(n + 1, 1 + (band + 1) * width)
+        for r in range(1, n + 1):
+            for k in range(3):
+                for c in range(c0, c1):
+                    table[k, r, c] += table[k, r - 1, c]
     return table
 
 
