@@ -36,13 +36,17 @@ def _crossing_frames(n=25):
     return list(world.frames((0.0, 0.0), (2.0, 0.0), 0.0, n, DT))
 
 
-@pytest.fixture(scope="module", params=[False, True], ids=["plain", "fused"])
+# the numba path runs on the CPU only
+BACKENDS = ["torch"] + (["numba"] if DEVICE.type == "cpu" else [])
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
 def crossing(request):
     """Ego driving at 2 m/s along a walled street; a car crosses 25 m ahead at 6 m/s; the
-    step run op by op and compiled (``grids.fused``)."""
+    filter of each ``grids.backend``."""
     torch.manual_seed(0)
     frames = _crossing_frames()
-    filt = DynamicGridFilter(replace(DEFAULTS, fused=request.param), frames[0].ego_xy_m, device=DEVICE)
+    filt = DynamicGridFilter(replace(DEFAULTS, backend=request.param), frames[0].ego_xy_m, device=DEVICE)
     for fr in frames:
         info = filt.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, DT)
     # the checks read the state on the host, wherever the filter ran
@@ -170,15 +174,14 @@ def test_systematic_resampling_is_proportional():
 _READBACKS = ("item", "tolist", "numpy", "cpu", "__float__", "__int__", "__bool__", "__index__")
 
 
-@pytest.mark.parametrize("fused", [False, True], ids=["plain", "fused"])
-def test_step_reads_nothing_back_from_the_device(monkeypatch, fused):
-    """A step only queues work: no value, count or mask selection comes back to the host,
-    and no tensor is built from host data except the sweep itself. Checked on the CPU by
-    trapping the calls that would synchronise a GPU (the compiled step's first call, which
-    compiles, is not trapped)."""
+def test_step_reads_nothing_back_from_the_device(monkeypatch):
+    """A step of the torch path (the one that runs on CUDA) only queues work: no value,
+    count or mask selection comes back to the host, and no tensor is built from host data
+    except the sweep itself. Checked on the CPU by trapping the calls that would
+    synchronise a GPU."""
     world = toy.crossing_scene()
     frames = list(world.frames((0.0, 0.0), (2.0, 0.0), 0.0, 4, DT))
-    filt = DynamicGridFilter(replace(DEFAULTS, fused=fused), frames[0].ego_xy_m)
+    filt = DynamicGridFilter(replace(DEFAULTS, backend="torch"), frames[0].ego_xy_m)
     filt.step(frames[0].points_ego, frames[0].sensor_xyz_ego_m, frames[0].ego_xy_m, 0.0, DT)
     calls: list[str] = []
 
@@ -206,34 +209,3 @@ def test_step_reads_nothing_back_from_the_device(monkeypatch, fused):
     monkeypatch.undo()
     assert calls == [], f"a step read back from the device: {sorted(set(calls))}"
     assert filt.particles.weight.sum() > 0  # the trapped steps did real work
-
-
-def test_fused_step_computes_the_plain_step():
-    """From one state and one draw of random numbers, the compiled step (``grids.fused``)
-    gives the plain step's cell masses to float rounding (on one thread, bitwise). With
-    several threads a compiled per-cell sum adds its particles in another order, so a
-    resampling boundary can move by a rounding step: under 1 % of the particles land
-    elsewhere (0.47 % here with the occlusion options on, under 0.1 % without them), which
-    moves the velocity of a cell or two; the runs then drift apart
-    the way two seeds do (docs/grids.md, "How fast", has both paths' accuracy figures)."""
-    frames = _crossing_frames(12)
-    plain = DynamicGridFilter(DEFAULTS, frames[0].ego_xy_m, device=DEVICE)
-    fused = DynamicGridFilter(replace(DEFAULTS, fused=True), frames[0].ego_xy_m, device=DEVICE)
-    for fr in frames[:-1]:
-        plain.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, DT)
-    for name in ("static", "dynamic", "free", "velocity", "velocity_mass", "silent"):
-        setattr(fused, name, getattr(plain, name).clone())
-    fused.particles = particles.Particles(*(x.clone() for x in vars(plain.particles).values()))
-    fused.geom.origin_cells, fused.steps = plain.geom.origin_cells, plain.steps
-    fused.gen.set_state(plain.gen.get_state())
-    last = frames[-1]
-    for filt in (plain, fused):
-        filt.step(last.points_ego, last.sensor_xyz_ego_m, last.ego_xy_m, last.ego_yaw_rad, DT)
-    for name in ("static", "dynamic", "free"):
-        a, b = getattr(plain, name).cpu(), getattr(fused, name).cpu()
-        assert torch.allclose(a, b, atol=1e-5), f"{name}: max difference {float((a - b).abs().max()):.2e}"
-    assert float(plain.dynamic.sum()) > 10.0  # the compared step carried dynamic mass
-    moved = ((plain.particles.xy_m - fused.particles.xy_m).abs().amax(1) > 1e-4).float().mean()
-    assert float(moved) < 1e-2, f"{float(moved):.2%} of the particles were resampled differently"
-    dv = (plain.velocity - fused.velocity).abs().amax(0).cpu()
-    assert float((dv > 1e-3).float().mean()) < 1e-3

@@ -49,9 +49,9 @@ def advance(cells, p, m_occ, m_free, draws, origin_m, n, res, fc: FilterConfig, 
     from allogrid.grids.dogm import Cells
     from allogrid.grids.particles import Particles
 
-    jit.match_torch_threads()
+    threads = jit.match_torch_threads()
     ox, oy = (f32(v) for v in origin_m.tolist())
-    sorted_p, start = _predict_and_sort(cells, p, draws, ox, oy, n, f32(res), fc, dt_s)
+    sorted_p, start = _predict_and_sort(cells, p, draws, ox, oy, n, f32(res), fc, dt_s, threads)
     xy, v, weight, age, evidence = sorted_p
     out = np.empty((5, n * n), np.float32)
     ordered_kernels.update(start, weight, age, evidence, v, _flat(cells.static), _flat(cells.dynamic),
@@ -63,7 +63,7 @@ def advance(cells, p, m_occ, m_free, draws, origin_m, n, res, fc: FilterConfig, 
             Particles(*(torch.from_numpy(a) for a in new_p)))
 
 
-def _predict_and_sort(cells, p, draws, ox, oy, n, res, fc: FilterConfig, dt_s: float):
+def _predict_and_sort(cells, p, draws, ox, oy, n, res, fc: FilterConfig, dt_s: float, threads: int):
     """Passes 1 and 2: the predicted particles in cell order and the (n * n + 2,) start of
     each cell's run (the last run: the particles outside the grid)."""
     xy, v, weight, age, evidence = (a.numpy() for a in (p.xy_m, p.v_mps, p.weight, p.age, p.evidence))
@@ -74,7 +74,7 @@ def _predict_and_sort(cells, p, draws, ox, oy, n, res, fc: FilterConfig, dt_s: f
                             f32(fc.silent_noise_scale), f32(fc.confirmed_noise_scale), f32(fc.velocity_min_age),
                             f32(fc.max_speed_mps), f32(fc.survival), key)
     out = tuple(np.empty_like(a) for a in (xy, v, weight, age, evidence))
-    start = ordered_kernels.counting_sort(key, n * n + 1, xy, v, weight, age, evidence, *out)
+    start = ordered_kernels.counting_sort(key, n * n + 1, threads, xy, v, weight, age, evidence, *out)
     out[3][start[n * n]:] = 0.0  # outside the grid nothing confirms a run
     return out, start
 

@@ -62,14 +62,13 @@ def predict(xy, v, weight, age, noise, silent, s_aged, ox, oy, res, n, dt, pos_n
 
 
 @_pjit
-def counting_sort(key, n_buckets, xy, v, weight, age, evidence, out_xy, out_v, out_weight, out_age, out_evidence):
+def counting_sort(key, n_buckets, parts, xy, v, weight, age, evidence, out_xy, out_v, out_weight, out_age, out_evidence):
     """Stable scatter of every field into bucket order; returns (n_buckets + 1,) starts.
 
-    The particles are split into one contiguous part per thread: each part counts its
+    The particles are split into ``parts`` contiguous parts (one per thread): each counts its
     buckets, a prefix pass gives each part its first slot in each bucket (parts in order,
     so the scatter stays stable), and each part scatters its own particles."""
     count = key.shape[0]
-    parts = numba.get_num_threads()
     size = (count + parts - 1) // parts
     hist = np.zeros((parts, n_buckets), np.int32)
     for part in numba.prange(parts):
