@@ -20,6 +20,9 @@ env: $(STAMP)
 # (PYTHONDONTWRITEBYTECODE), so without it every job would recompile torch on import. As
 # pip does, a source that does not compile under this interpreter (a test helper in newer
 # syntax) is skipped: the result of compile_dir is not the build's.
+# The last step compiles the CPU grid filter's numba kernels into their on-disk cache
+# (docs/grids.md, "Compile cost"), so that neither the first grid job nor each test worker
+# pays the compile.
 $(STAMP): requirements/lock.txt pyproject.toml
 	@$(PYTHON) -c "import sys; sys.exit(0 if sys.version_info >= (3, 11, 4) else 'allogrid needs Python >= 3.11.4 (tarfile extraction filters); $(PYTHON) is ' + sys.version.split()[0] + ': run make PYTHON=python3.12 (or another >= 3.11.4)')"
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -29,6 +32,7 @@ $(STAMP): requirements/lock.txt pyproject.toml
 	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
 	$(BIN)/python -c "import compileall as c, sysconfig as s; c.compile_dir(s.get_paths()['purelib'], quiet=2, workers=0)"
 	$(BIN)/python -c "import importlib.util as u, torch, nuscenes, snakemake, dvc, allogrid; assert u.find_spec('lpips'), 'lpips missing'"
+	$(BIN)/python -c "from allogrid.grids.ordered import warm_cache; print(f'numba kernels compiled into their cache in {warm_cache():.0f} s')"
 	touch $(STAMP)
 
 # `make reproduce PROFILE=paper` makes profiles/paper.yaml the params.yaml of this checkout

@@ -7,7 +7,7 @@
 - systematic resampling (1.1 M weights, 1 M draws): ``searchsorted`` on the cumulative
   weights (the previous code), counting draws per particle and ``repeat_interleave``, and
   the linear pass of ``particles.systematic_indices`` (first draw of each entry, running
-  maximum), plain and through ``torch.compile`` (as ``grids.fused`` runs it);
+  maximum), plain and through ``torch.compile``;
 - per-particle access to the cells (1 M particles, 1200 x 1200 cells): gathering a cell value
   by advanced indexing (the previous code) against ``index_select`` (``particles.gather``),
   per-cell sums with ``index_add_`` (previous) against ``scatter_add_`` (``particles.cell_sum``),

@@ -216,7 +216,7 @@ def scene_job(profiles: list[str], threads: int, device: str, work: Path) -> dic
     import json
 
     scenes = json.loads((work / "synth" / base["dataset"]["version"] / "scene.json").read_text())
-    scene = sorted(s["name"] for s in scenes)[-1]
+    scene = sorted(s["name"] for s in scenes if "test" in s["name"])[0]
     out = {}
     for profile in profiles:
         grids = yaml.safe_load((ROOT / PROFILES[profile][3]).read_text())["grids"]

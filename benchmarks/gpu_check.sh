@@ -12,10 +12,9 @@
 # all passed):
 #   filter_tests  the grid filter's behaviour checks (wall static, crossing car dynamic and
 #                 heading right, free space, shadows, probabilities sum to one) on $DEVICE,
-#                 op by op and compiled (grids.fused: Triton kernels on CUDA; compiling takes
-#                 a while, hence the longer limit)
-#   bench_grids   frames/s of the filter at 0.5 m and at the paper's 0.1 m, the code before
-#                 issue 11, plain and fused, interleaved, and where a step's time goes
+#                 the torch path (grids.backend: torch, what auto picks on CUDA)
+#   bench_grids   frames/s of the filter at 0.5 m and at the paper's 0.1 m, the torch path
+#                 in cell order and unsorted, interleaved, and where a step's time goes
 #                 (issue 3's goal: >= 10 frames/s at 0.1 m on a GPU)
 #   bench_models  training and inference throughput of the three networks, default and
 #                 paper configurations, fp32 and bf16 autocast
@@ -39,7 +38,7 @@ export PYTHONPATH="$PWD/src:$SITE${PYTHONPATH:+:$PYTHONPATH}"
 export PYTHONUNBUFFERED=1 ALLOGRID_NO_PROGRESS=1
 
 if [ "$QUICK" = 1 ]; then
-    grids_args=(--frames 3 --warmup 1 --profiles "default (0.5 m)" --paths plain fused)
+    grids_args=(--frames 3 --warmup 1 --profiles "default (0.5 m)" --paths torch unsorted)
     models_args=(--config default --amp fp32 --nets prednet --repeats 1)
     eval_args=(--repeats 1 --sizes 64)
 else

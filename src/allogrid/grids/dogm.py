@@ -209,8 +209,7 @@ class DynamicGridFilter:
                     xy_local, is_obs, is_gnd, sensor_local, geom, cfg.sensor, self._cell_centres())
 
         draws = self._draw(predict=self.steps > 0)
-        # the grid's corner as data on the device (a fill, not an upload), so that a compiled
-        # ``advance`` sees the same graph wherever the ego is
+        # the grid's corner as data on the device (a fill, not an upload)
         self._origin[0], self._origin[1] = geom.origin_m
         cells = Cells(self.static, self.dynamic, self.free, self.velocity, self.velocity_mass, self.silent)
         cells, self.particles = self._advance(cells, self.particles, m_occ, m_free, draws, self._origin,
