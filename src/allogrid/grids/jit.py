@@ -16,6 +16,7 @@ A user's own ``NUMBA_CACHE_DIR`` or ``NUMBA_THREADING_LAYER`` is kept.
 from __future__ import annotations
 
 import os
+import types
 from pathlib import Path
 
 
@@ -39,3 +40,22 @@ def match_torch_threads() -> int:
     if numba.get_num_threads() != count:
         numba.set_num_threads(count)
     return count
+
+
+class Parallel:
+    """A loop nest over ``numba.prange`` compiled twice: in parallel, and serially for one
+    thread. A parallel launch hands the work to a worker thread and waits for it, which on
+    a loaded machine can cost a scheduler time slice per call (16 ms a view at 0.5 m
+    against under 1 ms of work); with one thread the serial build runs in the caller."""
+
+    def __init__(self, fn):
+        options = dict(cache=True, nogil=True, error_model="numpy")
+        self.parallel = numba.njit(parallel=True, **options)(fn)
+        # a function of its own name, so that the two builds have their own cache entries
+        twin = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + "_serial", fn.__defaults__, fn.__closure__)
+        twin.__qualname__ = fn.__qualname__ + "_serial"
+        self.serial = numba.njit(**options)(twin)
+        self.__doc__, self.__name__ = fn.__doc__, fn.__name__
+
+    def __call__(self, *args):
+        return (self.parallel if numba.get_num_threads() > 1 else self.serial)(*args)

@@ -13,14 +13,14 @@ import math
 
 import numpy as np
 
-from allogrid.grids.jit import numba
+from allogrid.grids.jit import Parallel, numba
 
 EPS = np.float32(1e-6)
 F0, F1 = np.float32(0.0), np.float32(1.0)
 # numpy's error model: a float division by zero gives inf or NaN instead of raising, which
 # spares a test before every division (8x on the cell loops); none of ours divides by zero
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-_pjit = numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+_pjit = Parallel
 # helpers inlined into their callers: a call passes each array with a reference count
 # taken and dropped (atomics), which costs more than a cell's arithmetic
 _inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import torch
 
-from allogrid.grids.jit import numba
+from allogrid.grids.jit import Parallel, numba
 
 F0 = np.float32(0.0)
 
@@ -55,7 +55,7 @@ def _hits(xy, is_obstacle, ox, oy, res, n, guard, hits, near):
         near[max(row - guard, 0):min(row + guard + 1, n), max(col - guard, 0):min(col + guard + 1, n)] = True
 
 
-@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+@Parallel
 def _masses(free_range, max_range, sx, sy, scale, ox, oy, res, near, hits, occ_mass, free_mass, m_occ, m_free):
     n = hits.shape[0]
     n_az = free_range.shape[0]

@@ -16,7 +16,7 @@ import math
 import numpy as np
 import torch
 
-from allogrid.grids.jit import numba
+from allogrid.grids.jit import Parallel, numba
 
 F0, F1 = np.float32(0.0), np.float32(1.0)
 EPS = np.float32(1e-6)
@@ -55,7 +55,7 @@ def _u8(p):
     return np.uint8(min(max(p * np.float32(255.0) + np.float32(0.5), F0), np.float32(255.0)))
 
 
-@numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+@Parallel
 def render(static, dynamic, free, velocity, vm, x0, y0, cos_yaw, sin_yaw, fwd, left, ox, oy, res, image, flow):
     """One view: ``image`` (3, H, W) uint8 (R unknown, G dynamic, B static) and ``flow``
     (2, H, W) float32 (v_col, v_row), zero where no mass voted or G is zero.
