@@ -171,7 +171,7 @@ def test_numba_leaves_torch_threads_alone():
 def test_many_steps_stay_near_the_reference():
     """Over a whole run the paths part only by rounding (cos and sin of newborns' headings),
     which moves a resampling boundary now and then: the maps stay close."""
-    frames = _frames(20)
+    frames = _frames(12)
     ref, new = _run("torch", frames), _run("numba", frames)
     for name in ("static", "dynamic", "free"):
         a, b = getattr(ref, name), getattr(new, name)

@@ -103,7 +103,13 @@ def test_views_sampled_together_equal_views_sampled_alone(scene):
     filt.velocity_mass = filt.dynamic.clone()
     requests = [(views.ego_spec(SIZE, RES), ego), (views.allo_spec(SIZE, RES, AHEAD), anchor),
                 (views.allo_spec(SIZE, RES, AHEAD), ego)]
-    for (spec, pose), (img, vel) in zip(requests, render_views(filt, requests), strict=True):
+    # the torch path's views (the numba path's are checked against them in test_grids_ordered.py)
+    backend, filt.backend = filt.backend, "torch"
+    try:
+        rendered = render_views(filt, requests)
+    finally:
+        filt.backend = backend
+    for (spec, pose), (img, vel) in zip(requests, rendered, strict=True):
         alone = views.quantise(views.render(filt, spec, pose))
         np.testing.assert_array_equal(img, alone)
         np.testing.assert_array_equal(vel, velocity.encode(velocity.render_velocity(filt, spec, pose), alone))
