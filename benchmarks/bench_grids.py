@@ -95,7 +95,9 @@ def previous_code(path: str):
 
 
 def bench(profile: str, device: torch.device, frames: list, warmup: int, paths: list[str]) -> dict[str, tuple]:
-    """Per path: median (whole frame, filter step, views) seconds and the first step's time.
+    """Per path: median (whole frame, filter step, views, the process's CPU time for the
+    frame) seconds and the first step's time. With one thread the CPU time is what a frame
+    costs a quiet core, whatever share of it a loaded machine gives the benchmark.
 
     The paths run interleaved, frame by frame, each on its own filter fed the same sweeps,
     so that a load that comes and goes on a shared machine hits them alike.
@@ -105,24 +107,24 @@ def bench(profile: str, device: torch.device, frames: list, warmup: int, paths: 
     ego_v = views.ego_spec(cfg.size_m, res)
     allo_v = views.allo_spec(cfg.size_m, res, cfg.allo_ahead_m)
     anchor = np.array([*frames[0].ego_xy_m, frames[0].ego_yaw_rad])
-    times = {path: ([], [], []) for path in paths}
+    times = {path: ([], [], [], []) for path in paths}
     first = {}
     for i, fr in enumerate(frames):
         pose = np.array([*fr.ego_xy_m, fr.ego_yaw_rad])
         for path, filt in filters.items():
             if device.type == "cuda":
                 torch.cuda.synchronize()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             with previous_code(path):
                 filt.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, 0.1)
             if device.type == "cuda":
                 torch.cuda.synchronize()
             t1 = time.perf_counter()
             render_views(filt, [(ego_v, pose), (allo_v, anchor)])
-            t2 = time.perf_counter()
+            t2, c2 = time.perf_counter(), time.process_time()
             first.setdefault(path, t1 - t0)
             if i >= warmup:
-                for k, t in enumerate((t2 - t0, t1 - t0, t2 - t1)):
+                for k, t in enumerate((t2 - t0, t1 - t0, t2 - t1, c2 - c0)):
                     times[path][k].append(t)
     return {path: (*(statistics.median(t) for t in times[path]), first[path]) for path in paths}
 
@@ -270,13 +272,15 @@ def main() -> None:
         cells = int(round(default_grids_config(PARAMS).filter_size_m / res))
         print(f"{profile}: filter {cells}x{cells} cells, {n_particles:,} particles, both views with their "
               f"velocity, median of {args.frames} frames:")
-        for path, (total, filt, rendering, first) in results.items():
+        for path, (total, filt, rendering, cpu, first) in results.items():
             print(f"    {path:9s} {1 / total:6.1f} frames/s ({total * 1e3:6.1f} ms): filter step "
-                  f"{filt * 1e3:6.1f} ms, views {rendering * 1e3:5.1f} ms; first step {first:5.1f} s")
+                  f"{filt * 1e3:6.1f} ms, views {rendering * 1e3:5.1f} ms; CPU time {cpu * 1e3:6.1f} ms; "
+                  f"first step {first:5.1f} s")
         ref = paths[-1]
         for path in paths[:-1]:
             print(f"    {path} against {ref}: whole frame x{results[ref][0] / results[path][0]:.2f} as fast, "
-                  f"filter step x{results[ref][1] / results[path][1]:.2f}, views x{results[ref][2] / results[path][2]:.2f}")
+                  f"filter step x{results[ref][1] / results[path][1]:.2f}, views x{results[ref][2] / results[path][2]:.2f}, "
+                  f"CPU time x{results[ref][3] / results[path][3]:.2f}")
         if args.stages:
             for path in paths:
                 shares = (numba_stages(profile, frames, args.warmup) if path == "numba"
