@@ -116,6 +116,8 @@ stages:
     params:
       # not train.threads, train.device, train.checkpoint_steps: see allogrid.workflow
       - models.${item.net}
+      - models.head
+      - evaluate.extrapolation_spread_px  # the base of a hybrid head (allogrid.models.registry.head_config)
       - train.epochs
       - train.seed
       - train.amp
@@ -213,6 +215,8 @@ stages:
           - nets
     outs:
       - results/table.md:
+          cache: false
+      - results/findings.md:
           cache: false
       - results/table.csv:
           cache: false

@@ -1,10 +1,10 @@
 """Ablation of the training levers on the default data: every variant, net and frame, on held-out test windows.
 
-    python benchmarks/ablate_models.py --variant today='{"models.*.residual": false}' \\
+    python benchmarks/ablate_models.py --variant today='{"models.head.residual": false}' \\
         --variant residual='{}' --nets predrnn lmc --frames allo
 
 A variant is a name and a JSON object of dotted ``params.yaml`` keys to override
-(``models.*.key`` sets the key in every network's block). Each (variant, net, frame) trains
+(``models.*.key`` sets the key in every network's block, not in ``models.head``). Each (variant, net, frame) trains
 in its own process on one thread (as the workflow's train rule does, two at a time with
 ``--jobs 2``), from the sequences the pipeline wrote (``resources/sequences``), then is scored on
 the test windows of that frame beside persistence, constant velocity and the filter's extrapolation: MSE (G, B, common
@@ -34,7 +34,7 @@ def override(params: dict, changes: dict) -> dict:
         keys = dotted.split(".")
         targets = [out]
         for k in keys[:-1]:
-            targets = [t[n] for t in targets for n in (t if k == "*" else [k])]
+            targets = [t[n] for t in targets for n in (t if k == "*" else [k]) if not (k == "*" and n == "head")]
         for t in targets:
             t[keys[-1]] = value
     return out

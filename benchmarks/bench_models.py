@@ -29,10 +29,14 @@ REPO = Path(__file__).resolve().parents[1]
 PAPER_PROFILE = REPO / "profiles" / "paper.yaml"
 
 
-def paper_block(net: str) -> dict:
+def profile_block(params: dict, net: str, config: str) -> dict:
+    """``models.<net>`` with ``models.head`` merged in, of the default or the paper profile."""
     import yaml
 
-    return yaml.safe_load(PAPER_PROFILE.read_text())["models"][net]
+    from allogrid.models import registry
+
+    source = yaml.safe_load(PAPER_PROFILE.read_text()) if config == "paper" else params
+    return registry.block_with_head(source, net)
 
 
 def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats: int, threads: int,
@@ -49,10 +53,10 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
         torch.set_num_threads(threads)
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     fin, fout = params["sequence"]["frames_in"], params["sequence"]["frames_out"]
-    block = paper_block(net) if config == "paper" else params["models"][net]
+    block = profile_block(params, net, config)
     size = block["input_size"]
-    # the allo frame's network (with the default profile, its residual head on the filter's extrapolation)
-    net_cfg, method_cfg = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS}, "allo")
+    # the network of either frame (one head for both, models.head)
+    net_cfg, method_cfg = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS})
     device = resolve_device(device_name)
     torch.manual_seed(0)
     model = registry.create(net, frames_in=fin, frames_out=fout, **net_cfg).to(device)
@@ -115,8 +119,8 @@ def flops(net: str, config: str) -> float:
 
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     fin, fout = params["sequence"]["frames_in"], params["sequence"]["frames_out"]
-    block = paper_block(net) if config == "paper" else params["models"][net]
-    net_cfg, _ = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS}, "allo")
+    block = profile_block(params, net, config)
+    net_cfg, _ = registry.split_config(net, {k: v for k, v in block.items() if k not in TRAINER_KEYS})
     # the extrapolation's splat and its spread count no FLOPs worth the name
     net_cfg.update(residual_base="fed", base_spread_px=0.0)
     with torch.device("meta"):

@@ -19,7 +19,7 @@ on the test windows of one frame kind, inside the common region, and prints:
   slope over the last input frames, damped), which says whether the growth is a trend the
   inputs already show;
 - for the sharp extrapolation and each network, against the spread extrapolation (the
-  default allo networks' base): MSE ratio with its interval, and how much it changes that
+  base of a hybrid head): MSE ratio with its interval, and how much it changes that
   base per channel.
 
 Reads the sequences stage's ``test_<size>.npy``, ``test_mask_<size>.npy`` and

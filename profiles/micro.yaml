@@ -107,6 +107,10 @@ grids:
     seen_for_s: 1.0
     persistence_min_seen_s: 1.0
 models:
+  head:
+    residual: true
+    residual_base: fed
+    hold_static: false
   prednet:
     input_size: 32
     channels:
@@ -122,14 +126,8 @@ models:
     beta: 0.8
     extrapolate: true
     output: linear
-    residual: true
-    residual_base: {allo: extrapolation, ego: fed}
-    hold_static: {allo: true, ego: false}
-    base_spread_px: {allo: 0.06, ego: 0.0}
     loss: l2
-    one_step_frac: 0.0
     dynamic_weight: 50.0
-    static_weight: 1.0
   predrnn:
     input_size: 32
     layers: 1
@@ -148,12 +146,7 @@ models:
     rss_start: 0.3125
     rss_end: 0.625
     rss_exp: 0.0625
-    residual: true
-    residual_base: {allo: extrapolation, ego: fed}
-    hold_static: {allo: true, ego: false}
-    base_spread_px: {allo: 0.06, ego: 0.0}
     dynamic_weight: 50.0
-    static_weight: 1.0
   lmc:
     input_size: 32
     layers: 1
@@ -168,15 +161,8 @@ models:
     alpha: 0.2
     beta: 0.8
     long_len: 35
-    warmup: 0.0
-    warmup_out_len: 10
     l1_weight: 0.1
-    residual: true
-    residual_base: {allo: extrapolation, ego: fed}
-    hold_static: {allo: true, ego: false}
-    base_spread_px: {allo: 0.06, ego: 0.0}
     dynamic_weight: 50.0
-    static_weight: 1.0
 train:
   nets:
   - prednet

@@ -119,6 +119,10 @@ grids:
     seen_for_s: 1.0
     persistence_min_seen_s: 1.0
 models:
+  head:
+    residual: false
+    residual_base: fed
+    hold_static: false
   prednet:
     input_size: 160
     channels:
@@ -134,14 +138,8 @@ models:
     beta: 0.8
     extrapolate: true
     output: satlu
-    residual: false
-    residual_base: {allo: fed, ego: fed}
-    hold_static: {allo: false, ego: false}
-    base_spread_px: {allo: 0.0, ego: 0.0}
     loss: l1
-    one_step_frac: 0.0
     dynamic_weight: 1.0
-    static_weight: 1.0
   predrnn:
     input_size: 192
     layers: 4
@@ -160,12 +158,7 @@ models:
     rss_start: 0.3125
     rss_end: 0.625
     rss_exp: 0.0625
-    residual: false
-    residual_base: {allo: fed, ego: fed}
-    hold_static: {allo: false, ego: false}
-    base_spread_px: {allo: 0.0, ego: 0.0}
     dynamic_weight: 1.0
-    static_weight: 1.0
   lmc:
     input_size: 192
     layers: 4
@@ -180,15 +173,8 @@ models:
     alpha: 0.2
     beta: 0.8
     long_len: 35
-    warmup: 0.0
-    warmup_out_len: 10
     l1_weight: 1.0
-    residual: false
-    residual_base: {allo: fed, ego: fed}
-    hold_static: {allo: false, ego: false}
-    base_spread_px: {allo: 0.0, ego: 0.0}
     dynamic_weight: 1.0
-    static_weight: 1.0
 train:
   nets:
   - prednet

@@ -7,7 +7,6 @@ from __future__ import annotations
 import pytest
 import torch
 
-from allogrid.errors import AllogridError
 from allogrid.models import registry
 from allogrid.models.base import STATIC_CHANNEL
 from allogrid.models.toy import TINY_CONFIGS, moving_boxes
@@ -105,11 +104,3 @@ def test_a_held_network_still_learns_the_motion(name):
 def test_hold_static_needs_the_residual_head():
     with pytest.raises(ValueError, match="hold_static: true needs residual: true"):
         registry.create("prednet", frames_in=3, frames_out=3, residual=False, hold_static=True)
-
-
-def test_hold_static_per_frame_resolves_to_the_frame_s_value():
-    block = {"residual": True, "hold_static": {"allo": True, "ego": False}, "lr": 1e-3}
-    assert registry.split_config("lmc", block, "allo")[0]["hold_static"] is True
-    assert registry.split_config("lmc", block, "ego")[0]["hold_static"] is False
-    with pytest.raises(AllogridError, match="hold_static has no entry for the 'ego' frame"):
-        registry.split_config("lmc", {"hold_static": {"allo": True}}, "ego")

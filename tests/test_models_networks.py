@@ -168,22 +168,6 @@ def test_dynamic_weight_scales_only_the_g_term():
     assert channel_weighted("l2", pred, target, 0.2, 0.8, dynamic_weight=5.0) == pytest.approx(0.8)
 
 
-def test_static_weight_scales_only_the_b_term():
-    from allogrid.training.losses import channel_weighted
-
-    pred, target = torch.zeros(1, 2, 3, 4, 4), torch.zeros(1, 2, 3, 4, 4)
-    target[:, :, 2] = 1.0  # error in B only
-    assert channel_weighted("l2", pred, target, 0.2, 0.8, static_weight=3.0) == pytest.approx(2.4)
-    target[:, :, 2], target[:, :, 0] = 0.0, 1.0  # error in R only: unchanged
-    assert channel_weighted("l2", pred, target, 0.2, 0.8, dynamic_weight=5.0, static_weight=3.0) == pytest.approx(0.2)
-
-
-def test_prednet_one_step_then_extrapolation():
-    net = registry.create("prednet", frames_in=3, frames_out=3, **TINY_CONFIGS["prednet"])
-    method = create_method("prednet", net, 3, 3, 10, alpha=0.2, beta=0.8, one_step_frac=0.4)
-    assert [method.extrapolates_at(s) for s in range(10)] == [False] * 4 + [True] * 6
-
-
 def test_predrnn_fused_gates_equal_the_separate_convolutions():
     torch.manual_seed(0)
     net = registry.create("predrnn", frames_in=3, frames_out=3, layers=2, hidden=8, patch=4)

@@ -142,7 +142,7 @@ def test_training_keeps_the_prior_and_corrects_it(name):
 
 def test_train_command_reads_the_velocity_file(tmp_path):
     params = tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()))
-    params["models"]["predrnn"]["residual_base"] = "extrapolation"
+    params["models"]["head"]["residual_base"] = "extrapolation"
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     seq = tmp_path / "seq" / "allo"
     write_toy_sequences(seq, 8, 7, 16, seed=3)
@@ -171,6 +171,8 @@ def test_train_command_reads_the_velocity_file(tmp_path):
     subprocess.run(cmd, env=env, check=True, capture_output=True)
     summary = json.loads((tmp_path / "m" / "train.json").read_text())
     assert summary["config"]["net_config"]["residual_base"] == "extrapolation"
+    # the hybrid's base is the extrapolation_spread baseline: its spread is that baseline's, not a second number
+    assert summary["config"]["net_config"]["base_spread_px"] == params["evaluate"]["extrapolation_spread_px"]
     assert len(summary["config"]["velocity_sha256"]) == 64
     p = load_predictor("predrnn", "allo", model_path=tmp_path / "m" / "model.pt")
     assert p.needs_velocity and p.net_config["residual_base"] == "extrapolation"
@@ -180,31 +182,38 @@ def test_train_command_reads_the_velocity_file(tmp_path):
         p.predict(x[:2, :3])
 
 
-def test_one_base_per_frame_kind_resolves_for_the_job(tmp_path):
+def test_one_head_for_every_network_and_both_frames(tmp_path):
+    """models.head reaches every network in both frames alike; the allo and ego models of a
+    network get the same net_config, and a head key in a network's own block is refused."""
     from allogrid.training.trainer import Job, network_block
 
     params = tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()))
-    params["models"]["lmc"]["residual_base"] = {"allo": "extrapolation", "ego": "fed"}
-    for frame, want in (("allo", "extrapolation"), ("ego", "fed")):
-        _, net_cfg, _ = network_block(Job("lmc", frame, params, tmp_path, tmp_path / frame))
-        assert net_cfg["residual_base"] == want
-    params["models"]["lmc"]["residual_base"] = {"allo": "extrapolation"}  # the schema refuses it; the code too
-    with pytest.raises(AllogridError, match="no entry for the 'ego' frame"):
+    params["models"]["head"].update(residual_base="extrapolation", hold_static=True)
+    params["evaluate"]["extrapolation_spread_px"] = 0.08
+    for net in ("prednet", "predrnn", "lmc"):
+        allo = network_block(Job(net, "allo", params, tmp_path, tmp_path / "allo"))[1]
+        ego = network_block(Job(net, "ego", params, tmp_path, tmp_path / "ego"))[1]
+        assert allo == ego
+        assert (allo["residual_base"], allo["hold_static"], allo["base_spread_px"]) == ("extrapolation", True, 0.08)
+    params["models"]["head"]["residual_base"] = "fed"
+    assert network_block(Job("lmc", "allo", params, tmp_path, tmp_path / "allo"))[1]["base_spread_px"] == 0.0
+    params["models"]["lmc"]["residual_base"] = "fed"
+    with pytest.raises(AllogridError, match=r"models.lmc: \['residual_base'\] belong to models.head"):
         network_block(Job("lmc", "ego", params, tmp_path, tmp_path / "ego"))
 
 
-def test_train_command_names_a_spread_on_a_base_that_is_not_the_extrapolation(tmp_path, capsys):
-    """`base_spread_px` on the frame fed is refused by `allogrid train` (exit 2, the block and
-    the key named) before any output is written."""
+def test_train_command_names_a_head_key_in_a_network_block(tmp_path, capsys):
+    """A second head for one network is refused by `allogrid train` (exit 2, the block and the
+    key named) before any output is written."""
     from allogrid import cli
 
     params = tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()))
-    params["models"]["predrnn"].update(residual=True, residual_base="fed", base_spread_px=0.1)
+    params["models"]["predrnn"]["hold_static"] = True
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     seq = tmp_path / "seq" / "ego"
     write_toy_sequences(seq, 8, 7, 16, seed=3)
     rc = cli.main(["train", "--params", str(tmp_path / "params.yaml"), "--net", "predrnn", "--frame", "ego",
                    "--sequences", str(seq), "--out", str(tmp_path / "m"), "--device", "cpu"])
     err = capsys.readouterr().err
-    assert rc == 2 and "models.predrnn (ego frame)" in err and "base_spread_px" in err, err
+    assert rc == 2 and "models.predrnn" in err and "hold_static" in err, err
     assert not (tmp_path / "m").exists()

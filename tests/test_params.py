@@ -38,18 +38,23 @@ def test_wrong_type_is_named():
         params.validate(p)
 
 
-@pytest.mark.parametrize("value", [{"allo": True, "ego": False}, True])
-def test_a_network_switch_takes_one_flag_or_one_per_frame(value):
+def test_the_head_is_one_block_for_every_network():
     p = default()
-    p["models"]["predrnn"]["input_base"] = value
+    p["models"]["head"]["residual_base"] = "extrapolation"
     params.validate(p)
+    for bad in ({"allo": "extrapolation", "ego": "fed"}, "filter"):
+        p["models"]["head"]["residual_base"] = bad
+        with pytest.raises(AllogridError, match="models.head.residual_base"):
+            params.validate(p)
 
 
-@pytest.mark.parametrize("value", ["yes", {"allo": True}, {"allo": True, "ego": 1}])
-def test_a_network_switch_that_is_not_a_flag_is_named(value):
+@pytest.mark.parametrize("key", ["input_base", "input_velocity", "static_weight", "one_step_frac", "residual_base",
+                                 "hold_static", "base_spread_px"])
+def test_a_removed_or_per_network_head_key_is_named(key):
+    """Dropped options and the per-network head keys are refused by name, not ignored."""
     p = default()
-    p["models"]["lmc"]["input_velocity"] = value
-    with pytest.raises(AllogridError, match="input_velocity"):
+    p["models"]["predrnn"][key] = True
+    with pytest.raises(AllogridError, match=f"models.predrnn.*{key}"):
         params.validate(p)
 
 

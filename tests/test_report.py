@@ -144,6 +144,9 @@ def test_dvc_files(run_dir):
     assert set(summary) == {f"{net}_{frame}" for net in ("persistence", "cv", "extrapolation", "extrapolation_spread")
                             for frame in ("allo", "ego")}
     assert {"mse_x100", "ssim", "lpips", "dyn_survival", "static_iou"} <= set(summary["cv_ego"])
+    # each model against its base on the same windows, for `dvc metrics diff`; persistence has none
+    assert summary["cv_ego"]["mse_vs_base_lo"] <= summary["cv_ego"]["mse_vs_base"] <= summary["cv_ego"]["mse_vs_base_hi"]
+    assert "mse_vs_base" not in summary["persistence_ego"]
     with open(run_dir / "results" / "plots" / "horizon.csv") as f:
         rows = list(csv.DictReader(f))
     assert rows[0].keys() >= {"horizon_s", "model", "frame", "mse", "ssim", "lpips"}
@@ -236,7 +239,7 @@ def test_evaluate_a_network_checkpoint(run_dir, tmp_path):
     from allogrid.models.predict import MODEL_FORMAT
 
     params = yaml.safe_load((run_dir / "params.yaml").read_text())
-    net_cfg = registry.split_config("predrnn", params["models"]["predrnn"], "allo")[0]
+    net_cfg = registry.split_config("predrnn", registry.block_with_head(params, "predrnn"))[0]
     torch.manual_seed(0)
     module = registry.create("predrnn", frames_in=10, frames_out=25, **net_cfg)
     out_dir = tmp_path / "models" / "predrnn_ego"
@@ -253,6 +256,22 @@ def test_evaluate_a_network_checkpoint(run_dir, tmp_path):
     result = json.loads(out.read_text())
     assert result["baseline"] is False and result["input_size"] == SIZE
     assert 0 < result["metrics"]["mse"]["mean"] < 1 and (tmp_path / "metrics" / "predrnn_ego_per_frame.csv").is_file()
+    # untrained, the residual head on the frame fed is persistence: Table I says so, 1 [1, 1]
+    for src in (run_dir / "metrics").glob("*.json"):
+        shutil.copy(src, tmp_path / "metrics" / src.name)
+    rc = cli.main(["report", "--params", str(run_dir / "params.yaml"), "--metrics", str(tmp_path / "metrics"),
+                   "--predictions", str(tmp_path / "none"), "--data", str(run_dir / "sequences"),
+                   "--out", str(tmp_path / "out")])
+    assert rc == 0
+    with open(tmp_path / "out" / "table.csv") as f:
+        row = next(r for r in csv.DictReader(f) if r["net"] == "predrnn" and r["frame"] == "ego")
+    assert (row["head"], row["base"]) == ("residual", "persistence")
+    assert [float(row[k]) for k in ("mse_vs_base", "mse_vs_base_lo", "mse_vs_base_hi")] == pytest.approx([1, 1, 1])
+    summary = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert summary["predrnn_ego"]["mse_vs_base"] == pytest.approx(1.0)
+    findings = (tmp_path / "out" / "findings.md").read_text()
+    assert "Indistinguishable from their base" in findings and "PredRNN on the ego grid 1.000" in findings
+    assert findings in (tmp_path / "out" / "table.md").read_text()
 
 
 def test_several_seed_folders_give_mean_and_spread(run_dir, tmp_path):
@@ -280,75 +299,123 @@ def test_several_seed_folders_give_mean_and_spread(run_dir, tmp_path):
     assert summary["cv_allo"]["n_seeds"] == 2
 
 
-def test_table_marks_residual_heads():
+def _result(scale, cfg=None, n=20, seed=0):
+    """An evaluate result whose every metric has per-sequence terms ``scale`` x a window's cost."""
+    hard = np.random.default_rng(seed).uniform(0.5, 2.0, n)  # what a window costs, whatever the model
+    den = np.full(n, 25.0)
+    m = {"mean": float((hard * scale).mean()), "ci95": [0, 1],
+         "per_sequence": {"num": list(hard * scale * 25), "den": list(den)}}
+    return {"n_sequences": n, "bootstrap_samples": 200, "seed": 0, "net_config": dict(cfg or {}),
+            "metrics": {k: m for k in ("mse", "ssim", "lpips", "dyn_survival", "static_iou")}}
+
+
+RESIDUAL = {"residual": True, "residual_base": "fed", "hold_static": False, "base_spread_px": 0.0}
+HYBRID = {"residual": True, "residual_base": "extrapolation", "hold_static": True, "base_spread_px": 0.06}
+
+
+def test_table_marks_heads_and_gives_each_row_its_mse_vs_base():
+    from allogrid.report.relative import all_vs_base
     from allogrid.report.results import Entry
     from allogrid.report.table import csv_text, latex, markdown
 
-    def result(residual, base=None, hold=False):
-        m = {"mean": 0.01, "ci95": [0.009, 0.011]}
-        cfg = {"residual": residual, "hold_static": hold, **({} if base is None else {"residual_base": base})}
-        return {"n_sequences": 3, "net_config": cfg,
-                "metrics": {k: m for k in ("mse", "ssim", "lpips", "dyn_survival", "static_iou")}}
-
-    info = {"dataset": "d", "profile": "p", "commit": "c", "test_sequences": "3"}
-    rows = [Entry("predrnn", "allo", False, (result(True),)), Entry("lmc", "allo", False, (result(False),)),
-            Entry("prednet", "allo", False, (result(True, "extrapolation", hold=True),))]
-    md = markdown(rows, info, 2.5)
-    assert "PredRNN ‡ |" in md and "LMC-Memory |" in md and "PredNet § ¶ |" in md
-    assert "‡ residual head" in md and "§ residual head on the filter's extrapolation" in md
+    info = {"dataset": "d", "profile": "p", "commit": "c", "test_sequences": "20"}
+    rows = [Entry("predrnn", "allo", False, (_result(0.8, RESIDUAL),)),
+            Entry("lmc", "allo", False, (_result(1.0, {"residual": False}),)),
+            Entry("prednet", "allo", False, (_result(0.5, HYBRID),)),
+            Entry("persistence", "allo", True, (_result(1.0),)),
+            Entry("extrapolation_spread", "allo", True, (_result(0.4, {"spread_px": 0.06}),))]
+    vs = all_vs_base(rows)
+    # each against its own base on the same windows: a residual head and original outputs against
+    # persistence, the hybrid against the spread extrapolation, the other baselines against persistence
+    assert [(vs[e.key].base, round(vs[e.key].value, 6)) for e in rows if vs[e.key]] == [
+        ("persistence", 0.8), ("persistence", 1.0), ("extrapolation_spread", 1.25), ("persistence", 0.4)]
+    assert vs["persistence_allo"] is None
+    # the same factor on every window: the paired interval is the point
+    assert vs["predrnn_allo"].lo == pytest.approx(0.8) and vs["predrnn_allo"].below
+    md = markdown(rows, info, 2.5, vs)
+    assert "| PredRNN ‡ |" in md and "| LMC-Memory |" in md and "| PredNet (hybrid) ¶ |" in md
+    assert "0.8000 [0.8000, 0.8000]" in md and "MSE vs base (↓1)" in md
+    assert "‡ residual head" in md and "hybrid: the network predicts a change to the filter's extrapolation" in md
     assert "¶ static channel held" in md
-    assert "‡" not in markdown(rows[1:], info, 2.5) and "§" not in markdown(rows[:2], info, 2.5)
-    assert "¶" not in markdown(rows[:2], info, 2.5)
-    assert r"PredNet$^\S$$^\P$" in latex(rows, info, 2.5)
-    assert "spread" not in md
-    spread = result(True, "extrapolation")
-    spread["net_config"]["base_spread_px"] = 0.06
-    assert "spread by a Gaussian of sigma 0.06 px x the step" in markdown(rows + [Entry("lmc", "ego", False, (spread,))],
-                                                                         info, 2.5)
-    lines = csv_text(rows).splitlines()
-    assert lines[0].split(",")[4:8] == ["residual", "residual_base", "hold_static", "extra_inputs"]
-    assert [r.split(",")[4:8] for r in lines[1:]] == [["1", "fed", "0", "n/a"], ["0", "n/a", "0", "n/a"],
-                                                      ["1", "extrapolation", "1", "n/a"]]
-    assert "†" not in md
-    reads = result(True, "extrapolation", hold=True)
-    reads["net_config"].update(input_base=True, input_velocity=True)
-    with_inputs = rows + [Entry("predrnn", "ego", False, (reads,))]
-    md = markdown(with_inputs, info, 2.5)
-    assert "PredRNN § ¶ † |" in md
-    assert "† extra input channels: the base of the step it predicts and the filter's velocity" in md
-    assert r"PredRNN$^\S$$^\P$$^\dagger$" in latex(with_inputs, info, 2.5)
-    assert csv_text(with_inputs).splitlines()[-1].split(",")[7] == "input_base+input_velocity"
+    assert "‡" not in markdown(rows[1:], info, 2.5, vs) and "hybrid:" not in markdown(rows[:2], info, 2.5, vs)
+    assert r"PredNet (hybrid)$^\P$" in latex(rows, info, 2.5, vs) and "1.2500 [1.2500, 1.2500]" in latex(rows, info, 2.5, vs)
+    table = list(csv.DictReader(csv_text(rows, vs).splitlines()))
+    assert [(r["head"], r["base"], r["mse_vs_base"]) for r in table] == [
+        ("residual", "persistence", "0.8"), ("original", "persistence", "1"), ("hybrid", "extrapolation_spread", "1.25"),
+        ("n/a", "n/a", "n/a"), ("n/a", "persistence", "0.4")]
+    assert float(table[0]["mse_vs_base_lo"]) == pytest.approx(0.8) and float(table[0]["mse_vs_base_hi"]) == pytest.approx(0.8)
 
 
-def test_paired_allo_minus_ego():
-    import numpy as np
+def test_a_hybrid_on_another_spread_than_its_base_is_refused():
+    from allogrid.errors import AllogridError
+    from allogrid.report.relative import mse_vs_base
+    from allogrid.report.results import Entry
 
+    hybrid = Entry("prednet", "allo", False, (_result(0.5, HYBRID),), (Path("prednet_allo.json"),))
+    base = Entry("extrapolation_spread", "allo", True, (_result(0.4, {"spread_px": 0.1}),),
+                 (Path("extrapolation_spread_allo.json"),))
+    with pytest.raises(AllogridError, match="spread by 0.06 px a step.*spread_px = 0.1"):
+        mse_vs_base(hybrid, [hybrid, base])
+
+
+def test_findings_are_written_from_the_scores():
+    from allogrid.report.findings import markdown
+    from allogrid.report.relative import all_vs_base
+    from allogrid.report.results import Entry
+
+    entries = [Entry("predrnn", "allo", False, (_result(0.8, RESIDUAL),)),
+               Entry("lmc", "allo", False, (_result(1.0, RESIDUAL),)),
+               Entry("persistence", "allo", True, (_result(1.0),)),
+               Entry("cv", "allo", True, (_result(0.7),)),
+               Entry("predrnn", "ego", False, (_result(1.2, RESIDUAL),)),
+               Entry("lmc", "ego", False, (_result(1.3, RESIDUAL),)),
+               Entry("persistence", "ego", True, (_result(1.3),)),
+               Entry("cv", "ego", True, (_result(1.0),))]
+    text = markdown(entries, all_vs_base(entries), paired_windows=True)
+    assert text.startswith("**Findings**")
+    assert ("On the allo-centric grid, MSE relative to each baseline's [95% paired interval], networks whose "
+            "interval lies below 1 — below Persistence: PredRNN 0.800 [0.800, 0.800] (not: LMC-Memory 1.000") in text
+    assert "below Constant velocity: none (not: PredRNN 1.143" in text
+    assert "On the ego-centric grid" in text and "below Persistence: PredRNN 0.923" in text
+    assert "2 of 4 trained models are below 1 with the interval excluding it" in text
+    assert "Indistinguishable from their base (nothing learnt that the test windows show): LMC-Memory on the allo" in text
+    # PredRNN's gap: 0.8 - 1.2 = -0.4 window-weighted; persistence's 1.0 - 1.3 = -0.3; LMC's equals its base's
+    assert "PredRNN -" in text.replace("−", "-") and "its interval excludes 0" in text
+    assert "LMC-Memory" in text.split("Allo − ego")[1] and "+0.000 [+0.000, +0.000] (its interval includes 0)" in text
+    # without both frames' windows paired, no gap sentence
+    assert "Allo − ego" not in markdown(entries, all_vs_base(entries), paired_windows=False)
+    assert markdown([], {}, True) == ""
+
+
+def test_paired_allo_minus_ego_only_for_one_configuration():
     from allogrid.metrics.bootstrap import paired_difference
     from allogrid.report.paired import allo_minus_ego, markdown
     from allogrid.report.results import Entry
 
     rng = np.random.default_rng(0)
-    hard = rng.uniform(0.5, 2.0, 20)  # what a window costs in both frames
+    hard = rng.uniform(0.5, 2.0, 20)
     den = np.full(20, 25.0)
-
-    def result(scale, metric_scale):
-        per = {"num": list(hard * scale * 25), "den": list(den)}
-        m = {"mean": float(hard.mean() * scale), "ci95": [0, 1], "per_sequence": per}
-        return {"n_sequences": 20, "bootstrap_samples": 500, "seed": 0,
-                "metrics": {k: m for k in ("mse", "ssim", "lpips", "dyn_survival", "static_iou")}}
-
     # allo 10 % lower everywhere: each pair differs by the same sign although the windows vary 4x
     v, lo, hi = paired_difference(hard * 0.9 * 25, den, hard * 25, den, 500, 0)
     assert v < 0 and hi < 0
-    diffs = allo_minus_ego([Entry("predrnn", "allo", False, (result(0.9, 1),)),
-                            Entry("predrnn", "ego", False, (result(1.0, 1),))])
+    diffs, left_out = allo_minus_ego([Entry("predrnn", "allo", False, (_result(0.9, RESIDUAL),)),
+                                      Entry("predrnn", "ego", False, (_result(1.0, RESIDUAL),))])
     by = {d.metric: d for d in diffs}
-    assert by["mse"].allo_better and by["mse"].excludes_zero and by["lpips"].allo_better
+    assert left_out == [] and by["mse"].allo_better and by["mse"].excludes_zero and by["lpips"].allo_better
     assert not by["ssim"].allo_better  # lower SSIM in allo is worse
     text = markdown(diffs)
     assert "PredRNN" in text and "in 2 of 3 comparisons" in text
     # no pair without both frames
-    assert allo_minus_ego([Entry("predrnn", "allo", False, (result(0.9, 1),))]) == []
+    assert allo_minus_ego([Entry("predrnn", "allo", False, (_result(0.9, RESIDUAL),))]) == ([], [])
+    # a hybrid on one frame and a frame-fed head on the other are two systems: left out, with the key
+    diffs, left_out = allo_minus_ego([Entry("predrnn", "allo", False, (_result(0.9, HYBRID),)),
+                                      Entry("predrnn", "ego", False, (_result(1.0, RESIDUAL),)),
+                                      Entry("cv", "allo", True, (_result(0.9),)),
+                                      Entry("cv", "ego", True, (_result(1.0),))])
+    assert {d.net for d in diffs} == {"cv"}
+    assert left_out == ["PredRNN is left out: its allo and ego models are not one configuration read on two frames "
+                        "(`base_spread_px` is 0.06 on the allo grid and 0.0 on the ego grid)."]
+    assert left_out[0] in markdown(diffs, left_out) and "PredRNN |" not in markdown(diffs, left_out)
 
 
 def test_rows_follow_table_i_whatever_the_order_of_train_nets():
@@ -366,17 +433,17 @@ def test_rows_follow_table_i_whatever_the_order_of_train_nets():
     assert expected_models(params)[1] == params["evaluate"]["baselines"]
 
 
-def test_every_residual_base_has_its_mark_and_the_report_needs_no_torch():
-    """Table I marks each residual base (in the models' order), and the report command
-    imports no torch: each report job saves its 2-3 s import."""
+def test_every_head_but_the_original_has_its_mark_and_the_report_needs_no_torch():
+    """Table I marks each head that is not the paper's (in the heads' order), and the report
+    command imports no torch: each report job saves its 2-3 s import."""
     import subprocess
     import sys
 
-    from allogrid.models.base import RESIDUAL_BASES
     from allogrid.report import table as table_module
-    from allogrid.report.table import MARKS, TEX_MARKS
+    from allogrid.report.relative import BASE_OF_HEAD
+    from allogrid.report.table import MARKS, NOTES, TEX_MARKS
 
-    assert tuple(MARKS) == RESIDUAL_BASES and tuple(TEX_MARKS) == RESIDUAL_BASES
+    assert tuple(MARKS) == tuple(TEX_MARKS) == tuple(NOTES) == tuple(BASE_OF_HEAD)[1:]
     modules = ["allogrid.commands.report"] + [f"allogrid.report.{p.stem}" for p in Path(table_module.__file__).parent.glob("*.py")]
     code = f"import sys, {', '.join(modules)}; sys.exit('torch' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0

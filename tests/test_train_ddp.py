@@ -75,8 +75,8 @@ def test_two_gloo_processes_match_one(tmp_path, net):
 
     torch.manual_seed(params["train"]["seed"])
     fresh = registry.create(net, frames_in=3, frames_out=4, **registry.split_config(
-        net, {k: v for k, v in params["models"][net].items()
-              if k not in ("input_size", "lr", "batch_size", "epochs")}, "allo")[0]).state_dict()
+        net, {k: v for k, v in registry.block_with_head(params, net).items()
+              if k not in ("input_size", "lr", "batch_size", "epochs", "keep")})[0]).state_dict()
     moved = max(float((fresh[k] - one[k]).abs().max()) for k in one)
     assert moved > 1e-3
 

@@ -10,37 +10,6 @@ $defs:
   posnum: {type: number, exclusiveMinimum: 0}
   prob: {type: number, minimum: 0, maximum: 1}
   sha256: {type: [string, "null"], pattern: "^[0-9a-f]{64}$"}
-  # the residual head's base: one for both frame kinds, or one per frame kind
-  residual_base:
-    oneOf:
-      - {enum: [fed, extrapolation]}
-      - type: object
-        additionalProperties: false
-        required: [allo, ego]
-        properties:
-          allo: {enum: [fed, extrapolation]}
-          ego: {enum: [fed, extrapolation]}
-  # the extrapolation base spread with the horizon, pixels of sigma per output step: one
-  # for both frame kinds, or one each (0: the sharp projection)
-  base_spread_px:
-    oneOf:
-      - {type: number, minimum: 0}
-      - type: object
-        additionalProperties: false
-        required: [allo, ego]
-        properties:
-          allo: {type: number, minimum: 0}
-          ego: {type: number, minimum: 0}
-  # a switch of a network (hold_static, input_base, input_velocity): one for both frame kinds, or one each
-  per_frame_flag:
-    oneOf:
-      - {type: boolean}
-      - type: object
-        additionalProperties: false
-        required: [allo, ego]
-        properties:
-          allo: {type: boolean}
-          ego: {type: boolean}
 properties:
   dataset:
     type: object
@@ -203,7 +172,17 @@ properties:
     type: object
     # known networks are checked key by key; a new network's block only needs the common
     # keys below (its constructor rejects the rest) until it gets its own entry
+    required: [head]
     properties:
+      # the output head of every network, in both frames (allogrid.models.registry.head_config)
+      head:
+        type: object
+        additionalProperties: false
+        required: [residual, residual_base, hold_static]
+        properties:
+          residual: {type: boolean}
+          residual_base: {enum: [fed, extrapolation]}
+          hold_static: {type: boolean}
       prednet:
         type: object
         additionalProperties: false
@@ -219,17 +198,9 @@ properties:
           alpha: {type: number, minimum: 0}
           beta: {type: number, minimum: 0}
           extrapolate: {type: boolean}
-          one_step_frac: {$ref: "#/$defs/prob"}
           loss: {enum: [l1, l2]}
           output: {enum: [linear, sigmoid, satlu]}
-          residual: {type: boolean}
-          residual_base: {$ref: "#/$defs/residual_base"}
-          hold_static: {$ref: "#/$defs/per_frame_flag"}
-          base_spread_px: {$ref: "#/$defs/base_spread_px"}
-          input_base: {$ref: "#/$defs/per_frame_flag"}
-          input_velocity: {$ref: "#/$defs/per_frame_flag"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
-          static_weight: {$ref: "#/$defs/posnum"}
       predrnn:
         type: object
         additionalProperties: false
@@ -252,14 +223,7 @@ properties:
           rss_start: {$ref: "#/$defs/prob"}
           rss_end: {$ref: "#/$defs/prob"}
           rss_exp: {$ref: "#/$defs/posnum"}
-          residual: {type: boolean}
-          residual_base: {$ref: "#/$defs/residual_base"}
-          hold_static: {$ref: "#/$defs/per_frame_flag"}
-          base_spread_px: {$ref: "#/$defs/base_spread_px"}
-          input_base: {$ref: "#/$defs/per_frame_flag"}
-          input_velocity: {$ref: "#/$defs/per_frame_flag"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
-          static_weight: {$ref: "#/$defs/posnum"}
       lmc:
         type: object
         additionalProperties: false
@@ -278,17 +242,8 @@ properties:
           alpha: {type: number, minimum: 0}
           beta: {type: number, minimum: 0}
           long_len: {type: integer, minimum: 3}
-          warmup: {$ref: "#/$defs/prob"}
-          warmup_out_len: {$ref: "#/$defs/posint"}
           l1_weight: {type: number, minimum: 0}
-          residual: {type: boolean}
-          residual_base: {$ref: "#/$defs/residual_base"}
-          hold_static: {$ref: "#/$defs/per_frame_flag"}
-          base_spread_px: {$ref: "#/$defs/base_spread_px"}
-          input_base: {$ref: "#/$defs/per_frame_flag"}
-          input_velocity: {$ref: "#/$defs/per_frame_flag"}
           dynamic_weight: {$ref: "#/$defs/posnum"}
-          static_weight: {$ref: "#/$defs/posnum"}
     additionalProperties:
       type: object
       required: [input_size, lr, batch_size, alpha, beta]

@@ -8,6 +8,7 @@ rule report:
         sequences=expand("resources/sequences/{frame}", frame=FRAMES),
     output:
         table=report("results/table.md", category="Table I"),
+        findings="results/findings.md",
         csv="results/table.csv",
         tex="results/table.tex",
         summary="results/metrics.json",

@@ -23,6 +23,8 @@ rule train:
         # not train.threads, train.device, train.checkpoint_steps: see allogrid.workflow
         declared=declared(
             "models.{net}",
+            "models.head",
+            "evaluate.extrapolation_spread_px",
             "train.epochs",
             "train.seed",
             "train.amp",

@@ -3,7 +3,8 @@
 Reads ``<metrics>/<net>_<frame>.json`` and ``<predictions>/<net>_<frame>.npz`` of every
 network in ``train.nets`` and baseline in ``evaluate.baselines`` for every frame in
 ``train.frames`` (missing ones become "n/a") and writes, under ``--out``:
-``table.md``, ``table.csv``, ``table.tex``, ``metrics.json`` (DVC metrics),
+``table.md`` (with the generated findings), ``findings.md``, ``table.csv``, ``table.tex``,
+``metrics.json`` (DVC metrics),
 ``plots/`` (fig3.png, beyond.png, table1.png, horizon.csv, horizon/<net>_<frame>.csv) and
 ``figures/`` (fig4_<frame>_<k>.png, anim_<frame>_<k>.gif).
 """
@@ -73,7 +74,7 @@ def _check_sequences(metas: dict, entries) -> None:
 def run(args: argparse.Namespace) -> int:
     from allogrid.atomic import atomic_path, write_text_atomic
     from allogrid.params import load
-    from allogrid.report import dvc_outputs, figures, paired, plots, table
+    from allogrid.report import dvc_outputs, figures, findings, paired, plots, relative, table
     from allogrid.report.provenance import describe
     from allogrid.report.results import load_entries, load_predictions
     from allogrid.sequences import read_meta
@@ -83,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     rp = params["report"]
     frames = params["train"]["frames"]
     out = Path(args.out)
-    check_outputs(files=[out / name for name in ("table.md", "table.csv", "table.tex", "metrics.json")],
+    check_outputs(files=[out / name for name in ("table.md", "findings.md", "table.csv", "table.tex", "metrics.json")],
                   folders=[out / "plots", out / "figures"])
     # "read and check everything before writing anything": every input is read and refused
     # if corrupt or of another run here, and every text is composed, so that a bad file
@@ -116,10 +117,14 @@ def run(args: argparse.Namespace) -> int:
 
     # the paired allo - ego comparison needs both test sets to hold the same windows in order
     same_windows = windows.get("allo") is not None and windows.get("allo") == windows.get("ego")
-    diffs = paired.allo_minus_ego(entries) if same_windows else []
-    texts = {"table.md": table.markdown(entries, info, horizon_s) + "\n" + paired.markdown(diffs),
-             "table.csv": table.csv_text(entries), "table.tex": table.latex(entries, info, horizon_s),
-             "metrics.json": dvc_outputs.metrics_json(entries)}
+    diffs, left_out = paired.allo_minus_ego(entries) if same_windows else ([], [])
+    vs_base = relative.all_vs_base(entries)
+    found = findings.markdown(entries, vs_base, same_windows)
+    texts = {"table.md": "\n".join(filter(None, [table.markdown(entries, info, horizon_s, vs_base), found,
+                                                 paired.markdown(diffs, left_out)])),
+             "findings.md": found or "No model was evaluated: nothing to say.\n",
+             "table.csv": table.csv_text(entries, vs_base), "table.tex": table.latex(entries, info, horizon_s, vs_base),
+             "metrics.json": dvc_outputs.metrics_json(entries, vs_base)}
     horizon_csvs = {e.key: dvc_outputs.horizon_csv_model(e) for e in done}
 
     # both folders are drawn in full before either replaces the last run's, and the tables

@@ -74,3 +74,53 @@ def paired_difference(num_a: np.ndarray, den_a: np.ndarray, num_b: np.ndarray, d
     alpha = (1 - level) / 2
     lo, hi = np.nanquantile(rep, [alpha, 1 - alpha])
     return point, float(lo), float(hi)
+
+
+def paired_ratio(num_a: np.ndarray, den_a: np.ndarray, num_b: np.ndarray, den_b: np.ndarray,
+                 samples: int, seed: int, level: float = 0.95) -> tuple[float, float, float]:
+    """ratio(a) / ratio(b) and its interval, resampling the same sequences for both.
+
+    As :func:`paired_difference`, for "a relative to b" (a model's MSE relative to its base's):
+    a replicate draws one set of rows for both, so a window that is hard for both cancels.
+    1 is "no better than b"; an interval wholly below 1 is a gain the test windows support.
+    """
+    if num_a.shape != num_b.shape:
+        raise ValueError(f"paired terms must have one row per sequence in both, got {num_a.shape} and {num_b.shape}")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        point = float(ratio(num_a, den_a) / ratio(num_b, den_b))
+    n = num_a.shape[0]
+    if n == 0:
+        return point, float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, n, size=(samples, n))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rep = (num_a[idx].sum(1) / den_a[idx].sum(1)) / (num_b[idx].sum(1) / den_b[idx].sum(1))
+    alpha = (1 - level) / 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        lo, hi = np.nanquantile(rep, [alpha, 1 - alpha])
+    return point, float(lo), float(hi)
+
+
+def paired_contrast(terms: list[tuple[np.ndarray, np.ndarray]], weights: list[float], samples: int, seed: int,
+                    level: float = 0.95) -> tuple[float, float, float]:
+    """sum_i weights[i] * ratio(terms[i]) and its interval, one set of resampled rows for all.
+
+    The general form of :func:`paired_difference` (weights 1, -1): for example a network's
+    allo - ego gap less its base's, (a_allo - a_ego) - (b_allo - b_ego), over test windows that
+    all four scorings share.
+    """
+    n = terms[0][0].shape[0]
+    if any(num.shape != (n,) or den.shape != (n,) for num, den in terms) or len(weights) != len(terms):
+        raise ValueError("paired terms must be one value per sequence each, as many as weights")
+    point = float(sum(w * ratio(num, den) for (num, den), w in zip(terms, weights, strict=True)))
+    if n == 0:
+        return point, float("nan"), float("nan")
+    idx = np.random.default_rng(seed).integers(0, n, size=(samples, n))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rep = sum(w * num[idx].sum(1) / den[idx].sum(1) for (num, den), w in zip(terms, weights, strict=True))
+    alpha = (1 - level) / 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        lo, hi = np.nanquantile(rep, [alpha, 1 - alpha])
+    return point, float(lo), float(hi)

@@ -22,15 +22,6 @@ With ``hold_static`` the change leaves the static channel alone: the prediction'
 is the base's, so the network predicts the dynamic and unknown channels only. On the
 allo-centric grid the static world stands still, and what changes in its channel is evidence
 that grows as cells are seen again, which the inputs do not predict (docs/models.md).
-
-Two options give a network more input than the frame it is fed, as extra channels of that
-frame: ``input_base`` the residual head's base of the step it is predicting (on the
-extrapolation, the filter's prediction of the next frame; otherwise the frame fed again), so
-that the change it adds is computed from the frame it is added to rather than inferred from
-its own previous output; ``input_velocity`` the filter's velocity at the last input frame
-(pixels per frame, the same at every step), as Hoermann et al. (2018) and Schreiber et al.
-(2019) feed a dynamic occupancy grid's velocities to their networks. Both are off in the
-paper profile.
 """
 
 from __future__ import annotations
@@ -51,18 +42,6 @@ class Network(nn.Module):
     residual_base: str = "fed"
     hold_static: bool = False
     base_spread_px: float = 0.0
-    input_base: bool = False
-    input_velocity: bool = False
-
-    def set_inputs(self, input_base: bool = False, input_velocity: bool = False) -> None:
-        """The extra input channels (module docstring); call after :meth:`set_residual`."""
-        if input_base and not self.residual:
-            raise ValueError("input_base: true needs residual: true (it feeds the residual head's base)")
-        self.input_base, self.input_velocity = bool(input_base), bool(input_velocity)
-
-    def extra_channels(self, image_channels: int) -> int:
-        """How many channels the options add to each frame fed."""
-        return image_channels * self.input_base + 2 * self.input_velocity
 
     def set_residual(self, residual: bool, residual_base: str, hold_static: bool = False,
                      base_spread_px: float = 0.0) -> None:
@@ -98,28 +77,13 @@ class Network(nn.Module):
 
     @property
     def needs_velocity(self) -> bool:
-        return self.residual_base == "extrapolation" or self.input_velocity
+        return self.residual_base == "extrapolation"
 
     def check_velocity(self, velocity: torch.Tensor | None) -> torch.Tensor:
         if velocity is None:
-            raise ValueError(f"{type(self).__name__} with residual_base: extrapolation or input_velocity: true needs "
+            raise ValueError(f"{type(self).__name__} with residual_base: extrapolation needs "
                              "the filter's velocity at the last input frame (B, 2, H, W)")
         return velocity
-
-    def velocity_input(self, velocity: torch.Tensor | None, like: torch.Tensor) -> torch.Tensor | None:
-        """The velocity channels that ``input_velocity`` feeds at every step, in ``like``'s
-        dtype; ``None`` without the option."""
-        return self.check_velocity(velocity).to(like.dtype) if self.input_velocity else None
-
-    def extra_inputs(self, base: torch.Tensor, velocity: torch.Tensor | None) -> list[torch.Tensor]:
-        """The extra channels fed beside a step's frame, in the order the first layer expects:
-        the base of the step (``input_base``), then the velocity (:meth:`velocity_input`)."""
-        return [base] * self.input_base + ([velocity] if velocity is not None else [])
-
-    def with_extra_inputs(self, fed: torch.Tensor, base: torch.Tensor, velocity: torch.Tensor | None) -> torch.Tensor:
-        """``fed`` with :meth:`extra_inputs` appended as channels; ``fed`` itself without them."""
-        extra = self.extra_inputs(base, velocity)
-        return torch.cat([fed, *extra], dim=1) if extra else fed
 
     def forward(self, inputs: torch.Tensor, velocity: torch.Tensor | None = None, *, entry: str | None = None,
                 **kwargs):

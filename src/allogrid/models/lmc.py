@@ -75,16 +75,15 @@ class LMCMemory(Network):
     def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 128,
                  encoder_width: int = 64, motion_width: int = 64, slots: int = 100, residual: bool = False,
                  residual_base: str = "fed", hold_static: bool = False, base_spread_px: float = 0.0,
-                 input_base: bool = False, input_velocity: bool = False, channels: int = 3):
+                 channels: int = 3):
         super().__init__()
         self.frames_in, self.frames_out = frames_in, frames_out
         self.set_residual(residual, residual_base, hold_static, base_spread_px)
-        self.set_inputs(input_base, input_velocity)
         self.size_multiple = 16
         self.size_multiple_reason = "its motion encoders halve the image side four times"
         w = encoder_width
         self.encoder = nn.Sequential(
-            nn.Conv2d(channels + self.extra_channels(channels), w, 3, stride=2, padding=1), nn.ELU(),
+            nn.Conv2d(channels, w, 3, stride=2, padding=1), nn.ELU(),
             nn.Conv2d(w, w, 3, padding=1), nn.ELU(),
             nn.Conv2d(w, hidden, 3, stride=2, padding=1), nn.ELU(),
             nn.Conv2d(hidden, hidden, 3, padding=1), nn.ELU(),
@@ -119,13 +118,12 @@ class LMCMemory(Network):
         bases = self.output_bases(short, velocity)
         h_size, w_size = feature.shape[-2:]
         state = [cell.zero_state(feature, h_size, w_size) for cell in self.cells]
-        extra_velocity = self.velocity_input(velocity, short)
         outs: list[torch.Tensor] = []
         for t in range(tin + out_len - 1):
             fed = short[:, t] if t < tin else outs[-1].clamp(0.0, 1.0)
             # the residual head's base of this step's output (of frame t + 1)
             base = bases[:, len(outs)] if bases is not None and t >= tin - 1 else fed
-            x = self.encoder(self.with_extra_inputs(fed, base, extra_velocity))
+            x = self.encoder(fed)
             for i, cell in enumerate(self.cells):
                 state[i] = cell(x if i == 0 else state[i - 1][0], *state[i])
             if t >= tin - 1:

@@ -23,8 +23,7 @@ from allogrid.models.registry import register
 class PredNet(Network):
     def __init__(self, frames_in: int, frames_out: int, channels: tuple[int, ...] | list[int] = (48, 96, 192),
                  kernel: int = 3, output: str = "linear", residual: bool = False, residual_base: str = "fed",
-                 hold_static: bool = False, base_spread_px: float = 0.0, input_base: bool = False,
-                 input_velocity: bool = False, image_channels: int = 3):
+                 hold_static: bool = False, base_spread_px: float = 0.0, image_channels: int = 3):
         super().__init__()
         if output not in ("linear", "sigmoid", "satlu"):
             raise ValueError(f"PredNet output must be linear, sigmoid or satlu, got {output!r}")
@@ -33,18 +32,13 @@ class PredNet(Network):
             raise ValueError(f"PredNet residual output needs output: linear, got {output!r}")
         self.output = output
         self.set_residual(residual, residual_base, hold_static, base_spread_px)
-        self.set_inputs(input_base, input_velocity)
         self.frames_in, self.frames_out = frames_in, frames_out
         stack = [image_channels, *channels]  # A_l and R_l widths, equal as in the original
         self.stack = stack
         n = len(stack)
         pad = kernel // 2
-        # the extra inputs (base of the step, filter velocity) join the bottom representation's
-        # input, beside its error units and the upsampled representation from above
-        extra = self.extra_channels(image_channels)
         self.r_cells = nn.ModuleList(
-            ConvLSTMCell(2 * stack[i] + (stack[i + 1] if i < n - 1 else 0) + (extra if i == 0 else 0), stack[i],
-                         kernel) for i in range(n)
+            ConvLSTMCell(2 * stack[i] + (stack[i + 1] if i < n - 1 else 0), stack[i], kernel) for i in range(n)
         )
         self.ahat = nn.ModuleList(nn.Conv2d(stack[i], stack[i], kernel, padding=pad) for i in range(n))
         self.a_conv = nn.ModuleList(nn.Conv2d(2 * stack[i - 1], stack[i], kernel, padding=pad) for i in range(1, n))
@@ -83,7 +77,6 @@ class PredNet(Network):
         e = [frames.new_zeros(b, 2 * self.stack[i], *sizes[i]) for i in range(n)]
         preds = []
         fed = frames.new_zeros(b, self.stack[0], height, width)  # the frame A_0 of step t - 1
-        extra_velocity = self.velocity_input(velocity, frames)
         for t in range(total):
             # the residual head's base of this step's prediction (of frame t)
             base = bases[:, t - self.frames_in] if bases is not None and t >= self.frames_in else fed
@@ -91,8 +84,6 @@ class PredNet(Network):
                 parts = [e[i]]
                 if i < n - 1:
                     parts.append(F.interpolate(r[i + 1], size=sizes[i], mode="nearest"))
-                if i == 0:
-                    parts += self.extra_inputs(base, extra_velocity)
                 r[i], c[i] = self.r_cells[i](torch.cat(parts, dim=1), r[i], c[i])
             for i in range(n):
                 ahat = self.ahat[i](r[i])

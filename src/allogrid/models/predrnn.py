@@ -100,18 +100,16 @@ class PredRNN(Network):
     def __init__(self, frames_in: int, frames_out: int, layers: int = 4, hidden: int = 64,
                  patch: int = 4, kernel: int = 5, layer_norm: bool = False, residual: bool = False,
                  residual_base: str = "fed", hold_static: bool = False, base_spread_px: float = 0.0,
-                 input_base: bool = False, input_velocity: bool = False, channels: int = 3):
+                 channels: int = 3):
         super().__init__()
         self.frames_in, self.frames_out = frames_in, frames_out
         self.patch = patch
         self.size_multiple = patch
         self.size_multiple_reason = f"frames are cut into patch x patch = {patch} x {patch} cells"
         self.set_residual(residual, residual_base, hold_static, base_spread_px)
-        self.set_inputs(input_base, input_velocity)
         patch_channels = channels * patch * patch
-        in_channels = (channels + self.extra_channels(channels)) * patch * patch
         self.cells = nn.ModuleList(
-            STLSTMCell(in_channels if i == 0 else hidden, hidden, kernel, layer_norm) for i in range(layers)
+            STLSTMCell(patch_channels if i == 0 else hidden, hidden, kernel, layer_norm) for i in range(layers)
         )
         self.conv_last = nn.Conv2d(hidden, patch_channels, 1, bias=False)
         if residual:
@@ -137,9 +135,6 @@ class PredRNN(Network):
         bases = self.output_bases(frames, velocity)
         if bases is not None:
             bases = F.pixel_unshuffle(bases.flatten(0, 1), self.patch).unflatten(0, (b, -1))
-        extra_velocity = self.velocity_input(velocity, x)
-        if extra_velocity is not None:
-            extra_velocity = F.pixel_unshuffle(extra_velocity, self.patch)
         first_out = self.frames_in - 1  # step t predicts frame t + 1: the outputs start here
         hidden = self.cells[0].hidden
         zeros = x.new_zeros(b, hidden, x.shape[-2], x.shape[-1])
@@ -160,9 +155,8 @@ class PredRNN(Network):
                 net = w * truth + (1 - w) * x_gen
             # the residual head's base of this step's prediction (of frame t + 1)
             base = bases[:, t - first_out] if bases is not None and t >= first_out else net
-            fed = self.with_extra_inputs(net, base, extra_velocity)
             for i, cell in enumerate(self.cells):
-                h[i], c[i], m, dc, dm = cell(fed if i == 0 else h[i - 1], h[i], c[i], m, weights[i])
+                h[i], c[i], m, dc, dm = cell(net if i == 0 else h[i - 1], h[i], c[i], m, weights[i])
                 # one adapter call for both increments (the same 1x1 convolution)
                 dc, dm = F.normalize(self.adapter(torch.cat([dc, dm])).flatten(2), dim=2).chunk(2)
                 decouple.append(torch.cosine_similarity(dc, dm, dim=2).abs().mean())

@@ -74,25 +74,54 @@ def network_keys(name: str) -> set[str]:
 # without importing torch
 RESIDUAL_BASES = ("fed", "extrapolation")
 
-# network keys that a block may give per frame kind, as {allo: ..., ego: ...}
-PER_FRAME_KEYS = ("residual_base", "hold_static", "base_spread_px", "input_base", "input_velocity")
+# the keys of ``models.head``: the output head every network gets, in both frames alike
+HEAD_KEYS = ("residual", "residual_base", "hold_static")
 
 
-def split_config(name: str, block: dict[str, Any], frame: str | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``models.<net>`` -> (network kwargs, method kwargs) for a network trained on ``frame``.
+def head_config(params: dict[str, Any]) -> dict[str, Any]:
+    """``models.head`` as network keys, the same for every network and both frame kinds.
 
-    A key of ``PER_FRAME_KEYS`` given per frame kind resolves to the ``frame``'s value, so the
-    network (and the ``model.pt`` that records its kwargs) holds the one it used.
+    One head for all, so that a network's allo and ego models differ in the frame they read
+    and nothing else (Table I pairs only such models). On the filter's extrapolation (the
+    "hybrid" of filter and network) the base is the ``extrapolation_spread`` baseline itself:
+    its spread is that baseline's ``evaluate.extrapolation_spread_px``, not a second number.
     """
+    head = params["models"].get("head")
+    if not isinstance(head, dict):
+        raise AllogridError("params: models.head missing (the output head of every network: residual, "
+                            "residual_base, hold_static)")
+    unknown = set(head) - set(HEAD_KEYS)
+    if unknown:
+        raise AllogridError(f"models.head: unexpected keys {sorted(unknown)}; expected {list(HEAD_KEYS)}")
+    out = {"residual": bool(head.get("residual", False)), "residual_base": head.get("residual_base", "fed"),
+           "hold_static": bool(head.get("hold_static", False))}
+    if out["residual_base"] not in RESIDUAL_BASES:
+        raise AllogridError(f"models.head.residual_base must be one of {list(RESIDUAL_BASES)}, "
+                            f"got {out['residual_base']!r}")
+    hybrid = out["residual"] and out["residual_base"] == "extrapolation"
+    out["base_spread_px"] = float(params["evaluate"]["extrapolation_spread_px"]) if hybrid else 0.0
+    return out
+
+
+def block_with_head(params: dict[str, Any], name: str) -> dict[str, Any]:
+    """``models.<name>`` with :func:`head_config` merged in; a head key in the network's own
+    block is refused (a second head for one network would differ from the others')."""
+    if name not in params["models"]:
+        raise AllogridError(f"params: models.{name} missing (the block of the network to train)")
+    block, head = dict(params["models"][name]), head_config(params)
+    clash = sorted(set(block) & set(head))
+    if clash:
+        raise AllogridError(f"models.{name}: {clash} belong to models.head (one head for every network and "
+                            "both frames, so that allo and ego models differ only in their frame)")
+    return {**block, **head}
+
+
+def split_config(name: str, block: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A network's block (:func:`block_with_head`, less the trainer's keys) -> (network kwargs,
+    method kwargs)."""
     keys = network_keys(name)
     net = {k: v for k, v in block.items() if k in keys}
     method = {k: v for k, v in block.items() if k not in keys}
-    for key in PER_FRAME_KEYS:
-        if isinstance(net.get(key), dict):
-            if frame not in net[key]:
-                raise AllogridError(f"models.{name}.{key} has no entry for the {frame!r} frame "
-                                    f"(got {sorted(net[key])}; expected keys allo and ego)")
-            net[key] = net[key][frame]
     return net, method
 
 

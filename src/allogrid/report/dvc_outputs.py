@@ -8,11 +8,13 @@ import io
 import json
 
 from allogrid.metrics.names import METRICS
+from allogrid.report.relative import Relative
 from allogrid.report.results import Entry
 
 
-def metrics_summary(entries: list[Entry]) -> dict:
-    """{"<net>_<frame>": {metric: horizon average (mean over seeds)}}; MSE as x10^-2."""
+def metrics_summary(entries: list[Entry], vs_base: dict[str, Relative | None]) -> dict:
+    """{"<net>_<frame>": {metric: horizon average (mean over seeds)}}; MSE as x10^-2, and the
+    MSE relative to the model's base with its paired interval (``mse_vs_base``, ``_lo``, ``_hi``)."""
     out = {}
     for e in entries:
         if e.result is None:
@@ -21,14 +23,18 @@ def metrics_summary(entries: list[Entry]) -> dict:
         for m in METRICS:
             v = e.mean(m)
             row["mse_x100" if m == "mse" else m] = None if v is None else round(v * (100 if m == "mse" else 1), 6)
+        rel = vs_base.get(e.key)
+        if rel is not None:
+            row.update(mse_vs_base=round(rel.value, 6), mse_vs_base_lo=round(rel.lo, 6),
+                       mse_vs_base_hi=round(rel.hi, 6))
         row["n_sequences"] = e.result["n_sequences"]
         row["n_seeds"] = e.n_seeds
         out[e.key] = row
     return out
 
 
-def metrics_json(entries: list[Entry]) -> str:
-    return json.dumps(metrics_summary(entries), indent=1) + "\n"
+def metrics_json(entries: list[Entry], vs_base: dict[str, Relative | None]) -> str:
+    return json.dumps(metrics_summary(entries, vs_base), indent=1) + "\n"
 
 
 def horizon_rows(entry: Entry) -> list[list]:

@@ -6,6 +6,11 @@ renders both views of each window), so the comparison is paired: a replicate res
 sequences once and scores both frames on them, and what a window costs in both frames cancels.
 The baselines get the same row, because part of the gap is the representation itself (a static
 scene stands still in the allo frame), not anything a network learnt.
+
+A pair is only the paper's comparison when the two models are one system read on two
+representations: their configurations (``model.pt``'s ``net_config``, a baseline's options)
+must be equal. A pair that differs otherwise (another head, another base) is left out, with a
+line that says in which key, since its difference would mix the frame's effect with the head's.
 """
 
 from __future__ import annotations
@@ -50,13 +55,28 @@ def _terms(entry: Entry, metric: str) -> tuple[np.ndarray, np.ndarray] | None:
     return np.asarray(seq["num"], float), np.asarray(seq["den"], float)
 
 
-def allo_minus_ego(entries: list[Entry]) -> list[Difference]:
-    """One Difference per model scored in both frames and metric with per-sequence terms."""
+def config_difference(allo: Entry, ego: Entry) -> str | None:
+    """The first key in which two models' configurations differ, with both values; None if equal."""
+    a, b = allo.net_config, ego.net_config
+    for key in sorted(a.keys() | b.keys()):
+        if a.get(key) != b.get(key):
+            return f"`{key}` is {a.get(key)!r} on the allo grid and {b.get(key)!r} on the ego grid"
+    return None
+
+
+def allo_minus_ego(entries: list[Entry]) -> tuple[list[Difference], list[str]]:
+    """One Difference per model scored in both frames with equal configurations and metric with
+    per-sequence terms; and, per model left out for unequal configurations, the line saying why."""
     by_key = {(e.net, e.frame): e for e in entries if e.result is not None}
-    out = []
+    out, left_out = [], []
     for (net, frame), allo in by_key.items():
         ego = by_key.get((net, "ego"))
         if frame != "allo" or ego is None:
+            continue
+        why = config_difference(allo, ego)
+        if why is not None:
+            left_out.append(f"{display_name(net)} is left out: its allo and ego models are not one configuration "
+                            f"read on two frames ({why}).")
             continue
         samples = int(allo.result.get("bootstrap_samples", 1000))
         seed = int(allo.result.get("seed", 0))
@@ -66,12 +86,12 @@ def allo_minus_ego(entries: list[Entry]) -> list[Difference]:
                 continue
             value, lo, hi = paired_difference(a[0], a[1], b[0], b[1], samples, seed)
             out.append(Difference(net, allo.baseline, metric, value * scale, lo * scale, hi * scale, direction))
-    return out
+    return out, left_out
 
 
-def markdown(diffs: list[Difference]) -> str:
+def markdown(diffs: list[Difference], left_out: list[str] = ()) -> str:
     if not diffs:
-        return ""
+        return "".join(line + "\n" for line in left_out)
     nets = list(dict.fromkeys((d.net, d.baseline) for d in diffs))
     lines = ["**Allo − ego, paired over the same test windows** (95% paired bootstrap interval; "
              "✓ = allo better and the interval excludes 0)", "",
@@ -91,4 +111,6 @@ def markdown(diffs: list[Difference]) -> str:
     if networks:
         won = sum(d.allo_better and d.excludes_zero for d in networks)
         lines += ["", f"Networks: allo better with an interval excluding 0 in {won} of {len(networks)} comparisons."]
+    if left_out:
+        lines += ["", *left_out]
     return "\n".join(lines) + "\n"

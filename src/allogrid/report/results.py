@@ -63,12 +63,29 @@ class Entry:
         return bool(self.residual and self.result["net_config"].get("hold_static"))
 
     @property
-    def extra_inputs(self) -> tuple[str, ...]:
-        """The extra input channels the network read (``input_base``, ``input_velocity``)."""
-        if not self.result or self.baseline:
-            return ()
-        config = self.result.get("net_config", {})
-        return tuple(key for key in ("input_base", "input_velocity") if config.get(key))
+    def head(self) -> str | None:
+        """How a network's output is made: ``original`` (the paper's outputs), ``residual`` (a
+        change to the frame fed; its base is persistence) or ``hybrid`` (a change to the filter's
+        extrapolation: a hybrid of filter and network); None for a baseline or no result."""
+        if self.baseline or self.result is None:
+            return None
+        return {None: "original", "fed": "residual", "extrapolation": "hybrid"}[self.residual_base]
+
+    @property
+    def net_config(self) -> dict:
+        """What the model is (``model.pt``'s constructor keys; a baseline's options)."""
+        return dict(self.result.get("net_config", {})) if self.result else {}
+
+    def terms(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """Per-test-sequence (num, den) of a metric; with several seeds the numerators are
+        averaged over them (the test windows, hence the denominators, are the same), so a
+        ratio of these sums is the mean of the seeds' scores. None without per-sequence terms."""
+        found = [r["metrics"].get(name, {}).get("per_sequence") for r in self.results]
+        found = [f for f in found if f]
+        if not found or any(len(f["num"]) != len(found[0]["num"]) for f in found):
+            return None
+        num = np.mean([np.asarray(f["num"], float) for f in found], axis=0)
+        return num, np.asarray(found[0]["den"], float)
 
     @property
     def base_spread_px(self) -> float:

@@ -1,8 +1,9 @@
 """Table I: networks x {allo, ego} plus baselines, ours beside the paper's, in md, csv and tex.
 
 Values are averages over the whole predicted horizon (2.5 s by default) with 95% bootstrap
-intervals over test sequences; MSE is shown x 10^-2 as in the paper. Two beyond-paper
-columns follow: surviving dynamic occupancy and static-structure IoU over the horizon.
+intervals over test sequences; MSE is shown x 10^-2 as in the paper. Beyond the paper: each
+row's MSE relative to its base's on the same test windows (``relative.mse_vs_base``, a paired
+interval), surviving dynamic occupancy and static-structure IoU over the horizon.
 """
 
 from __future__ import annotations
@@ -10,20 +11,21 @@ from __future__ import annotations
 import csv
 import io
 
-from allogrid.models.registry import RESIDUAL_BASES
 from allogrid.report.paper import FRAME_NAMES, TABLE_I, display_name
+from allogrid.report.relative import Relative
 from allogrid.report.results import Entry
 
 NA = "n/a"
-# the mark after a network's name: which residual head it used (none: the original output),
-# one per residual base (tests/test_report.py checks it)
-MARKS = {"fed": " ‡", "extrapolation": " §"}
-TEX_MARKS = {"fed": r"$^\ddagger$", "extrapolation": r"$^\S$"}
+# the mark after a network's name: a residual head on the frame fed (none: the original
+# output); a hybrid row says so in words, since it is another system than the paper's
+MARKS = {"residual": " ‡", "hybrid": " (hybrid)"}
+TEX_MARKS = {"residual": r"$^\ddagger$", "hybrid": " (hybrid)"}
 # and whether it held the static channel at its base's
 HOLD_MARK, TEX_HOLD_MARK = " ¶", r"$^\P$"
-# a network that read extra input channels (its base, the filter's velocity)
-INPUTS_MARK, TEX_INPUTS_MARK = " †", r"$^\dagger$"
-INPUT_NAMES = {"input_base": "the base of the step it predicts", "input_velocity": "the filter's velocity"}
+NOTES = {"residual": "‡ residual head: the network predicts the change to the frame it was fed (its base: persistence)",
+         "hybrid": "hybrid: the network predicts a change to the filter's extrapolation of each output frame, spread "
+                   "as the `extrapolation_spread` baseline's (its base)"}
+VS_TITLE, TEX_VS_TITLE = "MSE vs base (↓1)", r"MSE / base"
 # (metric key in the evaluate JSON, column title, scale, paper column index or None)
 COLUMNS = (
     ("mse", "MSE x10^-2 (↓)", 100.0, 0),
@@ -68,6 +70,18 @@ def paper_value(entry: Entry, index: int | None) -> float | None:
     return None if row is None or index is None else row[index]
 
 
+def _vs_shown(rel: Relative | None) -> str:
+    return NA if rel is None else f"{rel.value:.4f} [{rel.lo:.4f}, {rel.hi:.4f}]"
+
+
+def _name(e: Entry, tex: bool = False) -> str:
+    name = _tex_escape(display_name(e.net)) if tex else display_name(e.net)
+    if e.baseline:
+        return name + " (baseline)"
+    return (name + (TEX_MARKS if tex else MARKS).get(e.head or "", "")
+            + ((TEX_HOLD_MARK if tex else HOLD_MARK) if e.hold_static else ""))
+
+
 def header_lines(info: dict[str, str], horizon_s: float | None) -> list[str]:
     h = NA if horizon_s is None else f"{horizon_s:g} s"
     return [f"Dataset: {info['dataset']}; profile: {info['profile']}; commit: {info['commit']}; "
@@ -76,40 +90,39 @@ def header_lines(info: dict[str, str], horizon_s: float | None) -> list[str]:
             "paper: Asghar et al., Table I (nuScenes)."]
 
 
-def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None) -> str:
+def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None,
+             vs_base: dict[str, Relative | None]) -> str:
     titles = ["Network"]
-    for _metric, title, _, paper in COLUMNS:
+    for metric, title, _, paper in COLUMNS:
         titles.append(title)
         if paper is not None:
             titles.append("paper")
+        if metric == "mse":
+            titles.append(VS_TITLE)
     lines = [*header_lines(info, horizon_s), ""]
     for frame in dict.fromkeys(e.frame for e in entries):
         lines += [f"**{FRAME_NAMES.get(frame, frame)}**", "", "| " + " | ".join(titles) + " |",
                   "|" + "|".join(["---"] + ["---:"] * (len(titles) - 1)) + "|"]
         for e in (e for e in entries if e.frame == frame):
-            row = [display_name(e.net) + (" (baseline)" if e.baseline else "") + MARKS.get(e.residual_base, "")
-                   + (HOLD_MARK if e.hold_static else "") + (INPUTS_MARK if e.extra_inputs else "")]
+            row = [_name(e)]
             for metric, _, scale, paper in COLUMNS:
                 row.append(_shown(e, metric, scale))
                 if paper is not None:
                     row.append(_fmt(paper_value(e, paper)))
+                if metric == "mse":
+                    row.append(_vs_shown(vs_base.get(e.key)))
             lines.append("| " + " | ".join(row) + " |")
         lines.append("")
-    bases = {e.residual_base for e in entries} - {None}
-    if bases:
-        notes = {"fed": "‡ residual head: the network predicts the change to the frame it was fed",
-                 "extrapolation": "§ residual head on the filter's extrapolation: at each output step the network "
-                                  "predicts a change to the filter's own prediction of that frame"}
-        spreads = sorted({e.base_spread_px for e in entries if e.base_spread_px > 0})
-        if spreads:
-            notes["extrapolation"] += (", spread by a Gaussian of sigma " + " or ".join(f"{s:g}" for s in spreads)
-                                       + " px x the step (`base_spread_px`)")
-        held = ["¶ static channel held: the change leaves P(static) at its base's"] if any(
-            e.hold_static for e in entries) else []
-        inputs = sorted({key for e in entries for key in e.extra_inputs}, key=list(INPUT_NAMES).index)
-        read = ["† extra input channels: " + " and ".join(INPUT_NAMES[k] for k in inputs)] if inputs else []
-        lines += ["; ".join([notes[b] for b in RESIDUAL_BASES if b in bases] + held + read)
+    heads = [h for h in NOTES if any(e.head == h for e in entries)]
+    held = ["¶ static channel held: the change leaves P(static) at its base's"] if any(
+        e.hold_static for e in entries) else []
+    if heads or held:
+        lines += ["; ".join([NOTES[h] for h in heads] + held)
                   + " (not in the paper; docs/models.md). Rows without a mark use the networks' original outputs.", ""]
+    lines += [f"{VS_TITLE}: the row's MSE relative to its base's on the same test windows [95% paired bootstrap "
+              "interval over test sequences]; the base is persistence for original outputs, a residual head on the "
+              "frame fed and the other baselines, the spread extrapolation for a hybrid row. Below 1 with the "
+              "interval excluding 1: a gain over the base the test windows support.", ""]
     baseline_spreads = sorted({e.result.get("net_config", {}).get("spread_px") for e in entries
                                if e.net == "extrapolation_spread" and e.result} - {None})
     if baseline_spreads:
@@ -119,24 +132,29 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
     return "\n".join(lines)
 
 
-def csv_text(entries: list[Entry]) -> str:
+def csv_text(entries: list[Entry], vs_base: dict[str, Relative | None]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    head = ["frame", "net", "name", "baseline", "residual", "residual_base", "hold_static", "extra_inputs",
+    head = ["frame", "net", "name", "baseline", "head", "residual", "residual_base", "hold_static",
             "n_sequences", "n_seeds"]
     for metric, _, _scale, paper in COLUMNS:
         name = "mse_x100" if metric == "mse" else metric
         head += [name, f"{name}_lo", f"{name}_hi", f"{name}_seed_sd"] + ([f"{name}_paper"] if paper is not None else [])
+        if metric == "mse":
+            head += ["base", "mse_vs_base", "mse_vs_base_lo", "mse_vs_base_hi"]
     w.writerow(head)
     for e in entries:
-        row = [e.frame, e.net, display_name(e.net), int(e.baseline), int(e.residual), e.residual_base or NA,
-               int(e.hold_static), "+".join(e.extra_inputs) or NA, NA if e.result is None else e.result["n_sequences"],
+        row = [e.frame, e.net, display_name(e.net), int(e.baseline), e.head or NA, int(e.residual),
+               e.residual_base or NA, int(e.hold_static), NA if e.result is None else e.result["n_sequences"],
                e.n_seeds]
         for metric, _, scale, paper in COLUMNS:
             row += [NA if v is None else f"{v:.6g}" for v in (*cell(e, metric, scale), spread(e, metric, scale))]
             if paper is not None:
                 p = paper_value(e, paper)
                 row.append(NA if p is None else p)
+            if metric == "mse":
+                rel = vs_base.get(e.key)
+                row += [NA] * 4 if rel is None else [rel.base, *(f"{v:.6g}" for v in (rel.value, rel.lo, rel.hi))]
         w.writerow(row)
     return buf.getvalue()
 
@@ -145,8 +163,9 @@ def _tex_escape(s: str) -> str:
     return s.replace("\\", r"\textbackslash{}").replace("_", r"\_").replace("%", r"\%").replace("&", r"\&").replace("#", r"\#")
 
 
-def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None) -> str:
-    n_cols = 1 + sum(2 if p is not None else 1 for *_, p in COLUMNS)
+def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None,
+          vs_base: dict[str, Relative | None]) -> str:
+    n_cols = 2 + sum(2 if p is not None else 1 for *_, p in COLUMNS)
     titles = [r"\textbf{Network}"]
     tex_titles = {"mse": r"MSE $\times10^{-2}\downarrow$", "ssim": r"SSIM $\uparrow$", "lpips": r"LPIPS $\downarrow$",
                   "dyn_survival": r"dyn.\ surv.", "static_iou": r"static IoU $\uparrow$"}
@@ -154,18 +173,22 @@ def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None) -
         titles.append(tex_titles[metric])
         if paper is not None:
             titles.append("paper")
+        if metric == "mse":
+            titles.append(TEX_VS_TITLE)
     out = ["% " + _tex_escape(line) for line in header_lines(info, horizon_s)]
     out += [r"\begin{tabular}{l" + "r" * (n_cols - 1) + "}", r"\hline", " & ".join(titles) + r" \\", r"\hline"]
     for frame in dict.fromkeys(e.frame for e in entries):
         out.append(rf"\multicolumn{{{n_cols}}}{{c}}{{\textbf{{{FRAME_NAMES.get(frame, frame)}}}}} \\ \hline")
         for e in (e for e in entries if e.frame == frame):
-            row = [_tex_escape(display_name(e.net)) + TEX_MARKS.get(e.residual_base, "")
-                   + (TEX_HOLD_MARK if e.hold_static else "") + (TEX_INPUTS_MARK if e.extra_inputs else "")]
+            row = [_name(e, tex=True)]
             for metric, _, scale, paper in COLUMNS:
                 sd = spread(e, metric, scale)
                 row.append(_fmt(cell(e, metric, scale)[0]) + ("" if sd is None else rf" $\pm$ {sd:.3f}"))
                 if paper is not None:
                     row.append(_fmt(paper_value(e, paper)))
+                if metric == "mse":
+                    rel = vs_base.get(e.key)
+                    row.append(NA if rel is None else f"{rel.value:.4f} [{rel.lo:.4f}, {rel.hi:.4f}]")
             out.append(" & ".join(row) + r" \\")
         out.append(r"\hline")
     out.append(r"\end{tabular}")

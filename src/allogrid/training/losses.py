@@ -13,14 +13,13 @@ def per_channel(kind: str, pred: torch.Tensor, target: torch.Tensor) -> torch.Te
 
 
 def channel_weighted(kind: str, pred: torch.Tensor, target: torch.Tensor, alpha: float, beta: float,
-                     dynamic_weight: float = 1.0, static_weight: float = 1.0) -> torch.Tensor:
+                     dynamic_weight: float = 1.0) -> torch.Tensor:
     # channels are R = unknown, G = dynamic, B = static (DESIGN.md); alpha < beta so the
     # network spends its capacity on what is occupied rather than on what is unseen (Sec. III-C).
     # dynamic_weight = 1 is Eq. 1 exactly; above 1 it makes the sparse dynamic channel (about
-    # 1 % of the cells) count in a short run (an option of the default profile, docs/models.md);
-    # static_weight does the same for B (1: Eq. 1)
+    # 1 % of the cells) count in a short run (an option of the default profile, docs/models.md)
     err = per_channel(kind, pred, target)
-    return alpha * err[0] + beta * (dynamic_weight * err[1] + static_weight * err[2])
+    return alpha * err[0] + beta * (dynamic_weight * err[1] + err[2])
 
 
 def occupancy_mse(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -32,7 +32,7 @@ class Method:
     common_keys = ("input_size", "lr", "batch_size")
 
     def __init__(self, net: nn.Module, frames_in: int, frames_out: int, total_steps: int,
-                 alpha: float, beta: float, dynamic_weight: float = 1.0, static_weight: float = 1.0, **extra):
+                 alpha: float, beta: float, dynamic_weight: float = 1.0, **extra):
         self.net, self.frames_in, self.frames_out = net, frames_in, frames_out
         # evaluation bypasses DDP: it runs on rank 0 only and must not wait for the others
         self.module = getattr(net, "module", net)
@@ -41,14 +41,14 @@ class Method:
         self.rank, self.world = 0, 1
         self.total_steps = max(int(total_steps), 1)
         self.alpha, self.beta = alpha, beta
-        self.dynamic_weight, self.static_weight = dynamic_weight, static_weight
+        self.dynamic_weight = dynamic_weight
         unknown = set(extra) - set(self.common_keys)
         if unknown:
             raise AllogridError(f"unexpected keys {sorted(unknown)} for the {type(self).__name__} method")
 
     def weighted(self, kind: str, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """The training loss term of Eq. 1 (with the profile's dynamic-channel weight)."""
-        return channel_weighted(kind, pred, target, self.alpha, self.beta, self.dynamic_weight, self.static_weight)
+        return channel_weighted(kind, pred, target, self.alpha, self.beta, self.dynamic_weight)
 
     def optimize(self, loss: torch.Tensor, optimizer: torch.optim.Optimizer) -> None:
         optimizer.zero_grad(set_to_none=True)
@@ -103,7 +103,7 @@ class PredRNNMethod(Method):
 @method_for("prednet")
 class PredNetMethod(Method):
     def __init__(self, net, frames_in, frames_out, total_steps, alpha, beta, extrapolate: bool = True,
-                 one_step_frac: float = 0.0, loss: str = "l1", **extra):
+                 loss: str = "l1", **extra):
         super().__init__(net, frames_in, frames_out, total_steps, alpha, beta, **extra)
         self.extrapolate = extrapolate
         if loss not in ("l1", "l2"):
@@ -112,18 +112,11 @@ class PredNetMethod(Method):
         # median, which on a sparse grid is "nothing moved": a residual PredNet trained on L1
         # stays at persistence, on L2 it learns the motion (docs/models.md)
         self.loss_kind = loss
-        if not 0.0 <= one_step_frac <= 1.0:
-            raise AllogridError(f"models.prednet.one_step_frac must be in [0, 1], got {one_step_frac}")
-        self.one_step_frac = one_step_frac
-
-    def extrapolates_at(self, step: int) -> bool:
-        # the original trains the t+1 model first and fine-tunes it for extrapolation
-        # (Lotter et al., kitti_extrap_finetune): the first one_step_frac of the steps see
-        # the true frame at every step, the rest their own predictions past the inputs
-        return self.extrapolate and step >= self.one_step_frac * self.total_steps
 
     def train_step(self, frames, step, optimizer, generator, velocity=None):
-        start = self.frames_in if self.extrapolates_at(step) else frames.shape[1]
+        # extrapolate: past the inputs the network is fed its own predictions, as in the
+        # original's extrapolation fine-tuning (Lotter et al., kitti_extrap_finetune)
+        start = self.frames_in if self.extrapolate else frames.shape[1]
         pred = self.net(frames, velocity, entry="rollout", extrap_start=start)
         # layer-0 error only, time weight 0 at t = 0 where nothing can be predicted (Sec. 3)
         loss = self.weighted(self.loss_kind, pred[:, 1:], frames[:, 1:])
@@ -134,7 +127,7 @@ class PredNetMethod(Method):
 @method_for("lmc")
 class LMCMethod(Method):
     def __init__(self, net, frames_in, frames_out, total_steps, alpha, beta, long_len: int | None = None,
-                 warmup: float = 0.0, warmup_out_len: int = 10, l1_weight: float = 1.0, **extra):
+                 l1_weight: float = 1.0, **extra):
         super().__init__(net, frames_in, frames_out, total_steps, alpha, beta, **extra)
         # paper: L1 + L2. On sparse grids the L1 term pulls every uncertain cell to its median,
         # 0, and on tiny networks it wins (docs/models.md); the default profile weakens it
@@ -142,7 +135,6 @@ class LMCMethod(Method):
         self.long_len = long_len or frames_in + frames_out
         if not 3 <= self.long_len <= frames_in + frames_out:
             raise AllogridError(f"models.lmc.long_len must be in [3, {frames_in + frames_out}], got {self.long_len}")
-        self.warmup, self.warmup_out_len = warmup, min(warmup_out_len, frames_out)
 
     def _loss(self, pred, target):
         return self.l1_weight * self.weighted("l1", pred, target) + self.weighted("l2", pred, target)
@@ -150,14 +142,9 @@ class LMCMethod(Method):
     def train_step(self, frames, step, optimizer, generator, velocity=None):
         total = frames.shape[1]
         short = frames[:, :self.frames_in]
-        if step < self.warmup * self.total_steps:
-            # the official warm-up: short horizons first, the context clip ending with them
-            out_len = self.warmup_out_len
-            long = frames[:, :self.frames_in + out_len]
-        else:
-            out_len = self.frames_out
-            start = int(torch.randint(0, total - self.long_len + 1, (1,), generator=generator))
-            long = frames[:, start:start + self.long_len]
+        out_len = self.frames_out
+        start = int(torch.randint(0, total - self.long_len + 1, (1,), generator=generator))
+        long = frames[:, start:start + self.long_len]
         target = frames[:, self.frames_in:self.frames_in + out_len]
         # phase 1 writes the memory from the long clip; phase 2 learns to recall it from the inputs
         loss1 = self._loss(self.net(short, velocity, entry="predict", context_clip=long, out_len=out_len, phase=1), target)

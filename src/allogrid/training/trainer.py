@@ -172,15 +172,13 @@ def network_block(job: Job) -> tuple[dict[str, Any], dict[str, Any], dict[str, A
     params = job.params
     if not registry.is_trainable(job.net):
         raise AllogridError(f"{job.net} is a baseline: it needs no training (evaluate it directly)")
-    if job.net not in params["models"]:
-        raise AllogridError(f"params: models.{job.net} missing (the block of the network to train)")
-    block = dict(params["models"][job.net])
+    block = registry.block_with_head(params, job.net)
     trainer = {"input_size": block["input_size"], "lr": block["lr"], "batch_size": block["batch_size"],
                "epochs": model_epochs(params, job.net), "keep": block.get("keep", "last")}
     if trainer["keep"] not in KEEP_CHOICES:
         raise AllogridError(f"models.{job.net}.keep must be one of {list(KEEP_CHOICES)}, got {trainer['keep']!r}")
     rest = {k: v for k, v in block.items() if k not in TRAINER_KEYS}
-    net_cfg, method_cfg = registry.split_config(job.net, rest, job.frame)
+    net_cfg, method_cfg = registry.split_config(job.net, rest)
     return trainer, net_cfg, method_cfg
 
 
