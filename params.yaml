@@ -174,7 +174,8 @@ models:
     lr: 1.0e-3             # paper: 2e-4 (long runs); a short run needs a larger step
     batch_size: 4          # as the others (official MovingMNIST: 128)
     keep: best_val         # the epoch with the lowest validation MSE (original PredNet, OpenSTL); last: the final one
-    epochs: 3              # LMC-Memory moved no further from persistence in 6 (docs/models.md, "Ablation") and costs the most
+    epochs: 1              # LMC-Memory moved no further from persistence in 3 or 6 (docs/models.md, "Ablation"); 1 keeps
+                           # the study within 25 min on 2 cores without AMX
     alpha: 0.2             # paper
     beta: 0.8              # paper
     long_len: 35           # phase-1 clip: the whole window (official: 30 of 40 frames)
@@ -184,8 +185,8 @@ models:
 train:
   nets: [prednet, predrnn, lmc]   # which networks run, a set: Table I lists them in the paper's order (DVC: `make scenes` after a change)
   frames: [allo, ego]
-  epochs: 9                # paper: 30; with a residual head PredNet and PredRNN first move past persistence after 4-5
-                           # epochs and still gain from 6 to 9 (docs/models.md, "Ablation")
+  epochs: 4                # paper: 30; 9 before: the cut to 4 keeps the study within 25 min on 2 cores without AMX,
+                           # at the cost docs/models.md ("Ablation", "Epochs") measures
   seed: 0
   device: auto             # auto | cpu | cuda | mps (auto: CUDA, then MPS, then CPU); where it runs: reruns nothing
   amp: auto                # auto: bf16 autocast on CUDA (and AMX CPUs) | bf16: also on CPU | off. Changes results
