@@ -29,7 +29,7 @@ from test_report import write_sequences
 
 ROOT = Path(__file__).resolve().parents[1]
 BASELINES = ("persistence", "cv")
-OUTPUTS = ("table.md", "table.csv", "table.tex", "metrics.json", "plots", "figures")
+OUTPUTS = ("table.md", "findings.md", "table.csv", "table.tex", "metrics.json", "plots", "figures")
 
 
 @pytest.fixture(scope="module")
@@ -103,6 +103,7 @@ def test_the_evaluated_outputs_pass_every_check(run, tmp_path):
     proc = report(run, run, out)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Allo − ego, paired" in (out / "table.md").read_text()
+    assert (out / "findings.md").read_text().startswith("**Findings**")
     assert sorted(p.name for p in (out / "figures").iterdir()) == [
         "anim_allo_0.gif", "anim_ego_0.gif", "fig4_allo_0.png", "fig4_ego_0.png"]
 
