@@ -93,16 +93,10 @@ def baselines(data: Path, frame: str, size: int, fin: int, fout: int):
 
 
 def paired_ratio_ci(num_a, den_a, num_b, den_b, samples=1000, seed=0):
-    """Ratio of pooled means (a / b) with a paired bootstrap over sequences."""
-    import numpy as np
+    """Ratio of pooled means (a / b) with a paired bootstrap over sequences (the report's own)."""
+    from allogrid.metrics.bootstrap import paired_ratio
 
-    rng = np.random.default_rng(seed)
-    n = len(num_a)
-    idx = rng.integers(0, n, size=(samples, n))
-    point = (num_a.sum() / den_a.sum()) / (num_b.sum() / den_b.sum())
-    boot = (num_a[idx].sum(1) / den_a[idx].sum(1)) / (num_b[idx].sum(1) / den_b[idx].sum(1))
-    lo, hi = np.percentile(boot, [2.5, 97.5])
-    return float(point), float(lo), float(hi)
+    return paired_ratio(num_a, den_a, num_b, den_b, samples, seed)
 
 
 def main() -> None:
