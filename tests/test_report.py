@@ -373,8 +373,8 @@ def test_findings_are_written_from_the_scores():
                Entry("cv", "ego", True, (_result(1.0),))]
     text = markdown(entries, all_vs_base(entries), paired_windows=True)
     assert text.startswith("**Findings**")
-    assert ("On the allo-centric grid, MSE relative to each baseline's [95% paired interval], networks whose "
-            "interval lies below 1 — below Persistence: PredRNN 0.800 [0.800, 0.800] (not: LMC-Memory 1.000") in text
+    assert ("On the allo-centric grid, the networks whose MSE relative to a baseline's has its 95% paired interval "
+            "below 1 — below Persistence: PredRNN 0.800 [0.800, 0.800] (not: LMC-Memory 1.000") in text
     assert "below Constant velocity: none (not: PredRNN 1.143" in text
     assert "On the ego-centric grid" in text and "below Persistence: PredRNN 0.923" in text
     assert "2 of 4 trained models are below 1 with the interval excluding it" in text

@@ -51,8 +51,8 @@ def against_baselines(entries: list[Entry], frame: str) -> str | None:
         parts.append(text)
     if not parts:
         return None
-    return (f"On the {_frame_name(frame)}, MSE relative to each baseline's [95% paired interval], "
-            "networks whose interval lies below 1 — " + "; ".join(parts) + ".")
+    return (f"On the {_frame_name(frame)}, the networks whose MSE relative to a baseline's has its 95% paired "
+            "interval below 1 — " + "; ".join(parts) + ".")
 
 
 def against_own_base(entries: list[Entry], vs_base: dict[str, Relative | None]) -> str | None:
