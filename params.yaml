@@ -186,7 +186,7 @@ train:
   nets: [prednet, predrnn, lmc]   # which networks run, a set: Table I lists them in the paper's order (DVC: `make scenes` after a change)
   frames: [allo, ego]
   epochs: 4                # paper: 30; 9 before: the cut to 4 keeps the study within 25 min on 2 cores without AMX,
-                           # at the cost docs/models.md ("Ablation", "Epochs") measures
+                           # at the cost docs/models.md measures ("The change of the default head, measured")
   seed: 0
   device: auto             # auto | cpu | cuda | mps (auto: CUDA, then MPS, then CPU); where it runs: reruns nothing
   amp: auto                # auto: bf16 autocast on CUDA (and AMX CPUs) | bf16: also on CPU | off. Changes results

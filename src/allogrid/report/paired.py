@@ -48,11 +48,8 @@ class Difference:
 
 
 def _terms(entry: Entry, metric: str) -> tuple[np.ndarray, np.ndarray] | None:
-    m = entry.metric(metric)
-    seq = None if m is None else m.get("per_sequence")
-    if not seq:
-        return None
-    return np.asarray(seq["num"], float), np.asarray(seq["den"], float)
+    # with several seeds, their mean (Entry.terms), as Table I's values and the findings
+    return entry.terms(metric)
 
 
 def config_difference(allo: Entry, ego: Entry) -> str | None:
