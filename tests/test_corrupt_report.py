@@ -103,7 +103,8 @@ def test_the_evaluated_outputs_pass_every_check(run, tmp_path):
     proc = report(run, run, out)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Allo − ego, paired" in (out / "table.md").read_text()
-    assert (out / "findings.md").read_text().startswith("**Findings**")
+    # baselines only: no network to compare, and the findings say so rather than nothing
+    assert (out / "findings.md").read_text() == "No trained network was evaluated: nothing to compare.\n"
     assert sorted(p.name for p in (out / "figures").iterdir()) == [
         "anim_allo_0.gif", "anim_ego_0.gif", "fig4_allo_0.png", "fig4_ego_0.png"]
 

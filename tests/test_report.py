@@ -286,7 +286,8 @@ def test_several_seed_folders_give_mean_and_spread(run_dir, tmp_path):
             (d / src.name).write_text(json.dumps(result))
         seeds.append(str(d))
     rc = cli.main(["report", "--params", str(run_dir / "params.yaml"), "--metrics", *seeds,
-                   "--predictions", str(tmp_path / "no_figures"), "--out", str(tmp_path / "out")])
+                   "--predictions", str(tmp_path / "no_figures"), "--data", str(run_dir / "sequences"),
+                   "--out", str(tmp_path / "out")])
     assert rc == 0
     base = json.loads((run_dir / "metrics" / "cv_allo.json").read_text())["metrics"]["mse"]["mean"] * 100
     with open(tmp_path / "out" / "table.csv") as f:

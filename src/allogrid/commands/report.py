@@ -122,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     found = findings.markdown(entries, vs_base, same_windows)
     texts = {"table.md": "\n".join(filter(None, [table.markdown(entries, info, horizon_s, vs_base), found,
                                                  paired.markdown(diffs, left_out)])),
-             "findings.md": found or "No model was evaluated: nothing to say.\n",
+             "findings.md": found or "No trained network was evaluated: nothing to compare.\n",
              "table.csv": table.csv_text(entries, vs_base), "table.tex": table.latex(entries, info, horizon_s, vs_base),
              "metrics.json": dvc_outputs.metrics_json(entries, vs_base)}
     horizon_csvs = {e.key: dvc_outputs.horizon_csv_model(e) for e in done}
