@@ -27,15 +27,12 @@ grids:
     streak_holds_unobserved: false  # off: a step without a return ends a particle's run
     motion_min_speed_mps: 0.8
 models:
+  head: {residual: false, residual_base: fed, hold_static: false}  # the networks' original outputs
   prednet:
     input_size: 160
     channels: [48, 96, 192]
     keep: last
     output: satlu
-    residual: false
-    residual_base: {allo: fed, ego: fed}
-    hold_static: {allo: false, ego: false}
-    base_spread_px: {allo: 0.0, ego: 0.0}
     loss: l1
     dynamic_weight: 1.0
   predrnn:
@@ -44,10 +41,6 @@ models:
     hidden: 64
     lr: 0.0001
     keep: last
-    residual: false
-    residual_base: {allo: fed, ego: fed}
-    hold_static: {allo: false, ego: false}
-    base_spread_px: {allo: 0.0, ego: 0.0}
     dynamic_weight: 1.0
   lmc:
     input_size: 192
@@ -59,10 +52,6 @@ models:
     epochs: null
     keep: last
     l1_weight: 1.0
-    residual: false
-    residual_base: {allo: fed, ego: fed}
-    hold_static: {allo: false, ego: false}
-    base_spread_px: {allo: 0.0, ego: 0.0}
     dynamic_weight: 1.0
 train:
   epochs: 30

@@ -2,7 +2,7 @@
 run's own sequences and scored on its held-out test windows.
 
 A variant is a name and a mapping of dotted params keys to override (``models.*.key`` sets
-the key in every network's block). Each (variant, net, frame) trains in its own process on
+the key in every network's block, not in ``models.head``). Each (variant, net, frame) trains in its own process on
 one thread (as the workflow's train rule does), into ``<work>/<variant>/<net>_<frame>/``,
 then is scored beside persistence, constant velocity and the filter's extrapolation: MSE
 relative to persistence's with a paired bootstrap 95 % interval over test windows, SSIM and
@@ -33,7 +33,8 @@ def override(params: dict, changes: dict) -> dict:
         targets = [out]
         for k in keys[:-1]:
             try:
-                targets = [t[n] for t in targets for n in (t if k == "*" else [k])]
+                # `models.*` is every network's block, not the shared head
+                targets = [t[n] for t in targets for n in (t if k == "*" else [k]) if not (k == "*" and n == "head")]
             except (KeyError, TypeError):
                 raise AllogridError(f"variant key {dotted!r}: the params have no {k!r} there") from None
         for t in targets:

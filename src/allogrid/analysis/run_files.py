@@ -93,14 +93,11 @@ def predictor_terms(predictor, folder: SequencesFolder, split: str, size: int, r
 
 
 def paired_ratio_ci(num_a, den_a, num_b, den_b, samples: int = 1000, seed: int = 0) -> tuple[float, float, float]:
-    """The ratio of pooled means (a / b) and its 95 % paired bootstrap interval over windows."""
-    rng = np.random.default_rng(seed)
-    n = len(num_a)
-    idx = rng.integers(0, n, size=(samples, n))
-    point = (num_a.sum() / den_a.sum()) / (num_b.sum() / den_b.sum())
-    boot = (num_a[idx].sum(1) / den_a[idx].sum(1)) / (num_b[idx].sum(1) / den_b[idx].sum(1))
-    lo, hi = np.percentile(boot, [2.5, 97.5])
-    return float(point), float(lo), float(hi)
+    """The ratio of pooled means (a / b) and its 95 % paired bootstrap interval over windows
+    (the report's own, ``allogrid.metrics.bootstrap.paired_ratio``)."""
+    from allogrid.metrics.bootstrap import paired_ratio
+
+    return paired_ratio(np.asarray(num_a), np.asarray(den_a), np.asarray(num_b), np.asarray(den_b), samples, seed)
 
 
 def baseline(name: str, folder: SequencesFolder, config: dict | None = None):
