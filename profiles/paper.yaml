@@ -27,7 +27,7 @@ grids:
     streak_holds_unobserved: false  # off: a step without a return ends a particle's run
     motion_min_speed_mps: 0.8
 models:
-  head: {residual: false, residual_base: fed, hold_static: false}  # the networks' original outputs
+  head: {residual: false}  # the networks' original outputs
   prednet:
     input_size: 160
     channels: [48, 96, 192]
