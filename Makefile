@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 CORES  ?= 2
 PROFILE ?=
 
-.PHONY: reproduce test lint env scenes dvc-repro readme-figures gpu-wheels
+.PHONY: reproduce test lint env scenes dvc-repro readme readme-figures gpu-wheels
 
 env: $(STAMP)
 
@@ -75,6 +75,11 @@ lint: $(STAMP)
 	$(BIN)/snakemake --lint
 
 # The figures README.md and docs/results.md show, copied from the last default run's results/.
+# The README's results section (Table I and the generated findings) and its figures, from the
+# last default run's results/.
+readme: readme-figures
+	$(BIN)/allogrid readme --table results/table.md --readme README.md
+
 readme-figures:
 	mkdir -p docs/figures
 	cp results/plots/fig3.png results/figures/fig4_allo_0.png docs/figures/

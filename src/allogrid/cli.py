@@ -32,6 +32,7 @@ COMMANDS: dict[str, str] = {
     "report": "report",
     "reproduce": "reproduce",
     "profile": "profile",
+    "readme": "readme",
     # analyses of a finished run (allogrid.analysis): they print, and the workflow runs none
     "error-budget": "error_budget",
     "train-fit": "train_fit",
