@@ -72,11 +72,10 @@ def test_predictor_loads_a_trained_model(workspace):
     p = load_predictor("prednet", "allo", models_dir=models)
     assert p.input_size == 16 and p.frames_out == 4
     x = np.load(workspace / "seq" / "allo" / "train_16.npy")[:3, :3]
-    # the allo network's residual head starts from the filter's extrapolation (params.yaml):
-    # it reads the velocity at the last input frame (m/s = pixels per frame in the toy folder)
-    assert p.needs_velocity
-    velocity = np.load(workspace / "seq" / "allo" / "train_velocity_16.npy")[:3, 2].astype(np.float32)
-    y = p.predict(x, velocity=velocity)
+    # the default head is a change to the frame fed (models.head), in both frames: it needs no
+    # velocity, unlike a hybrid on the filter's extrapolation
+    assert not p.needs_velocity
+    y = p.predict(x)
     assert y.shape == (3, 4, 3, 16, 16) and 0 <= y.min() and y.max() <= 1
 
 

@@ -153,7 +153,10 @@ def head_config(params: dict[str, Any]) -> dict[str, Any]:
 
 def block_with_head(params: dict[str, Any], name: str) -> dict[str, Any]:
     """``models.<name>`` with :func:`head_config` merged in; a head key in the network's own
-    block is refused (a second head for one network would differ from the others')."""
+    block is refused (a second head for one network would differ from the others').
+
+    A network that offers no residual head (its constructor takes none of the head's keys,
+    as a new network need not) trains on its original outputs, the same in both frames."""
     if name not in params["models"]:
         raise AllogridError(f"params: models.{name} missing (the block of the network to train)")
     block, head = dict(params["models"][name]), head_config(params)
@@ -161,6 +164,9 @@ def block_with_head(params: dict[str, Any], name: str) -> dict[str, Any]:
     if clash:
         raise AllogridError(f"models.{name}: {clash} belong to models.head (one head for every network and "
                             "both frames, so that allo and ego models differ only in their frame)")
+    import_modules(params)
+    if not network_keys(name) & set(head):
+        return block
     return {**block, **head}
 
 
