@@ -38,7 +38,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
     import itertools
 
     from allogrid import startup
@@ -88,26 +87,7 @@ def run(args: argparse.Namespace) -> int:
              cfg.filter_cells, cfg.resolution_m, device)
     result = run_scene(itertools.chain([first], frames), cfg, wcfg, device, boxes_at, static_lookup,
                        n_frames_hint=n_hint)
-    meta = {
-        "scene": args.scene,
-        "dataset_version": ds["version"],
-        "resolution_m": cfg.resolution_m,
-        "size_m": cfg.size_m,
-        "allo_behind_m": cfg.allo_behind_m,
-        "allo_ahead_m": cfg.allo_ahead_m,
-        "dt_s": wcfg.dt_s,
-        "frames_in": wcfg.frames_in,
-        "frames_out": wcfg.frames_out,
-        "window_stride": wcfg.window_stride,
-        "scene_frames": result.frames,
-        "channels": ["unknown", "dynamic", "static"],
-        "quantisation": "uint8 = round(255 * p)",
-        "velocity": {"channels": ["v_col", "v_row"], "dtype": "float16", "unit": "m/s",
-                     "axes": "image axes of each view: v_col along increasing column (right), "
-                             "v_row along increasing row (down); over the ground; 0 where no particle voted or G is 0"},
-        "rows": "row 0 = far edge ahead; column 0 = left edge",
-        "grids_params": dataclasses.asdict(cfg),
-    }
+    meta = grid_meta(args.scene, ds, cfg, wcfg, result.frames)
     storage.write(args.out, result.arrays, meta)
     fps = result.frames / result.filter_s if result.filter_s > 0 else None
     report = {
@@ -122,3 +102,29 @@ def run(args: argparse.Namespace) -> int:
     log.info("scene %s: %d frames, %d windows, filter %.1f frames/s, total %.1f s", args.scene,
              result.frames, len(result.arrays["window_start"]), fps or 0.0, result.total_s)
     return 0
+
+
+def grid_meta(scene: str, ds: dict, cfg, wcfg, scene_frames: int) -> dict:
+    """The ``meta`` record of a grid file: what it holds and how it was made."""
+    import dataclasses
+
+    return {
+        "scene": scene,
+        "dataset_version": ds["version"],
+        "resolution_m": cfg.resolution_m,
+        "size_m": cfg.size_m,
+        "allo_behind_m": cfg.allo_behind_m,
+        "allo_ahead_m": cfg.allo_ahead_m,
+        "dt_s": wcfg.dt_s,
+        "frames_in": wcfg.frames_in,
+        "frames_out": wcfg.frames_out,
+        "window_stride": wcfg.window_stride,
+        "scene_frames": scene_frames,
+        "channels": ["unknown", "dynamic", "static"],
+        "quantisation": "uint8 = round(255 * p)",
+        "velocity": {"channels": ["v_col", "v_row"], "dtype": "float16", "unit": "m/s",
+                     "axes": "image axes of each view: v_col along increasing column (right), "
+                             "v_row along increasing row (down); over the ground; 0 where no particle voted or G is 0"},
+        "rows": "row 0 = far edge ahead; column 0 = left edge",
+        "grids_params": dataclasses.asdict(cfg),
+    }
