@@ -26,7 +26,7 @@ default: &default
   report: {mem_mb: 1000, runtime: 30}         # 147 MB, 103 s
 micro: *default
 paper: &paper
-  data: {mem_mb: 12000, runtime: 60}          # 7.40 GB, 136 s of CPU (730 s wall at load 12) for 850 + 150 scenes
+  data: {mem_mb: 12000, runtime: 60}          # 7.43 GB, 136 s idle (730 s at load 12) for 850 + 150 scenes
   lpips_weights: {mem_mb: 1000, runtime: 10}
   grids: {mem_mb: 4500, runtime: 60}          # 2.90 GB, 1,345 s a 20 s scene at 0.1 m with 1e6 particles on one loaded CPU thread
   grid_accuracy: {mem_mb: 2000, runtime: 10}  # reads 150 small records
