@@ -77,6 +77,7 @@ stages:
       - dataset.source
       - dataset.version
       - dataset.test_version
+      - dataset.max_scenes
       - synth.scenes_test
     metrics:
       - results/grid_accuracy.json
@@ -97,6 +98,7 @@ stages:
         - dataset.source
         - dataset.version
         - dataset.test_version
+        - dataset.max_scenes
         - synth.scenes_train
         - synth.scenes_test
       outs:

@@ -59,6 +59,7 @@ rule grid_accuracy:
             "dataset.source",
             "dataset.version",
             "dataset.test_version",
+            "dataset.max_scenes",
             "synth.scenes_test",
         ),
         file=PARAMS_FILE,

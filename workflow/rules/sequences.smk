@@ -22,6 +22,7 @@ rule sequences:
             "dataset.source",
             "dataset.version",
             "dataset.test_version",
+            "dataset.max_scenes",
             "synth.scenes_train",
             "synth.scenes_test",
         ),

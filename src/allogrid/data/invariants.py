@@ -129,3 +129,38 @@ def check_unique(table: Path, values: Sequence[str], what: str = "token") -> Non
     dupes = unique[counts > 1]
     raise AllogridError(f"{table}: {len(dupes)} {what}(s) appear more than once, e.g. {dupes[0]!r} "
                         f"(expected every {what} once)")
+
+
+def check_ego_poses(table: Path, tokens: Sequence[str], xyz: np.ndarray, wxyz: np.ndarray,
+                    times_us: np.ndarray) -> None:
+    """A scene's ego poses along its sweeps: positions, rotations and the speed between them."""
+    check_positions(table, tokens, xyz, MAX_ABS_POSITION_M, "ego")
+    check_rotations(table, tokens, wxyz, "ego")
+    check_ego_speed(table, tokens, np.asarray(xyz)[:, :2], times_us)
+
+
+def check_calibrations(table: Path, tokens: Sequence[str], xyz: np.ndarray, wxyz: np.ndarray) -> None:
+    """Lidar calibrations: on the vehicle, unit rotations."""
+    check_positions(table, tokens, xyz, MAX_SENSOR_OFFSET_M, "sensor")
+    check_rotations(table, tokens, wxyz, "sensor")
+
+
+def check_boxes(table: Path, tokens: Sequence[str], xyz: np.ndarray, wxyz: np.ndarray, sizes_m: np.ndarray) -> None:
+    """Annotated boxes: positions, rotations and sizes."""
+    check_positions(table, tokens, xyz, MAX_ABS_POSITION_M, "box")
+    check_rotations(table, tokens, wxyz, "box")
+    check_sizes(table, tokens, sizes_m)
+
+
+def check_chain_end(table: Path, scene: dict, chain: Sequence[str]) -> None:
+    """A scene's ``last_sample_token`` and ``nbr_samples`` agree with its chain of samples
+    (``chain``: their tokens from ``first_sample_token`` along ``next``)."""
+    where = f"scene {scene.get('name')!r}"
+    if chain[-1] != scene["last_sample_token"]:
+        raise AllogridError(
+            f"{table}: {where} has last_sample_token {scene['last_sample_token']!r}, but its chain "
+            f"of samples ends at {chain[-1]!r} after {len(chain)} samples "
+            "(expected the chain from first_sample_token to end at last_sample_token)")
+    if "nbr_samples" in scene and scene["nbr_samples"] != len(chain):
+        raise AllogridError(f"{table}: {where} has nbr_samples {scene['nbr_samples']!r}, but "
+                            f"its chain of samples holds {len(chain)} (expected them to agree)")

@@ -25,17 +25,13 @@ import orjson
 
 from allogrid.atomic import write_text_atomic
 from allogrid.data import download, unpack
+from allogrid.data.tables import TABLES
 from allogrid.errors import AllogridError
 
 log = logging.getLogger(__name__)
 
 VERSIONS = ("v1.0-mini", "v1.0-trainval", "v1.0-test")
 MINI = "v1.0-mini"
-# the 13 tables of the nuScenes schema; the devkit loads every one of them
-TABLES = (
-    "attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map",
-    "sample", "sample_annotation", "sample_data", "scene", "sensor", "visibility",
-)
 LIDAR = "LIDAR_TOP"
 COMPLETE = ".complete"
 MANIFEST = "manifest.json"

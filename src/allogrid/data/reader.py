@@ -139,7 +139,7 @@ class SceneReader:
         """The scene's LIDAR_TOP sample_data records in time order (keyframes and sweeps).
 
         Checked on the way (``allogrid.data.invariants``): every token resolves, timestamps
-        increase, the ego poses and the lidar calibration are finite and plausible.
+        increase; ``record`` checks their poses and calibration.
         """
         if scene_name in self._sweeps:
             return self._sweeps[scene_name]
@@ -169,27 +169,8 @@ class SceneReader:
         if not records:
             raise AllogridError(f"{Path(nusc.table_root) / 'sample_data.json'}: {where} has no {CHANNEL} sweep "
                                 "between its first and last sample (expected a sweep every 0.05 s)")
-        self._check_poses(nusc, records, where)
         self._sweeps[scene_name] = records
         return records
-
-    def _check_poses(self, nusc, records: list[dict], where: str) -> None:
-        """Ego poses and lidar calibrations of a scene's sweeps: resolvable, finite, plausible."""
-        root = Path(nusc.table_root)
-        poses = [self._get(nusc, "ego_pose", r["ego_pose_token"], f"sweep {r['token']!r} of {where}", "sample_data")
-                 for r in records]
-        calib_tokens = list(dict.fromkeys(r["calibrated_sensor_token"] for r in records))
-        calibs = [self._get(nusc, "calibrated_sensor", t, f"a sweep of {where}", "sample_data") for t in calib_tokens]
-        pose_tokens = [p["token"] for p in poses]
-        table = root / "ego_pose.json"
-        xyz = invariants.field_array(table, poses, "translation", 3)
-        invariants.check_positions(table, pose_tokens, xyz, invariants.MAX_ABS_POSITION_M, "ego")
-        invariants.check_rotations(table, pose_tokens, invariants.field_array(table, poses, "rotation", 4), "ego")
-        invariants.check_ego_speed(table, pose_tokens, xyz[:, :2], np.array([r["timestamp"] for r in records]))
-        table = root / "calibrated_sensor.json"
-        invariants.check_positions(table, calib_tokens, invariants.field_array(table, calibs, "translation", 3),
-                                   invariants.MAX_SENSOR_OFFSET_M, "sensor")
-        invariants.check_rotations(table, calib_tokens, invariants.field_array(table, calibs, "rotation", 4), "sensor")
 
     def check_scene(self, scene_name: str) -> None:
         """Every record the reader would use for the scene, checked without reading its points."""
@@ -200,19 +181,28 @@ class SceneReader:
         if scene_name not in self._records:
             nusc, _ = self._scene(scene_name)
             records = self.sweeps(scene_name)
-            poses = [nusc.get("ego_pose", r["ego_pose_token"]) for r in records]
-            calibs = [nusc.get("calibrated_sensor", r["calibrated_sensor_token"]) for r in records]
+            where = f"scene {scene_name!r}"
+            poses = [self._get(nusc, "ego_pose", r["ego_pose_token"], f"sweep {r['token']!r} of {where}", "sample_data")
+                     for r in records]
+            calibs = [self._get(nusc, "calibrated_sensor", r["calibrated_sensor_token"], f"a sweep of {where}",
+                                "sample_data") for r in records]
+            root = Path(nusc.table_root)
+            pose_xyz = invariants.field_array(root / "ego_pose.json", poses, "translation", 3)
+            pose_rot = invariants.field_array(root / "ego_pose.json", poses, "rotation", 4)
+            times = np.array([r["timestamp"] for r in records], dtype=np.int64)
+            invariants.check_ego_poses(root / "ego_pose.json", [p["token"] for p in poses], pose_xyz, pose_rot, times)
+            calib_xyz = invariants.field_array(root / "calibrated_sensor.json", calibs, "translation", 3)
+            calib_rot = invariants.field_array(root / "calibrated_sensor.json", calibs, "rotation", 4)
+            invariants.check_calibrations(root / "calibrated_sensor.json", [c["token"] for c in calibs], calib_xyz, calib_rot)
             self._records[scene_name] = {
                 "format": FORMAT, "scene": scene_name, "version": Path(nusc.table_root).name,
                 "sweeps": {
                     "token": [r["token"] for r in records],
-                    "timestamp_us": np.array([r["timestamp"] for r in records], dtype=np.int64),
+                    "timestamp_us": times,
                     "filename": [r["filename"] for r in records],
                     "is_key_frame": np.array([bool(r["is_key_frame"]) for r in records]),
-                    "ego_translation_m": np.array([p["translation"] for p in poses], dtype=np.float64),
-                    "ego_rotation_wxyz": np.array([p["rotation"] for p in poses], dtype=np.float64),
-                    "sensor_translation_m": np.array([c["translation"] for c in calibs], dtype=np.float64),
-                    "sensor_rotation_wxyz": np.array([c["rotation"] for c in calibs], dtype=np.float64),
+                    "ego_translation_m": pose_xyz, "ego_rotation_wxyz": pose_rot,
+                    "sensor_translation_m": calib_xyz, "sensor_rotation_wxyz": calib_rot,
                 },
                 **self._scene_keyframes(scene_name),
             }
@@ -245,20 +235,14 @@ class SceneReader:
             anns.append([self._get(nusc, "sample_annotation", a, f"sample {sample['token']!r}", "sample")
                          for a in sample["anns"]])
             token = sample["next"]
-        if samples[-1]["token"] != scene["last_sample_token"]:
-            raise AllogridError(
-                f"{root / 'scene.json'}: {where} has last_sample_token {scene['last_sample_token']!r}, but its chain "
-                f"of samples ends at {samples[-1]['token']!r} after {len(samples)} samples "
-                "(expected the chain from first_sample_token to end at last_sample_token)")
+        invariants.check_chain_end(root / "scene.json", scene, [s["token"] for s in samples])
         flat = [a for per_sample in anns for a in per_sample]
         tokens = [a["token"] for a in flat]
         table = root / "sample_annotation.json"
         xyz = invariants.field_array(table, flat, "translation", 3)
         rot = invariants.field_array(table, flat, "rotation", 4)
         size = invariants.field_array(table, flat, "size", 3)
-        invariants.check_positions(table, tokens, xyz, invariants.MAX_ABS_POSITION_M, "box")
-        invariants.check_rotations(table, tokens, rot, "box")
-        invariants.check_sizes(table, tokens, size)
+        invariants.check_boxes(table, tokens, xyz, rot, size)
         try:
             # the devkit follows each annotation's prev/next for its velocity
             velocity = np.array([nusc.box_velocity(t)[:2] for t in tokens], dtype=np.float64).reshape(-1, 2)

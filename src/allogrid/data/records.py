@@ -29,14 +29,6 @@ def folder_of(manifest: str | Path) -> Path:
     return Path(manifest).with_name(FOLDER)
 
 
-def versions_by_split(dataset: dict[str, Any]) -> dict[str, list[str]]:
-    """The splits each version folder holds: with a test version (the paper's v1.0-test) it
-    holds the test split and the main version the train split; otherwise one holds both."""
-    if dataset.get("test_version"):
-        return {dataset["version"]: ["train"], dataset["test_version"]: ["test"]}
-    return {dataset["version"]: ["train", "test"]}
-
-
 def write_all(dataset: dict[str, Any], planned: dict[str, list[str]], folder: Path) -> dict[str, str]:
     """Check and write the record of every planned scene into ``folder``; their sha256 by name.
 
@@ -45,8 +37,7 @@ def write_all(dataset: dict[str, Any], planned: dict[str, list[str]], folder: Pa
     root = Path(dataset["root"])
     synth_splits = splits_mod.read_synth_splits(root) if splits_mod.is_synthetic(root) else None
     digests: dict[str, str] = {}
-    for version, splits in versions_by_split(dataset).items():
-        param = "dataset.version" if version == dataset["version"] else "dataset.test_version"
+    for version, param, splits in tables.versions_of(dataset["version"], dataset.get("test_version")):
         version_tables = tables.VersionTables(root, version, param)
         present = set(version_tables.scene_names())
         for split in splits:

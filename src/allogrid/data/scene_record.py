@@ -182,10 +182,6 @@ def _check_consistent(path: Path, record: dict[str, Any]) -> None:
             raise AllogridError(f"{path}: boxes.{name} holds a missing or non-finite number")
 
 
-def digest(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 class IndexedScene:
     """A scene's frames and boxes, from its record; the lidar files are read from ``dataroot``."""
 

@@ -31,6 +31,7 @@ from allogrid.errors import AllogridError
 
 log = logging.getLogger(__name__)
 
+# the 13 tables of the nuScenes schema; the devkit loads every one of them
 TABLES = (
     "attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map",
     "sample", "sample_annotation", "sample_data", "scene", "sensor", "visibility",
@@ -244,7 +245,7 @@ class VersionTables:
         where = f"scene {name!r}"
         path = self.root / "sample.json"
         chain = [self._sample(scene["first_sample_token"], f"{where} (first_sample_token)", "scene")]
-        last = self._sample(scene["last_sample_token"], f"{where} (last_sample_token)", "scene")
+        self._sample(scene["last_sample_token"], f"{where} (last_sample_token)", "scene")  # it must resolve
         while True:
             i = chain[-1]
             if self.sample_scene[i] != scene["token"] or (len(chain) > 1 and self.sample_time[i] <= self.sample_time[chain[-2]]):
@@ -255,14 +256,7 @@ class VersionTables:
             if not token:
                 break
             chain.append(self._sample(token, f"the sample chain of {where}", "sample"))
-        if chain[-1] != last:
-            raise AllogridError(
-                f"{self.root / 'scene.json'}: {where} has last_sample_token {scene['last_sample_token']!r}, but its chain "
-                f"of samples ends at {self.sample_token[chain[-1]]!r} after {len(chain)} samples "
-                "(expected the chain from first_sample_token to end at last_sample_token)")
-        if "nbr_samples" in scene and scene["nbr_samples"] != len(chain):
-            raise AllogridError(f"{self.root / 'scene.json'}: {where} has nbr_samples {scene['nbr_samples']!r}, but "
-                                f"its chain of samples holds {len(chain)} (expected them to agree)")
+        invariants.check_chain_end(self.root / "scene.json", scene, [self.sample_token[i] for i in chain])
         return chain
 
     def _lidar_chain(self, name: str, keyframes: list[int]) -> list[int]:
@@ -318,14 +312,11 @@ class VersionTables:
         table = root / "ego_pose.json"
         xyz = invariants.field_array(table, poses, "translation", 3)
         rot = invariants.field_array(table, poses, "rotation", 4)
-        invariants.check_positions(table, pose_tokens, xyz, invariants.MAX_ABS_POSITION_M, "ego")
-        invariants.check_rotations(table, pose_tokens, rot, "ego")
-        invariants.check_ego_speed(table, pose_tokens, xyz[:, :2], times)
+        invariants.check_ego_poses(table, pose_tokens, xyz, rot, times)
         table = root / "calibrated_sensor.json"
         s_xyz = invariants.field_array(table, calibs, "translation", 3)
         s_rot = invariants.field_array(table, calibs, "rotation", 4)
-        invariants.check_positions(table, calib_tokens, s_xyz, invariants.MAX_SENSOR_OFFSET_M, "sensor")
-        invariants.check_rotations(table, calib_tokens, s_rot, "sensor")
+        invariants.check_calibrations(table, calib_tokens, s_xyz, s_rot)
         return {
             "token": [self.sd_token[i] for i in chain], "timestamp_us": times,
             "filename": [self.sd_file[i] for i in chain], "is_key_frame": np.array([self.sd_key[i] for i in chain]),
@@ -338,9 +329,7 @@ class VersionTables:
         counts = np.array([self.ann_bounds[k + 1] - self.ann_bounds[k] for k in keyframes], dtype=np.int64)
         tokens = [self.ann_token[i] for i in rows]
         table = self.root / "sample_annotation.json"
-        invariants.check_positions(table, tokens, self.ann_translation[rows], invariants.MAX_ABS_POSITION_M, "box")
-        invariants.check_rotations(table, tokens, self.ann_rotation[rows], "box")
-        invariants.check_sizes(table, tokens, self.ann_size[rows])
+        invariants.check_boxes(table, tokens, self.ann_translation[rows], self.ann_rotation[rows], self.ann_size[rows])
         return {
             "keyframes": {
                 "token": [self.sample_token[k] for k in keyframes],
@@ -357,22 +346,23 @@ class VersionTables:
         }
 
 
-def versions_of(version: str, test_version: str | None) -> list[tuple[str, str]]:
-    """(version, the parameter that names it) of a dataset."""
-    out = [(version, "dataset.version")]
+def versions_of(version: str, test_version: str | None) -> list[tuple[str, str, tuple[str, ...]]]:
+    """(version folder, the parameter that names it, the splits it holds) of a dataset: with a
+    test version (the paper's v1.0-test) it holds the test split and the main version the
+    train split; otherwise the one version holds both."""
     if test_version:
-        out.append((test_version, "dataset.test_version"))
-    return out
+        return [(version, "dataset.version", ("train",)), (test_version, "dataset.test_version", ("test",))]
+    return [(version, "dataset.version", ("train", "test"))]
 
 
 def find_scene(dataroot: str | Path, version: str, test_version: str | None, name: str) -> dict[str, Any]:
     """One scene's record, read from whichever version folder holds it (its small scene
     table says which, so the other version's large tables are not read)."""
-    for v, param in versions_of(version, test_version):
+    for v, param, _ in versions_of(version, test_version):
         root = Path(dataroot) / v
         check_version_folder(root, param)
         names = _strings(root / "scene.json", _parse(root / "scene.json"), "name")
         if name in names:
             return VersionTables(dataroot, v, param).record(name)
     raise AllogridError(f"scene {name!r} not found in {dataroot} "
-                        f"(versions {[v for v, _ in versions_of(version, test_version)]})")
+                        f"(versions {[v for v, _, _ in versions_of(version, test_version)]})")

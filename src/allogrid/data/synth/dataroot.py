@@ -17,6 +17,7 @@ import numpy as np
 from allogrid.atomic import atomic_path
 from allogrid.data import splits as splits_mod
 from allogrid.data import synth_truth
+from allogrid.data.tables import TABLES
 from allogrid.errors import AllogridError
 from allogrid.progress import progress
 from allogrid.scenes import synth_scene_name
@@ -24,8 +25,6 @@ from allogrid.scenes import synth_scene_name
 log = logging.getLogger(__name__)
 
 COMPLETE = ".complete"
-TABLES = ("attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map",
-          "sample", "sample_annotation", "sample_data", "scene", "sensor", "visibility")
 
 
 def scene_list(cfg: dict) -> list[tuple[str, int, str]]:
