@@ -8,10 +8,12 @@ import argparse
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--table", default="results/table.md", help="the report's Table I and findings")
     parser.add_argument("--readme", default="README.md")
+    parser.add_argument("--tag", default=None,
+                        help="the git tag that names the run (default: the tag on the table's commit)")
 
 
 def run(args: argparse.Namespace) -> int:
     from allogrid.report.readme import update
 
-    update(args.readme, args.table)
+    update(args.readme, args.table, args.tag)
     return 0

@@ -252,6 +252,31 @@ class Draws:
     resample: torch.Tensor  # (1,) float64 uniform: the systematic resampling's offset
 
 
+@dataclass
+class Predicted:
+    """The prediction's masses of each cell, split by where they came from (module doc)."""
+
+    s_aged: torch.Tensor  # static mass kept
+    d_pred: torch.Tensor  # dynamic mass the particles brought
+    f_aged: torch.Tensor  # free mass kept
+    u_s: torch.Tensor  # unknown: aged out of static
+    u_f: torch.Tensor  # unknown: aged out of free
+    u_0: torch.Tensor  # unknown already
+    u_d: torch.Tensor  # unknown: dynamic mass carried away
+
+
+@dataclass
+class Updated:
+    """The posterior of one step before motion confirmation, and what the particles met."""
+
+    static: torch.Tensor
+    free: torch.Tensor
+    dyn_kept: torch.Tensor  # dynamic mass the existing particles keep
+    born: torch.Tensor  # dynamic mass for newborn particles
+    evidence: torch.Tensor  # (n, n) bool: occupancy where free space was known
+    confirmed: torch.Tensor  # per particle: its prediction met a return
+
+
 def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: torch.Tensor, draws: Draws,
             origin_m: torch.Tensor, n: int, res: float, fc: FilterConfig, dt_s: float
             ) -> tuple[Cells, particles.Particles]:
@@ -259,125 +284,146 @@ def advance(cells: Cells, p: particles.Particles, m_occ: torch.Tensor, m_free: t
     the part of a step after the measurement, in torch (``grids.backend: torch``: on CUDA,
     and the reference of the CPU step ``allogrid.grids.ordered.advance``)."""
     with record_function("grids.predict"):
-        scale = None
-        if fc.silent_noise_scale != 1.0 or fc.confirmed_noise_scale != 1.0:
-            # where the last measurement said nothing (a shadow), no evidence weeds
-            # out the spread that the noise adds: it would only carry a hidden
-            # agent's mass off it
-            was, was_inside = cell_index(p.xy_m, origin_m, n, res)
-            silent = particles.gather(cells.silent, was) & was_inside
-            scale = torch.where(silent, fc.silent_noise_scale, 1.0)
-            # a hypothesis confirmed velocity_min_age steps in a row has found its
-            # motion; full noise would keep its spread wide until it is hidden
-            scale = scale * torch.where(p.age >= fc.velocity_min_age, fc.confirmed_noise_scale, 1.0)
-        particles.predict(p, dt_s, fc, draws.motion, scale)
-        flat, inside = cell_index(p.xy_m, origin_m, n, res)
-        # in cell order from here on, as the CPU step (``allogrid.grids.ordered``) keeps them
-        p, flat, inside, key = particles.sort_by_cell(p, flat, inside, n)
-        s_aged = cells.static * fc.static_keep
-        # nothing moves into static structure: a particle predicted into a cell is
-        # discounted by the static mass there (so walls do not collect dynamic mass)
-        blocked = particles.gather(1.0 - s_aged, flat)
-        p.weight = torch.where(inside, p.weight * blocked, torch.zeros_like(p.weight))
-        d_sum = particles.cell_sum(flat, p.weight, n * n).view(n, n)
-        d_cap = torch.minimum((1.0 - s_aged), torch.full_like(s_aged, fc.max_dynamic))
-        cap = torch.clamp(d_cap / d_sum.clamp_min(EPS), max=1.0)
-        p.weight = p.weight * particles.gather(cap, flat)
-        d_pred = torch.minimum(d_sum, d_cap)
-
-        # prediction of the cell's own mass, split by where it came from (see module doc)
-        f_aged = cells.free * fc.free_keep
-        u_s = cells.static - s_aged
-        u_f = cells.free - f_aged
-        u_0 = (1.0 - cells.static - cells.dynamic - cells.free).clamp_min(0.0)
-        u_d = (cells.dynamic - d_pred).clamp_min(0.0)
-        # particles that moved in push the cell's free and unknown mass out in proportion
-        squeeze = ((1.0 - s_aged - d_pred) / (1.0 - s_aged - cells.dynamic).clamp_min(EPS)).clamp(0.0, 1.0)
-        f_aged, u_s, u_f, u_0 = (a * squeeze for a in (f_aged, u_s, u_f, u_0))
-
+        p, flat, inside, key, pred = _predict(cells, p, draws, origin_m, n, res, fc, dt_s)
     with record_function("grids.update"):
-        o, f = m_occ, m_free
-        keep = 1.0 - f
-        from_free = (f_aged + u_f) * o
-        # occupancy appearing where free space was known is evidence of motion; particles
-        # whose prediction lands on it carry that evidence from now on
-        evidence = from_free > fc.evidence_min_mass
-        p.evidence = p.evidence | (particles.gather(evidence, flat) & inside)
-        # a wrong velocity survives a few steps on an extended object (sliding along its
-        # side); only a run of confirmed predictions singles out the right one
-        confirmed = particles.gather(o > 0, flat) & inside
-        if fc.streak_holds_unobserved:
-            # no measurement neither confirms nor refutes: a hidden agent's particles
-            # keep their run (and so their tight noise) until they meet evidence again
-            silent = particles.gather((o <= 0) & (f <= 0), flat) & inside
-            p.age = torch.where(confirmed, p.age + 1, torch.where(silent, p.age, torch.zeros_like(p.age)))
-        else:
-            p.age = torch.where(confirmed, p.age + 1, torch.zeros_like(p.age))
-        d_evident = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
-        # newly seen occupancy first goes to the particles that predicted it, if they have
-        # met evidence of motion (Nuss et al.'s persistent/newborn split, p_B = birth_prior);
-        # otherwise particles drifting along a wall would claim the wall's unseen parts
-        share_0 = d_evident / (d_evident + fc.birth_prior * u_0).clamp_min(EPS)
-        share_d = d_evident / (d_evident + fc.birth_prior * u_d).clamp_min(EPS)
-        persistent = (share_0 * u_0 + share_d * u_d) * o
-        from_unknown = (1.0 - share_0) * u_0 * o
-        born = (fc.birth_from_free * from_free + fc.birth_from_unknown * from_unknown
-                + (1.0 - share_d) * u_d * o)
-        static = (s_aged * keep + u_s * o + (1.0 - fc.birth_from_free) * from_free
-                  + (1.0 - fc.birth_from_unknown) * from_unknown)
-        free = f_aged * (1.0 - o) + (s_aged + d_pred + u_s + u_f + u_0 + u_d) * f
-        dyn_kept = d_pred * keep + persistent
-        # the persistent gain goes to the evident particles only
-        gain_evident = (d_evident * keep + persistent) / (d_evident * keep).clamp_min(EPS)
-        gain = torch.where(p.evidence, particles.gather(gain_evident, flat), particles.gather(keep, flat))
-        p.weight = p.weight * gain
-        if fc.streak_bonus > 0:
-            # within a cell, a hypothesis confirmed for longer is likelier right: shift the
-            # cell's mass towards long confirmation runs (the cell's total is unchanged)
-            bonus = 1.0 + fc.streak_bonus * (p.age.clamp(max=10.0) / 10.0)
-            before = particles.cell_sum(flat, p.weight, n * n)
-            after = particles.cell_sum(flat, p.weight * bonus, n * n)
-            p.weight = p.weight * bonus * particles.gather(before / after.clamp_min(EPS), flat)
-
+        post = _update(pred, p, flat, inside, m_occ, m_free, n, fc)
     with record_function("grids.motion"):
-        # motion confirmation: static mass joins particles that agree on a speed
-        # newborns have random velocities: only particles confirmed this step vote
-        w = p.weight * (confirmed & p.evidence)
-        w_sum = particles.cell_sum(flat, w, n * n).clamp_min(EPS)
-        mean_v = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k], n * n) for k in range(2)]) / w_sum
-        mean_v2 = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k] ** 2, n * n) for k in range(2)]) / w_sum
-        var = (mean_v2 - mean_v ** 2).clamp_min(0.0).sum(0) * 0.5 + 0.05
-        speed2 = (mean_v ** 2).sum(0)
-        moving = ((speed2 > fc.motion_min_speed_mps ** 2)
-                  & (speed2 > fc.motion_mahalanobis ** 2 * var)
-                  & (w_sum > fc.motion_min_mass)).view(n, n)
-        handed = torch.where(moving, static * fc.motion_transfer, torch.zeros_like(static))
-        static = static - handed
-        ev_mass = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
-        gain = particles.gather((ev_mass + handed) / ev_mass.clamp_min(EPS), flat)
-        p.weight = torch.where(p.evidence, p.weight * gain, p.weight)
-        dynamic = dyn_kept + handed + born
-
+        static, dynamic = _confirm_motion(post, p, flat, n, fc)
     with record_function("grids.resample"):
-        prior = None
-        if fc.birth_velocity_share > 0:
-            # last step's confirmed cell velocities (already shifted with the grid)
-            radius = int(round(fc.birth_velocity_radius_m / res))
-            prior = neighbourhood.confirmed_velocity(cells.velocity, cells.velocity_mass, radius)
-        newborn, newborn_cell = particles.birth(born, evidence, n, res, origin_m, fc, draws.birth, prior)
-        # each cell's survivors, then its newborns: the resampled set comes out in cell order
-        pool = particles.merge_by_cell(p, key, newborn, newborn_cell)
-        # no host-side test of the total (a GPU synchronisation): with no dynamic mass
-        # left, every resampled particle gets weight zero, which acts as an empty set
-        total = pool.weight.double().sum().float()
-        idx = particles.systematic_indices(pool.weight, fc.particles, draws.resample)
-        p = pool.take(idx)
-        p.weight = (total / fc.particles).expand(fc.particles).clone()
-
+        p = _resample(cells, p, key, post, draws, origin_m, n, res, fc)
     silent = (m_occ <= 0) & (m_free <= 0)
     with record_function("grids.velocity"):
         velocity, velocity_mass = cell_velocity(p, m_occ > 0, origin_m, n, res, fc.velocity_min_age)
-    return Cells(static, dynamic, free, velocity, velocity_mass, silent), p
+    return Cells(static, dynamic, post.free, velocity, velocity_mass, silent), p
+
+
+def _predict(cells: Cells, p: particles.Particles, draws: Draws, origin_m: torch.Tensor, n: int, res: float,
+             fc: FilterConfig, dt_s: float):
+    """Move the particles, put them in cell order and age the cells' own masses."""
+    scale = None
+    if fc.silent_noise_scale != 1.0 or fc.confirmed_noise_scale != 1.0:
+        # where the last measurement said nothing (a shadow), no evidence weeds
+        # out the spread that the noise adds: it would only carry a hidden
+        # agent's mass off it
+        was, was_inside = cell_index(p.xy_m, origin_m, n, res)
+        silent = particles.gather(cells.silent, was) & was_inside
+        scale = torch.where(silent, fc.silent_noise_scale, 1.0)
+        # a hypothesis confirmed velocity_min_age steps in a row has found its
+        # motion; full noise would keep its spread wide until it is hidden
+        scale = scale * torch.where(p.age >= fc.velocity_min_age, fc.confirmed_noise_scale, 1.0)
+    particles.predict(p, dt_s, fc, draws.motion, scale)
+    flat, inside = cell_index(p.xy_m, origin_m, n, res)
+    # in cell order from here on, as the CPU step (``allogrid.grids.ordered``) keeps them
+    p, flat, inside, key = particles.sort_by_cell(p, flat, inside, n)
+    s_aged = cells.static * fc.static_keep
+    # nothing moves into static structure: a particle predicted into a cell is
+    # discounted by the static mass there (so walls do not collect dynamic mass)
+    blocked = particles.gather(1.0 - s_aged, flat)
+    p.weight = torch.where(inside, p.weight * blocked, torch.zeros_like(p.weight))
+    d_sum = particles.cell_sum(flat, p.weight, n * n).view(n, n)
+    d_cap = torch.minimum((1.0 - s_aged), torch.full_like(s_aged, fc.max_dynamic))
+    cap = torch.clamp(d_cap / d_sum.clamp_min(EPS), max=1.0)
+    p.weight = p.weight * particles.gather(cap, flat)
+    d_pred = torch.minimum(d_sum, d_cap)
+
+    f_aged = cells.free * fc.free_keep
+    u_s = cells.static - s_aged
+    u_f = cells.free - f_aged
+    u_0 = (1.0 - cells.static - cells.dynamic - cells.free).clamp_min(0.0)
+    u_d = (cells.dynamic - d_pred).clamp_min(0.0)
+    # particles that moved in push the cell's free and unknown mass out in proportion
+    squeeze = ((1.0 - s_aged - d_pred) / (1.0 - s_aged - cells.dynamic).clamp_min(EPS)).clamp(0.0, 1.0)
+    f_aged, u_s, u_f, u_0 = (a * squeeze for a in (f_aged, u_s, u_f, u_0))
+    return p, flat, inside, key, Predicted(s_aged, d_pred, f_aged, u_s, u_f, u_0, u_d)
+
+
+def _update(pred: Predicted, p: particles.Particles, flat: torch.Tensor, inside: torch.Tensor,
+            m_occ: torch.Tensor, m_free: torch.Tensor, n: int, fc: FilterConfig) -> Updated:
+    """Combine the prediction with the measurement; the particles' weights, evidence and
+    confirmation runs change in place."""
+    o, f = m_occ, m_free
+    keep = 1.0 - f
+    from_free = (pred.f_aged + pred.u_f) * o
+    # occupancy appearing where free space was known is evidence of motion; particles
+    # whose prediction lands on it carry that evidence from now on
+    evidence = from_free > fc.evidence_min_mass
+    p.evidence = p.evidence | (particles.gather(evidence, flat) & inside)
+    # a wrong velocity survives a few steps on an extended object (sliding along its
+    # side); only a run of confirmed predictions singles out the right one
+    confirmed = particles.gather(o > 0, flat) & inside
+    if fc.streak_holds_unobserved:
+        # no measurement neither confirms nor refutes: a hidden agent's particles
+        # keep their run (and so their tight noise) until they meet evidence again
+        silent = particles.gather((o <= 0) & (f <= 0), flat) & inside
+        p.age = torch.where(confirmed, p.age + 1, torch.where(silent, p.age, torch.zeros_like(p.age)))
+    else:
+        p.age = torch.where(confirmed, p.age + 1, torch.zeros_like(p.age))
+    d_evident = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
+    # newly seen occupancy first goes to the particles that predicted it, if they have
+    # met evidence of motion (Nuss et al.'s persistent/newborn split, p_B = birth_prior);
+    # otherwise particles drifting along a wall would claim the wall's unseen parts
+    share_0 = d_evident / (d_evident + fc.birth_prior * pred.u_0).clamp_min(EPS)
+    share_d = d_evident / (d_evident + fc.birth_prior * pred.u_d).clamp_min(EPS)
+    persistent = (share_0 * pred.u_0 + share_d * pred.u_d) * o
+    from_unknown = (1.0 - share_0) * pred.u_0 * o
+    born = (fc.birth_from_free * from_free + fc.birth_from_unknown * from_unknown
+            + (1.0 - share_d) * pred.u_d * o)
+    static = (pred.s_aged * keep + pred.u_s * o + (1.0 - fc.birth_from_free) * from_free
+              + (1.0 - fc.birth_from_unknown) * from_unknown)
+    free = (pred.f_aged * (1.0 - o)
+            + (pred.s_aged + pred.d_pred + pred.u_s + pred.u_f + pred.u_0 + pred.u_d) * f)
+    dyn_kept = pred.d_pred * keep + persistent
+    # the persistent gain goes to the evident particles only
+    gain_evident = (d_evident * keep + persistent) / (d_evident * keep).clamp_min(EPS)
+    gain = torch.where(p.evidence, particles.gather(gain_evident, flat), particles.gather(keep, flat))
+    p.weight = p.weight * gain
+    if fc.streak_bonus > 0:
+        # within a cell, a hypothesis confirmed for longer is likelier right: shift the
+        # cell's mass towards long confirmation runs (the cell's total is unchanged)
+        bonus = 1.0 + fc.streak_bonus * (p.age.clamp(max=10.0) / 10.0)
+        before = particles.cell_sum(flat, p.weight, n * n)
+        after = particles.cell_sum(flat, p.weight * bonus, n * n)
+        p.weight = p.weight * bonus * particles.gather(before / after.clamp_min(EPS), flat)
+    return Updated(static, free, dyn_kept, born, evidence, confirmed)
+
+
+def _confirm_motion(post: Updated, p: particles.Particles, flat: torch.Tensor, n: int, fc: FilterConfig):
+    """Static mass of a cell whose particles agree on a speed joins them: (static, dynamic)."""
+    # newborns have random velocities: only particles confirmed this step vote
+    w = p.weight * (post.confirmed & p.evidence)
+    w_sum = particles.cell_sum(flat, w, n * n).clamp_min(EPS)
+    mean_v = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k], n * n) for k in range(2)]) / w_sum
+    mean_v2 = torch.stack([particles.cell_sum(flat, w * p.v_mps[:, k] ** 2, n * n) for k in range(2)]) / w_sum
+    var = (mean_v2 - mean_v ** 2).clamp_min(0.0).sum(0) * 0.5 + 0.05
+    speed2 = (mean_v ** 2).sum(0)
+    moving = ((speed2 > fc.motion_min_speed_mps ** 2)
+              & (speed2 > fc.motion_mahalanobis ** 2 * var)
+              & (w_sum > fc.motion_min_mass)).view(n, n)
+    handed = torch.where(moving, post.static * fc.motion_transfer, torch.zeros_like(post.static))
+    ev_mass = particles.cell_sum(flat, p.weight * p.evidence, n * n).view(n, n)
+    gain = particles.gather((ev_mass + handed) / ev_mass.clamp_min(EPS), flat)
+    p.weight = torch.where(p.evidence, p.weight * gain, p.weight)
+    return post.static - handed, post.dyn_kept + handed + post.born
+
+
+def _resample(cells: Cells, p: particles.Particles, key: torch.Tensor, post: Updated, draws: Draws,
+              origin_m: torch.Tensor, n: int, res: float, fc: FilterConfig) -> particles.Particles:
+    """Newborns for the new dynamic mass, then systematic resampling to a fixed count."""
+    prior = None
+    if fc.birth_velocity_share > 0:
+        # last step's confirmed cell velocities (already shifted with the grid)
+        radius = int(round(fc.birth_velocity_radius_m / res))
+        prior = neighbourhood.confirmed_velocity(cells.velocity, cells.velocity_mass, radius)
+    newborn, newborn_cell = particles.birth(post.born, post.evidence, n, res, origin_m, fc, draws.birth, prior)
+    # each cell's survivors, then its newborns: the resampled set comes out in cell order
+    pool = particles.merge_by_cell(p, key, newborn, newborn_cell)
+    # no host-side test of the total (a GPU synchronisation): with no dynamic mass
+    # left, every resampled particle gets weight zero, which acts as an empty set
+    total = pool.weight.double().sum().float()
+    idx = particles.systematic_indices(pool.weight, fc.particles, draws.resample)
+    p = pool.take(idx)
+    p.weight = (total / fc.particles).expand(fc.particles).clone()
+    return p
 
 
 def cell_velocity(p: particles.Particles, observed: torch.Tensor, origin_m: torch.Tensor, n: int, res: float,

@@ -1,0 +1,80 @@
+"""The repository stands alone and stays readable: no tracked file cites a file outside it,
+no function in ``src/`` is longer than a maintainer can hold in mind (80 lines), and the
+user-facing pages name old results by git tag, never by commit hash, and never by the
+number of an issue in a tracker the clone does not have."""
+
+from __future__ import annotations
+
+import ast
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parents[1]
+MAX_FUNCTION_LINES = 80
+PAGES = ["README.md", "CHANGELOG.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").glob("*.md"))]
+# a word of 7 to 40 hex digits with a letter in it: what an abbreviated commit looks like
+HEXWORD = re.compile(r"(?<![0-9a-fA-F])(?=[0-9a-f]*[a-f])[0-9a-f]{7,40}(?![0-9a-fA-F])")
+
+
+def _tracked_files() -> list[Path]:
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+    return [ROOT / name for name in out.decode().split("\0") if name]
+
+
+def test_no_tracked_file_cites_a_file_outside_the_repository():
+    outside = re.compile(r"DESIGN\.md|STYLE\.md|\.\./shared/")
+    this = Path(__file__).resolve()
+    offenders = []
+    for path in _tracked_files():
+        if path.resolve() == this or not path.is_file():
+            continue
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            continue  # a binary file (a figure)
+        offenders += [f"{path.relative_to(ROOT)}:{i}" for i, line in enumerate(text.splitlines(), 1)
+                      if outside.search(line)]
+    assert not offenders, f"cites a file outside the repository: {offenders}"
+
+
+def test_no_function_in_src_is_over_80_lines():
+    long = []
+    for path in sorted((ROOT / "src").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                lines = node.end_lineno - node.lineno + 1
+                if lines > MAX_FUNCTION_LINES:
+                    long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({lines} lines)")
+    assert not long, f"functions over {MAX_FUNCTION_LINES} lines: {long}"
+
+
+def test_pages_name_no_commit_of_this_repository():
+    """A figure that only an old commit reproduces names a tag (``git tag -l``)."""
+    _tracked_files()
+    found = []
+    for page in PAGES:
+        for i, line in enumerate((ROOT / page).read_text(encoding="utf-8").splitlines(), 1):
+            for word in HEXWORD.findall(line):
+                ok = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{word}^{{commit}}"],
+                                    cwd=ROOT, capture_output=True).returncode == 0
+                if ok:
+                    found.append(f"{page}:{i} {word}")
+    assert not found, f"commit hashes in the pages (name a git tag instead): {found}"
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_pages_name_no_issue_of_a_tracker(page):
+    text = (ROOT / page).read_text(encoding="utf-8")
+    hits = [f"{page}:{i}" for i, line in enumerate(text.splitlines(), 1)
+            if re.search(r"\b[Ii]ssues? \d+|#\d{1,3}\b(?![0-9a-f])", line)]
+    assert not hits, f"refers to issue numbers of a tracker that is not in the repository: {hits}"
+
+
+def test_readme_is_at_most_200_lines():
+    assert len((ROOT / "README.md").read_text(encoding="utf-8").splitlines()) <= 200
