@@ -75,10 +75,11 @@ lint: $(STAMP)
 	$(BIN)/snakemake --lint
 
 # The figures README.md and docs/results.md show, copied from the last default run's results/.
-# The README's results section (Table I and the generated findings) and its figures, from the
-# last default run's results/.
+# The README's results section (Table I and the generated findings), the results page's
+# metrics per horizon and their figures, from the last default run's results/; the run is
+# named by the git tag on its commit (tag it first: git tag release-run-YYYY-MM-DD).
 readme: readme-figures
-	$(BIN)/allogrid readme --table results/table.md --readme README.md
+	$(BIN)/allogrid readme --table results/table.md --readme README.md --horizons results/plots/horizons.md --results-page docs/results.md
 
 readme-figures:
 	mkdir -p docs/figures

@@ -1,4 +1,6 @@
-"""The README's results section is a run's results/table.md, spliced in by `allogrid readme`."""
+"""The README's results section is a run's results/table.md, and the docs' results page's
+tables its results/plots/horizons.md, spliced in by `allogrid readme`, which names the run
+by the git tag on its commit."""
 
 from __future__ import annotations
 
@@ -9,9 +11,10 @@ import pytest
 
 from allogrid import cli
 from allogrid.errors import AllogridError
-from allogrid.report.readme import BEGIN, END, splice
+from allogrid.report.readme import BEGIN, END, HORIZONS, markers, splice
 
 ROOT = Path(__file__).resolve().parents[1]
+TAG = "release-run-2026-12-21"
 
 
 def _git(cwd, *args) -> str:
@@ -19,35 +22,42 @@ def _git(cwd, *args) -> str:
 
 
 @pytest.fixture
-def tagged_checkout(tmp_path):
-    """A git checkout whose HEAD is tagged: (folder, short commit)."""
-    _git(tmp_path, "init", "-q")
+def run(tmp_path):
+    """A git checkout whose tagged HEAD wrote a table and a horizons file: (folder, commit, args)."""
+    h_begin, h_end = markers(HORIZONS)
     (tmp_path / "README.md").write_text(f"# x\n\nintro\n\n{BEGIN}\n\nold numbers\n\n{END}\n\nrest\n")
-    _git(tmp_path, "add", "README.md")
+    (tmp_path / "results.md").write_text(f"# Results\n\n{h_begin}\n\nold horizons\n\n{h_end}\n")
+    _git(tmp_path, "init", "-q")
+    _git(tmp_path, "add", "README.md", "results.md")
     _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@example.org", "commit", "-q", "-m", "run")
-    _git(tmp_path, "tag", "release-run-2026-12-21")
-    return tmp_path, _git(tmp_path, "rev-parse", "--short", "HEAD")
+    _git(tmp_path, "tag", TAG)
+    commit = _git(tmp_path, "rev-parse", "--short", "HEAD")
+    _write_run(tmp_path, commit)
+    args = ["readme", "--table", str(tmp_path / "table.md"), "--readme", str(tmp_path / "README.md"),
+            "--horizons", str(tmp_path / "horizons.md"), "--results-page", str(tmp_path / "results.md")]
+    return tmp_path, commit, args
 
 
-def _table(folder: Path, commit: str) -> Path:
-    table = folder / "table.md"
-    table.write_text(f"Dataset: synth; profile: default; commit: {commit}; test sequences: 24\n\n"
-                     "**Allo-centric grid**\n\n| a | b |\n")
-    return table
+def _write_run(folder: Path, commit: str, horizons_commit: str | None = None) -> None:
+    (folder / "table.md").write_text(f"Dataset: synth; profile: default; commit: {commit}; test sequences: 24\n\n"
+                                     "**Allo-centric grid**\n\n| a | b |\n")
+    (folder / "horizons.md").write_text(f"Dataset: synth; profile: default; commit: {horizons_commit or commit}; "
+                                        "test sequences: 24.\n\n| h | 0.5 s |\n")
 
 
-def test_the_section_between_the_markers_is_the_tables_text(tagged_checkout):
-    folder, commit = tagged_checkout
-    readme, table = folder / "README.md", _table(folder, commit)
-    assert cli.main(["readme", "--table", str(table), "--readme", str(readme)]) == 0
-    text = readme.read_text()
-    assert "old numbers" not in text and "| a | b |" in text
-    # the run is named by its tag, not by the hash the table carries
-    assert "tag: release-run-2026-12-21;" in text and commit not in text
-    assert text.startswith("# x\n\nintro\n") and text.endswith("\n\nrest\n")
-    # twice gives the same file
-    assert cli.main(["readme", "--table", str(table), "--readme", str(readme)]) == 0
-    assert readme.read_text() == text
+def test_the_sections_between_the_markers_are_the_runs_text(run):
+    folder, commit, args = run
+    assert cli.main(args) == 0
+    readme, page = (folder / "README.md").read_text(), (folder / "results.md").read_text()
+    assert "old numbers" not in readme and "| a | b |" in readme
+    assert "old horizons" not in page and "| h | 0.5 s |" in page
+    assert readme.startswith("# x\n\nintro\n") and readme.endswith("\n\nrest\n")
+    # the run is named by its tag, not by the hash its files carry
+    for text in (readme, page):
+        assert f"tag: {TAG};" in text and commit not in text
+    # twice gives the same files
+    assert cli.main(args) == 0
+    assert (folder / "README.md").read_text() == readme and (folder / "results.md").read_text() == page
 
 
 @pytest.mark.parametrize("case, message", [
@@ -55,23 +65,30 @@ def test_the_section_between_the_markers_is_the_tables_text(tagged_checkout):
     ("wrong tag", "does not point at the run's commit"),
     ("dirty", "committed, tagged tree"),
     ("no commit", "names no commit"),
+    ("two runs", "different runs"),
+    ("no markers", "must hold the markers"),
 ])
-def test_a_run_that_no_tag_names_is_refused(tagged_checkout, capsys, case, message):
-    folder, commit = tagged_checkout
-    readme = folder / "README.md"
-    before = readme.read_text()
-    args = []
+def test_what_names_no_tagged_run_is_refused_and_nothing_is_written(run, capsys, case, message):
+    folder, commit, args = run
     if case == "untagged":
-        _git(folder, "tag", "-d", "release-run-2026-12-21")
+        _git(folder, "tag", "-d", TAG)
     elif case == "wrong tag":
         _git(folder, "tag", "other", "HEAD")
-        args = ["--tag", "elsewhere"]
-    table = _table(folder, commit + "+dirty" if case == "dirty" else commit)
-    if case == "no commit":
-        table.write_text("| a | b |\n")
-    assert cli.main(["readme", "--table", str(table), "--readme", str(readme), *args]) == 2
+        args = [*args, "--tag", "elsewhere"]
+    elif case == "dirty":
+        _write_run(folder, commit + "+dirty")
+    elif case == "no commit":
+        (folder / "table.md").write_text("| a | b |\n")
+    elif case == "two runs":
+        _git(folder, "-c", "user.name=t", "-c", "user.email=t@example.org", "commit", "-q", "--allow-empty", "-m", "2")
+        _git(folder, "tag", "second-run")
+        _write_run(folder, commit, horizons_commit=_git(folder, "rev-parse", "--short", "HEAD"))
+    elif case == "no markers":
+        (folder / "results.md").write_text("# Results without markers\n")
+    before = {name: (folder / name).read_text() for name in ("README.md", "results.md")}
+    assert cli.main(args) == 2
     assert message in capsys.readouterr().err
-    assert readme.read_text() == before  # nothing written
+    assert {name: (folder / name).read_text() for name in before} == before  # nothing written
 
 
 def test_a_readme_without_the_markers_is_refused():
@@ -81,6 +98,9 @@ def test_a_readme_without_the_markers_is_refused():
         splice(f"{END}\n{BEGIN}\n", "table")
 
 
-def test_the_projects_readme_has_its_section():
+def test_the_projects_pages_have_their_sections():
     text = (ROOT / "README.md").read_text()
     assert text.count(BEGIN) == 1 and text.count(END) == 1
+    page = (ROOT / "docs" / "results.md").read_text()
+    h_begin, h_end = markers(HORIZONS)
+    assert page.count(h_begin) == 1 and page.count(h_end) == 1

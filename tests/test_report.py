@@ -166,6 +166,25 @@ def test_plots_and_figures(run_dir):
         assert gif.n_frames == T
 
 
+def test_horizons_page_holds_fig3s_points_as_the_csv_has_them(run_dir):
+    """plots/horizons.md (the docs' results page) is the per-horizon CSV at every 0.5 s."""
+    text = (run_dir / "results" / "plots" / "horizons.md").read_text()
+    rows = list(csv.DictReader((run_dir / "results" / "plots" / "horizon.csv").open()))
+    assert "commit: " in text.splitlines()[0]
+    header = next(line for line in text.splitlines() if line.startswith("| Allo-centric grid: MSE"))
+    assert header.endswith("| 0.5 s | 1 s | 1.5 s | 2 s | 2.5 s |")
+    line = next(line for line in text.splitlines()[text.splitlines().index(header):]
+                if line.startswith("| Persistence (baseline) |"))
+    cells = [c.strip() for c in line.strip("|").split("|")][1:]
+    expected = [float(r["mse"]) * 100 for r in rows if r["model"] == "persistence" and r["frame"] == "allo"
+                and float(r["horizon_s"]) in (0.5, 1.0, 1.5, 2.0, 2.5)]
+    assert [float(c.split(" [")[0]) for c in cells] == pytest.approx(expected, abs=5e-4)
+    assert all(" [" in c for c in cells)  # with the bootstrap interval
+    for frame in ("Allo-centric grid", "Ego-centric grid"):
+        for metric in ("MSE x10^-2", "SSIM", "LPIPS"):
+            assert f"| {frame}: {metric}" in text
+
+
 def test_report_without_any_result(tmp_path, run_dir):
     # an empty metrics folder (a folder that does not exist is refused: a wrong path)
     (tmp_path / "none").mkdir()

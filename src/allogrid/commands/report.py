@@ -5,7 +5,8 @@ network in ``train.nets`` and baseline in ``evaluate.baselines`` for every frame
 ``train.frames`` (missing ones become "n/a") and writes, under ``--out``:
 ``table.md`` (with the generated findings), ``findings.md``, ``table.csv``, ``table.tex``,
 ``metrics.json`` (DVC metrics),
-``plots/`` (fig3.png, beyond.png, table1.png, horizon.csv, horizon/<net>_<frame>.csv) and
+``plots/`` (fig3.png, beyond.png, table1.png, horizon.csv, horizon/<net>_<frame>.csv, horizons.md: the
+metrics at Fig. 3's horizons, for the docs' results page) and
 ``figures/`` (fig4_<frame>_<k>.png, anim_<frame>_<k>.gif).
 """
 
@@ -75,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.atomic import atomic_path, write_text_atomic
     from allogrid.params import load
     from allogrid.report import dvc_outputs, figures, findings, paired, plots, relative, table
+    from allogrid.report.horizons import markdown as horizons_markdown
     from allogrid.report.provenance import describe
     from allogrid.report.results import load_entries, load_predictions
     from allogrid.sequence_files import read_meta
@@ -137,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
                            "Beyond the paper: dynamic occupancy kept and static structure kept")
         plots.table_vs_paper(entries, plots_tmp / "table1.png", rp["dpi"])
         (plots_tmp / "horizon.csv").write_text(dvc_outputs.horizon_csv_all(entries))
+        (plots_tmp / "horizons.md").write_text(horizons_markdown(entries, info, rp["plot_step_s"]))
         (plots_tmp / "horizon").mkdir()
         for key, text in horizon_csvs.items():
             (plots_tmp / "horizon" / f"{key}.csv").write_text(text)

@@ -1,8 +1,9 @@
-"""The README's results section, taken from a run's ``results/table.md``.
+"""The README's results section, taken from a run's ``results/table.md``, and the docs' results
+page's tables, taken from its ``results/plots/horizons.md``.
 
-The section between the two markers below is what ``allogrid report`` wrote for the run,
-Table I and the findings it generated, word for word: nobody types its numbers.
-``make readme`` splices it in after a default run (with the figures). The README names the
+The section between two markers is what ``allogrid report`` wrote for the run, word for
+word (Table I and the findings it generated; the metrics per horizon): nobody types its
+numbers. ``make readme`` splices both in after a default run (with the figures). The README names the
 run by a git tag instead of the commit hash the table carries: a tag says what the run was
 and stays valid when history is rewritten, and ``git checkout TAG`` reruns it.
 """
@@ -16,18 +17,28 @@ from pathlib import Path
 from allogrid.atomic import write_text_atomic
 from allogrid.errors import AllogridError
 
-BEGIN = "<!-- begin: results/table.md of the release run (make readme); not edited by hand -->"
-END = "<!-- end: results/table.md -->"
+TABLE = "results/table.md"
+HORIZONS = "results/plots/horizons.md"
+
+
+def markers(label: str) -> tuple[str, str]:
+    """The comments that enclose the section copied from the run's file ``label``."""
+    return (f"<!-- begin: {label} of the release run (make readme); not edited by hand -->",
+            f"<!-- end: {label} -->")
+
+
+BEGIN, END = markers(TABLE)
 COMMIT = re.compile(r"\bcommit: ([^;\s]+);")
 
 
-def splice(readme: str, table_md: str) -> str:
-    """``readme`` with the text between ``BEGIN`` and ``END`` replaced by ``table_md``."""
-    if readme.count(BEGIN) != 1 or readme.count(END) != 1 or readme.index(BEGIN) > readme.index(END):
-        raise AllogridError(f"the README must hold the markers {BEGIN!r} and {END!r} once each, in that order")
-    head, rest = readme.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    return f"{head}{BEGIN}\n\n{table_md.strip()}\n\n{END}{tail}"
+def splice(readme: str, table_md: str, label: str = TABLE, page: str = "the README") -> str:
+    """``readme`` with the text between the markers of ``label`` replaced by ``table_md``."""
+    begin, end = markers(label)
+    if readme.count(begin) != 1 or readme.count(end) != 1 or readme.index(begin) > readme.index(end):
+        raise AllogridError(f"{page} must hold the markers {begin!r} and {end!r} once each, in that order")
+    head, rest = readme.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{begin}\n\n{table_md.strip()}\n\n{end}{tail}"
 
 
 def tags_of(commit: str, cwd: str | Path = ".") -> list[str]:
@@ -62,9 +73,21 @@ def name_by_tag(table_md: str, tag: str | None = None, cwd: str | Path = ".") ->
     return table_md[:found.start()] + f"tag: {tag};" + table_md[found.end():]
 
 
-def update(readme_path: str | Path, table_path: str | Path, tag: str | None = None) -> None:
-    table_path, readme_path = Path(table_path), Path(readme_path)
-    if not table_path.is_file():
-        raise AllogridError(f"{table_path} is missing: run the study first (make reproduce)")
-    table_md = name_by_tag(table_path.read_text(), tag, cwd=readme_path.resolve().parent)
-    write_text_atomic(readme_path, splice(readme_path.read_text(), table_md))
+def update(sections: list[tuple[str | Path, str | Path, str]], tag: str | None = None) -> None:
+    """Copy each ``(page, run file, label)`` section into its page. Every file is read and
+    every page composed before any is written, and all must come from one run (one commit)."""
+    composed, commits = [], set()
+    for page, source, label in sections:
+        page, source = Path(page), Path(source)
+        if not source.is_file():
+            raise AllogridError(f"{source} is missing: run the study first (make reproduce)")
+        text = source.read_text()
+        found = COMMIT.search(text)
+        commits.add(found.group(1) if found else None)
+        composed.append((page, splice(page.read_text(), name_by_tag(text, tag, cwd=page.resolve().parent),
+                                      label, str(page))))
+    if len(commits) > 1:
+        raise AllogridError(f"the files come from different runs (commits {', '.join(sorted(map(str, commits)))}): "
+                            "copy the files of one run")
+    for page, text in composed:
+        write_text_atomic(page, text)

@@ -74,7 +74,7 @@ def _vs_shown(rel: Relative | None) -> str:
     return NA if rel is None else f"{rel.value:.4f} [{rel.lo:.4f}, {rel.hi:.4f}]"
 
 
-def _name(e: Entry, tex: bool = False) -> str:
+def row_name(e: Entry, tex: bool = False) -> str:
     name = _tex_escape(display_name(e.net)) if tex else display_name(e.net)
     if e.baseline:
         return name + " (baseline)"
@@ -104,7 +104,7 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
         lines += [f"**{FRAME_NAMES.get(frame, frame)}**", "", "| " + " | ".join(titles) + " |",
                   "|" + "|".join(["---"] + ["---:"] * (len(titles) - 1)) + "|"]
         for e in (e for e in entries if e.frame == frame):
-            row = [_name(e)]
+            row = [row_name(e)]
             for metric, _, scale, paper in COLUMNS:
                 row.append(_shown(e, metric, scale))
                 if paper is not None:
@@ -180,7 +180,7 @@ def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None,
     for frame in dict.fromkeys(e.frame for e in entries):
         out.append(rf"\multicolumn{{{n_cols}}}{{c}}{{\textbf{{{FRAME_NAMES.get(frame, frame)}}}}} \\ \hline")
         for e in (e for e in entries if e.frame == frame):
-            row = [_name(e, tex=True)]
+            row = [row_name(e, tex=True)]
             for metric, _, scale, paper in COLUMNS:
                 sd = spread(e, metric, scale)
                 row.append(_fmt(cell(e, metric, scale)[0]) + ("" if sd is None else rf" $\pm$ {sd:.3f}"))
