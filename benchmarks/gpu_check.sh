@@ -15,7 +15,7 @@
 #                 the torch path (grids.backend: torch, what auto picks on CUDA)
 #   bench_grids   frames/s of the filter at 0.5 m and at the paper's 0.1 m, the torch path
 #                 in cell order and unsorted, interleaved, and where a step's time goes
-#                 (issue 3's goal: >= 10 frames/s at 0.1 m on a GPU)
+#                 (the goal: >= 10 frames/s at 0.1 m on a GPU)
 #   bench_models  training and inference throughput of the three networks, default and
 #                 paper configurations, fp32 and bf16 autocast
 #   bench_eval    frames/s of the whole evaluation (MSE, SSIM, LPIPS) on CPU and CUDA

@@ -2,7 +2,7 @@
 line on a run made by the project's own generator, with one file damaged at a time.
 
 Each must end with a message that names the file (or parameter) and what was expected,
-exit status 2, and no output file, not even a half-written one (issue 12, section 4).
+exit status 2, and no output file, not even a half-written one.
 The run is built once per module: a tiny synthetic dataroot, its two scenes' grids, the
 allo sequences, a tiny PredRNN and LPIPS weights.
 """

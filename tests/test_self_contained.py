@@ -68,11 +68,19 @@ def test_pages_name_no_commit_of_this_repository():
     assert not found, f"commit hashes in the pages (name a git tag instead): {found}"
 
 
-@pytest.mark.parametrize("page", PAGES)
-def test_pages_name_no_issue_of_a_tracker(page):
-    text = (ROOT / page).read_text(encoding="utf-8")
-    hits = [f"{page}:{i}" for i, line in enumerate(text.splitlines(), 1)
-            if re.search(r"\b[Ii]ssues? \d+|#\d{1,3}\b(?![0-9a-f])", line)]
+def test_no_tracked_file_names_an_issue_of_a_tracker():
+    """The tracker the work came from is not in the repository: say what the goal was."""
+    issue = re.compile(r"\b[Ii]ssues? \d+")
+    this = Path(__file__).resolve()
+    hits = []
+    for path in _tracked_files():
+        if path.resolve() == this or not path.is_file():
+            continue
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            continue
+        hits += [f"{path.relative_to(ROOT)}:{i}" for i, line in enumerate(text.splitlines(), 1) if issue.search(line)]
     assert not hits, f"refers to issue numbers of a tracker that is not in the repository: {hits}"
 
 

@@ -56,7 +56,7 @@ class MotionMemory(nn.Module):
 
     def forward(self, clip: torch.Tensor, phase: int) -> tuple[torch.Tensor, torch.Tensor]:
         """clip (B, T, C, H, W) -> (motion feature (B, out, H/4, W/4), addressing (B, h, w, slots))."""
-        # bf16 Conv3d on CPU is pathologically slow (issue 4: 40 s against 0.06 s): stay in fp32
+        # bf16 Conv3d on CPU is pathologically slow (40 s against 0.06 s, measured): stay in fp32
         kind = clip.device.type
         with torch.autocast(kind, enabled=False) if kind in ("cpu", "cuda", "mps") else contextlib.nullcontext():
             diff = (clip[:, 1:] - clip[:, :-1]).float().transpose(1, 2)  # (B, C, T-1, H, W)
