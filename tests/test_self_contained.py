@@ -86,3 +86,44 @@ def test_no_tracked_file_names_an_issue_of_a_tracker():
 
 def test_readme_is_at_most_200_lines():
     assert len((ROOT / "README.md").read_text(encoding="utf-8").splitlines()) <= 200
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
+
+
+def _anchors(page: Path) -> set[str]:
+    seen: dict[str, int] = {}
+    out = set()
+    in_code = False
+    for line in page.read_text(encoding="utf-8").splitlines():
+        if line.startswith("```"):
+            in_code = not in_code
+        if in_code or not re.match(r"#{1,6} ", line):
+            continue
+        slug = _slug(line.lstrip("#"))
+        n = seen.get(slug, 0)
+        seen[slug] = n + 1
+        out.add(slug if n == 0 else f"{slug}-{n}")
+    return out
+
+
+def test_every_link_between_the_pages_resolves():
+    """A relative link names a file of the repository, and its #anchor a heading there."""
+    link = re.compile(r"\]\(([^)\s]+)\)")
+    broken = []
+    for page in PAGES:
+        path = ROOT / page
+        for i, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            for target in link.findall(line):
+                if re.match(r"[a-z]+:", target):
+                    continue  # a web address
+                file, _, anchor = target.partition("#")
+                dest = (path.parent / file).resolve() if file else path
+                if not dest.exists():
+                    broken.append(f"{page}:{i} {target} (no such file)")
+                elif anchor and dest.suffix == ".md" and anchor not in _anchors(dest):
+                    broken.append(f"{page}:{i} {target} (no such heading)")
+    assert not broken, f"broken links: {broken}"
