@@ -60,7 +60,7 @@ sequence:
 grids:
   size_m: 60.0             # both views are 60 x 60 m (paper, Section IV-A)
   resolution_m: 0.5        # paper: 0.1. 0.5 m = 120 px views: above the 64 px network input, a car
-                           # still spans 9 x 4 cells, and the filter runs at ~30 frames/s on one core
+                           # still spans 9 x 4 cells, and the filter runs at tens of frames/s on a CPU (docs/grids.md)
   allo_behind_m: 10.0      # allo view: 10 m behind the anchor pose, 50 m ahead (paper)
   allo_ahead_m: 50.0
   filter_size_m: 120.0     # world-aligned filter grid around the ego: holds the ego view's corners
@@ -80,7 +80,7 @@ grids:
     ego_box_m: [-1.2, 3.4, -1.2, 1.2]   # x0, x1, y0, y1 in the ego frame: returns off the ego's own body
   sensor:
     max_range_m: 50.0      # beyond this, returns are too sparse to map (and the allo view ends 50 m ahead)
-    azimuth_bins: 720      # polar measurement grid: 0.5 deg, finer than a 0.5 m cell beyond 57 m
+    azimuth_bins: 720      # polar measurement grid: 0.5 deg, finer than a 0.5 m cell within 57 m
     occ_mass: 0.9          # a return is strong evidence of an obstacle...
     free_mass: 0.7         # ...a beam passing through a cell less so (it may pass over low objects)
     hit_guard_cells: 1     # cells next to a return are not cleared by grazing beams

@@ -87,12 +87,12 @@ def test_car_behind_parked_truck_stays_dynamic_for_one_second():
     assert last - seen[-1] >= 10, f"the truck must hide the car for the last second: hits {hits[-15:]}"
 
     # as the scorer's persistence: the dynamic mass in the car's true box, against what it
-    # was at the last step the car was hit (without the occlusion options: 0.35-0.36 over
-    # seeds 0-1; with them 0.49-0.54 over seeds 0-2)
+    # was at the last step the car was hit (the numba filter, seeds 0-2: without the occlusion
+    # options 0.36-0.37, with them 0.52-0.55)
     ratio = box_mass[-1] / box_mass[seen[-1]]
     assert ratio >= 0.4, f"dynamic mass in the hidden car's box 1 s on: {ratio:.2f} of its last seen"
     # still dynamic where the car truly is: cells of its true box that the filter would
-    # draw as dynamic (without the options: none; with them 8-14 of its 66 cells)
+    # draw as dynamic (without the options: none; with them 7-10 of its 66 cells)
     true_x = _car_x(last * DT_S)
     x, y = (t.cpu().numpy() for t in filt._cell_centres())
     d, s = filt.dynamic.cpu().numpy(), filt.static.cpu().numpy()

@@ -10,7 +10,7 @@ samples, so that scenes combine exactly (``combine``):
 - **static structure classified dynamic**: among the cells that hold a hit and contain
   static structure of the truth raster (any of 3 x 3 sample points per cell, so a wall
   thinner than a cell counts), away from moving agents, the share with P(dynamic) >
-  P(static). Goal: at most 0.05.
+  P(static). Goal: at most 0.04.
 - **velocity error**: per moving agent and frame (seen long enough, hit this frame), the
   distance between its true velocity and the mean velocity of the particles inside its
   box that vote on velocities (see ``DynamicGridFilter.velocity_mass``); zero if none. Goal: median at most 1 m/s.
