@@ -56,6 +56,9 @@ def test_train_writes_outputs_and_is_deterministic(workspace):
     subprocess.run(_cmd(workspace, "predrnn", "b"), check=True, env=_env(), capture_output=True)
     a, b = _weights(workspace / "a"), _weights(workspace / "b")
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    # the same bytes too: DVC hashes the file, so a rerun that trains the same weights
+    # leaves the evaluation up to date
+    assert (workspace / "a" / "model.pt").read_bytes() == (workspace / "b" / "model.pt").read_bytes()
 
     summary = json.loads((workspace / "a" / "train.json").read_text())
     assert summary["config"]["net"] == "predrnn" and summary["steps"] > 0

@@ -24,6 +24,18 @@ DAMAGED = (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError, 
            IndexError, KeyError, TypeError)
 
 
+def save_atomic(blob: dict[str, Any], path: str | Path) -> None:
+    """``torch.save`` into ``path`` atomically, the same bytes for the same contents.
+
+    Given a path, torch names the zip archive inside after the file, here the random name
+    of the temporary sibling, so two saves of equal weights would differ in bytes (and DVC
+    would see a new output each time); through an open file the archive name is fixed."""
+    from allogrid.atomic import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        torch.save(blob, f)
+
+
 def require_keys(blob: dict[str, Any], keys: Iterable[str], path: str | Path, expected: str) -> None:
     missing = [k for k in keys if k not in blob]
     if missing:

@@ -23,13 +23,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import torch
-
-    from allogrid.atomic import atomic_path
     from allogrid.data.download import fetch
     from allogrid.metrics.lpips import LPIPS_FORMAT
     from allogrid.metrics.lpips_weights import build_state_dict
     from allogrid.params import load
+    from allogrid.torch_files import save_atomic
     from allogrid.writable import check_outputs
 
     params = load(args.params)["evaluate"]
@@ -40,7 +38,5 @@ def run(args: argparse.Namespace) -> int:
     sha256 = params["lpips_sha256"]
     fetch(source, cache, sha256=sha256)
     state = build_state_dict(cache, sha256)
-    with atomic_path(out) as tmp:
-        torch.save({"state_dict": state, "format": LPIPS_FORMAT,
-                    "source": str(source), "source_sha256": sha256}, tmp)
+    save_atomic({"state_dict": state, "format": LPIPS_FORMAT, "source": str(source), "source_sha256": sha256}, out)
     return 0

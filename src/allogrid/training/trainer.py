@@ -20,13 +20,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from allogrid.atomic import atomic_path, write_text_atomic
+from allogrid.atomic import write_text_atomic
 from allogrid.devices import resolve_device
 from allogrid.errors import AllogridError
 from allogrid.models import registry
 from allogrid.models.predict import MODEL_FORMAT
 from allogrid.params import model_epochs
 from allogrid.progress import progress
+from allogrid.torch_files import save_atomic
 from allogrid.training import distributed
 from allogrid.training.devices import (
     amp_enabled,
@@ -323,8 +324,7 @@ def save_checkpoint(run_: Session, state: dict[str, Any]) -> None:
             "optimizer": run_.optimizer.state_dict(), "scheduler": run_.scheduler.state_dict(),
             "generator": run_.generator.get_state(), "torch_rng": torch.get_rng_state(), "state": state,
             "best_weights": run_.best_weights}
-    with atomic_path(run_.ckpt_path) as tmp:
-        torch.save(blob, tmp)
+    save_atomic(blob, run_.ckpt_path)
 
 
 def epoch_order(run_: Session, epoch: int) -> np.ndarray:
@@ -404,8 +404,7 @@ def save_model(run_: Session, state: dict[str, Any]) -> dict[str, Any]:
     blob = {"format": MODEL_FORMAT, "net": job.net, "frame": job.frame, "frames_in": cfg["frames_in"],
             "frames_out": cfg["frames_out"], "input_size": cfg["input_size"], "net_config": run_.net_cfg,
             "state_dict": weights}
-    with atomic_path(job.out_dir / "model.pt") as tmp:
-        torch.save(blob, tmp)
+    save_atomic(blob, job.out_dir / "model.pt")
     write_text_atomic(job.out_dir / "train.json", json.dumps(summary, indent=2) + "\n")
     # also when a finished run is resumed from its last checkpoint and trains no epoch
     write_dvclive(job.out_dir / "dvclive", state["history"])
