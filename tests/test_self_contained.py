@@ -27,10 +27,9 @@ def _tracked_files() -> list[Path]:
     return [ROOT / name for name in out.decode().split("\0") if name]
 
 
-def test_no_tracked_file_cites_a_file_outside_the_repository():
-    outside = re.compile(r"DESIGN\.md|STYLE\.md|\.\./shared/")
+def _tracked_lines():
+    """(file, line number, line) of every tracked text file but this one."""
     this = Path(__file__).resolve()
-    offenders = []
     for path in _tracked_files():
         if path.resolve() == this or not path.is_file():
             continue
@@ -38,8 +37,13 @@ def test_no_tracked_file_cites_a_file_outside_the_repository():
             text = path.read_text(encoding="utf-8")
         except UnicodeDecodeError:
             continue  # a binary file (a figure)
-        offenders += [f"{path.relative_to(ROOT)}:{i}" for i, line in enumerate(text.splitlines(), 1)
-                      if outside.search(line)]
+        for i, line in enumerate(text.splitlines(), 1):
+            yield path.relative_to(ROOT), i, line
+
+
+def test_no_tracked_file_cites_a_file_outside_the_repository():
+    outside = re.compile(r"DESIGN\.md|STYLE\.md|\.\./shared/")
+    offenders = [f"{path}:{i}" for path, i, line in _tracked_lines() if outside.search(line)]
     assert not offenders, f"cites a file outside the repository: {offenders}"
 
 
@@ -71,16 +75,7 @@ def test_pages_name_no_commit_of_this_repository():
 def test_no_tracked_file_names_an_issue_of_a_tracker():
     """The tracker the work came from is not in the repository: say what the goal was."""
     issue = re.compile(r"\b[Ii]ssues? \d+")
-    this = Path(__file__).resolve()
-    hits = []
-    for path in _tracked_files():
-        if path.resolve() == this or not path.is_file():
-            continue
-        try:
-            text = path.read_text(encoding="utf-8")
-        except UnicodeDecodeError:
-            continue
-        hits += [f"{path.relative_to(ROOT)}:{i}" for i, line in enumerate(text.splitlines(), 1) if issue.search(line)]
+    hits = [f"{path}:{i}" for path, i, line in _tracked_lines() if issue.search(line)]
     assert not hits, f"refers to issue numbers of a tracker that is not in the repository: {hits}"
 
 
