@@ -3,27 +3,26 @@
 # on one machine they change nothing.
 #
 # How they were measured: every rule writes logs/benchmark/<rule>/<job>.tsv (Snakemake's
-# `benchmark:`; max_rss is the peak memory in MB, s the wall time). The default's figures come
-# from `snakemake --cores 2` of the default profile with 4 scenes and 1 epoch on the 2-core
-# AMD EPYC machine (no AMX) while other jobs loaded it (load average 11 to 20), so the times
-# are upper bounds; the stages whose memory or time grows with the scenes, windows or epochs
-# were scaled to the default's 16 scenes and 9 epochs. The paper's data and grids figures are
-# measured: `python benchmarks/bench_dataroot.py` (allogrid data on tables of v1.0-trainval's
-# and v1.0-test's size) and one 20 s scene through `allogrid grids` with profiles/paper.yaml's
-# grids section under /usr/bin/time. Headroom: about 1.5x the memory peak, 2x the time.
-# The paper's training and evaluation figures are not measured here (they need a GPU and the
-# full dataset): those rows say what they come from.
+# `benchmark:`; max_rss is the peak memory in MB, s the wall time). The default's figures are
+# the largest job of each rule in the release run (`make reproduce` in a fresh clone, tag
+# release-run-2026-12-21b, on an idle 2-core AMD EPYC without AMX). The paper's data and
+# grids figures are measured: `python benchmarks/bench_dataroot.py` (allogrid data on tables
+# of v1.0-trainval's and v1.0-test's size) and one 20 s scene through `allogrid grids` with
+# profiles/paper.yaml's grids section under /usr/bin/time. Headroom: about 1.5x the memory
+# peak (at least 1 GB) and 2x the time (at least 10 minutes). The paper's training and
+# evaluation figures are not measured here (they need a GPU and the full dataset): those rows
+# say what they come from.
 default: &default
-  data: {mem_mb: 2000, runtime: 30}           # 180 MB, 147 s for 4 synthetic scenes on 2 workers
-  lpips_weights: {mem_mb: 1000, runtime: 10}  # 258 MB, 45 s
-  grids: {mem_mb: 1500, runtime: 20}          # 640 MB, 183 s a 20 s scene at 0.5 m
-  grid_accuracy: {mem_mb: 1000, runtime: 10}  # 55 MB, 4 s
-  grids_figure: {mem_mb: 1000, runtime: 10}   # 257 MB, 50 s
-  sequences: {mem_mb: 3000, runtime: 30}      # 600 MB, 77 s for 4 scenes (x4 scenes)
-  train: {mem_mb: 4000, runtime: 300}         # 1,017 MB, 408 s an epoch of PredNet on 2 training scenes (x4 scenes, x9 epochs)
-  evaluate: {mem_mb: 2000, runtime: 30}       # 460 MB, 68 s for 2 test scenes (x4)
-  evaluate_baseline: {mem_mb: 2000, runtime: 30}  # 374 MB, 53 s
-  report: {mem_mb: 1000, runtime: 30}         # 147 MB, 103 s
+  data: {mem_mb: 1000, runtime: 10}           # 214 MB, 49 s for 16 synthetic scenes on 2 workers
+  lpips_weights: {mem_mb: 1000, runtime: 10}  # 313 MB, 4 s
+  grids: {mem_mb: 1500, runtime: 10}          # 723 MB, 19 s a 20 s scene at 0.5 m
+  grid_accuracy: {mem_mb: 1000, runtime: 10}  # 3 MB, under 1 s
+  grids_figure: {mem_mb: 1000, runtime: 10}   # 257 MB, 6 s
+  sequences: {mem_mb: 1500, runtime: 10}      # 921 MB, 16 s for the 16 scenes
+  train: {mem_mb: 2000, runtime: 15}          # 1,086 MB, 423 s (PredNet, 4 epochs; PredRNN 148 s, LMC-Memory 52 s)
+  evaluate: {mem_mb: 1500, runtime: 10}       # 683 MB, 13 s
+  evaluate_baseline: {mem_mb: 1000, runtime: 10}  # 659 MB, 7 s
+  report: {mem_mb: 1000, runtime: 10}         # 164 MB, 8 s
 micro: *default
 paper: &paper
   data: {mem_mb: 12000, runtime: 60}          # 7.43 GB, 136 s idle (730 s at load 12) for 850 + 150 scenes
