@@ -58,6 +58,8 @@ def test_snakemake_interrupted_training_leaves_nothing_complete(project):
     assert not leftovers
     run(["snakemake", "--cores", "2", str(model.relative_to(project))], project)
     assert model.is_file()
-    run(["snakemake", "--cores", "2"], project)  # the newer model reruns its evaluation and the report
-    # ...and that whole run was recorded for DVC too (the Snakefile's onsuccess handler)
+    # the training repeated is the same bytes (model.pt and train.json): Snakemake has no
+    # evaluation to redo, and DVC's record of the complete run still holds
+    out = run(["snakemake", "--cores", "2"], project)
+    assert "Nothing to be done" in out.stdout + out.stderr
     assert dvc_changed(project) == []

@@ -390,12 +390,16 @@ def remember_if_best(run_: Session, state: dict[str, Any], row: dict[str, float]
 def save_model(run_: Session, state: dict[str, Any]) -> dict[str, Any]:
     """model.pt, train.json and the DVCLive logs; the checkpoint goes (a finished run is not resumed)."""
     job = run_.job
+    # no times in train.json: both tools hash it as an output, so a training that gives the
+    # same weights must give the same file, or Snakemake and DVC would rerun everything
+    # downstream of an unchanged model (the time is in the log and in logs/benchmark/)
+    history = [{k: v for k, v in row.items() if k != "elapsed_s"} for row in state["history"]]
     summary = {"config": run_.config, "device": str(run_.device), "processes": run_.world.size,
                "threads": torch.get_num_threads(), "channels_last": run_.channels_last, "torch": torch.__version__,
-               "wall_time_s": state["elapsed_s"], "steps": state["step"], "history": state["history"],
+               "steps": state["step"], "history": history,
                "kept_epoch": (state.get("best_epoch") if run_.keep == "best_val" and run_.best_weights is not None
-                              else len(state["history"])),
-               "final": state["history"][-1] if state["history"] else {}}
+                              else len(history)),
+               "final": history[-1] if history else {}}
     if not run_.world.is_main:
         return summary
     cfg = run_.config
