@@ -146,7 +146,7 @@ models:
     extrapolate: true      # feed own predictions past the inputs while training (25-step task)
     output: linear         # original: satlu; linear keeps learning on sparse grids (docs/models.md)
     loss: l2               # paper/original: l1; the L1 optimum (the median) keeps a residual PredNet at persistence
-    dynamic_weight: 50.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/models.md, "Ablation")
+    dynamic_weight: 50.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/ablations.md)
   predrnn:
     input_size: 64         # paper: 192
     layers: 2              # paper: 4
@@ -165,7 +165,7 @@ models:
     rss_start: 0.3125      # official 25k of 80k iterations, as fractions of the run
     rss_end: 0.625         # official 50k of 80k
     rss_exp: 0.0625        # official time constant 5k of 80k
-    dynamic_weight: 50.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/models.md, "Ablation")
+    dynamic_weight: 50.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/ablations.md)
   lmc:
     input_size: 64         # paper: 192; a multiple of 16 (the motion encoders pool 4 times)
     layers: 2              # ConvLSTM predictor depth; paper: 4
@@ -176,19 +176,19 @@ models:
     lr: 1.0e-3             # paper: 2e-4 (long runs); a short run needs a larger step
     batch_size: 4          # as the others (official MovingMNIST: 128)
     keep: best_val         # the epoch with the lowest validation MSE (original PredNet, OpenSTL); last: the final one
-    epochs: 1              # LMC-Memory moved no further from persistence in 3 or 6 (docs/models.md, "Ablation"); 1 keeps
+    epochs: 1              # LMC-Memory moved no further from persistence in 3 or 6 (docs/ablations.md); 1 keeps
                            # the study within 25 min on 2 cores without AMX
     alpha: 0.2             # paper
     beta: 0.8              # paper
     long_len: 35           # phase-1 clip: the whole window (official: 30 of 40 frames)
     l1_weight: 0.1         # paper: 1 (L1 + L2); at tiny widths full L1 pins occupancy at 0 (docs/models.md)
-    dynamic_weight: 20.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/models.md, "Ablation")
+    dynamic_weight: 20.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/ablations.md)
 
 train:
   nets: [prednet, predrnn, lmc]   # which networks run, a set: Table I lists them in the paper's order (DVC: `make scenes` after a change)
   frames: [allo, ego]
   epochs: 4                # paper: 30; 9 before: the cut to 4 keeps the study within 25 min on 2 cores without AMX,
-                           # at the cost docs/models.md measures ("The change of the default head, measured")
+                           # at the cost docs/ablations.md measures ("The change of the default head, measured")
   seed: 0
   device: auto             # auto | cpu | cuda | mps (auto: CUDA, then MPS, then CPU); where it runs: reruns nothing
   amp: auto                # auto: bf16 autocast on CUDA (and AMX CPUs) | bf16: also on CPU | off. Changes results
