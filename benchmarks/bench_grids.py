@@ -209,6 +209,8 @@ def scene_job(profiles: list[str], threads: int, device: str, work: Path) -> dic
     process each: start, import, compiled-code cache, read, filter, views, scoring, writing)."""
     import yaml
 
+    from allogrid.params import merge
+
     base = yaml.safe_load(PARAMS.read_text())
     base["dataset"]["root"] = str(work / "synth")
     base["synth"].update(scenes_train=1, scenes_test=1)
@@ -221,8 +223,9 @@ def scene_job(profiles: list[str], threads: int, device: str, work: Path) -> dic
     scene = sorted(s["name"] for s in scenes if "test" in s["name"])[0]
     out = {}
     for profile in profiles:
-        grids = yaml.safe_load((ROOT / PROFILES[profile][3]).read_text())["grids"]
-        job = dict(base, grids=grids)
+        # a profile names only the keys it changes: its grids section goes over the defaults'
+        overlay = yaml.safe_load((ROOT / PROFILES[profile][3]).read_text()).get("grids", {})
+        job = dict(base, grids=merge(base["grids"], overlay))
         job_params = work / f"params-{PROFILES[profile][0]}.yaml"
         job_params.write_text(yaml.safe_dump(job))
         grid = work / f"{scene}-{PROFILES[profile][0]}.npz"
