@@ -47,8 +47,9 @@ endif
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/allogrid reproduce --cores $(CORES)
 
 # DVC's per-scene stages iterate over workflow/scenes.yaml, and its report reads the set of
-# networks there: regenerate it after changing the dataset, the number of scenes or the
-# members of train.nets in params.yaml.
+# networks there, its trainings and input sizes too: regenerate it after changing the
+# dataset, the number of scenes, the members of train.nets, train.frames, a network's
+# input_size or its module in params.yaml.
 scenes: $(STAMP)
 	$(BIN)/allogrid scenes --write workflow/scenes.yaml
 
@@ -74,13 +75,13 @@ lint: $(STAMP)
 	$(BIN)/snakefmt --check Snakefile workflow/rules
 	$(BIN)/snakemake --lint
 
-# The figures README.md and docs/results.md show, copied from the last default run's results/.
 # The README's results section (Table I and the generated findings), the results page's
 # metrics per horizon and their figures, from the last default run's results/; the run is
 # named by the git tag on its commit (tag it first: git tag release-run-YYYY-MM-DD).
 readme: readme-figures
 	$(BIN)/allogrid readme --table results/table.md --readme README.md --horizons results/plots/horizons.md --results-page docs/results.md
 
+# The figures README.md and docs/results.md show, copied from the last default run's results/.
 readme-figures:
 	mkdir -p docs/figures
 	cp results/plots/fig3.png results/figures/fig4_allo_0.png docs/figures/

@@ -18,6 +18,8 @@ stages:
     outs:
       - resources/dataset.json:
           cache: false
+      - resources/scenes:
+          cache: false
 
   lpips_weights:
     cmd: allogrid lpips-weights --params params.yaml --out resources/lpips/alex_lpips_v0.1.pt

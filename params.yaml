@@ -186,7 +186,7 @@ models:
 
 train:
   nets: [prednet, predrnn, lmc]   # which networks run, a set: Table I lists them in the paper's order (DVC: `make scenes` after a change)
-  frames: [allo, ego]
+  frames: [allo, ego]            # DVC: `make scenes` after a change (as after an input_size or module change)
   epochs: 4                # paper: 30; 9 before: the cut to 4 keeps the study within 25 min on 2 cores without AMX,
                            # at the cost docs/ablations.md measures ("The change of the default head, measured")
   seed: 0

@@ -53,9 +53,10 @@ def one_scene(cfg: dict, index: int, out: Path) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--params", action="append",
+                        help="params file, given again for a profile merged over it (default: params.yaml)")
     args = parser.parse_args()
-    params = P.load(args.params)
+    params = P.load(args.params or ["params.yaml"])
     cfg = dict(params["synth"], duration_s=20.0)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus visible, "
           f"numpy threads pinned to 1, python {platform.python_version()}")

@@ -68,8 +68,17 @@ def atomic_path(path: str | os.PathLike, directory: bool = False) -> Iterator[Pa
         raise
 
 
-def free_bytes(folder: str | os.PathLike) -> int:
-    return shutil.disk_usage(folder).free
+def existing_folder(path: str | os.PathLike) -> Path:
+    """``path``, or its nearest parent that exists (where a new file would land)."""
+    path = Path(path).absolute()
+    while not path.exists():
+        path = path.parent
+    return path
+
+
+def free_bytes(path: str | os.PathLike) -> int:
+    """Free bytes on the file system that holds ``path`` (or its nearest existing parent)."""
+    return shutil.disk_usage(existing_folder(path)).free
 
 
 def free_space_text(folder: str | os.PathLike) -> str:

@@ -41,8 +41,10 @@ def params_files(configfiles: Iterable[str]) -> list[str]:
     """The `--params {params.file:q}` words of every job: params.yaml, then each
     --configfile in order (`params.yaml --params profiles/x.yaml`), so that the commands
     merge what Snakemake merged."""
+    from allogrid.params import params_argv
+
     files = list(dict.fromkeys(["params.yaml", *(str(p) for p in configfiles)]))
-    return [files[0], *(word for path in files[1:] for word in ("--params", path))]
+    return [files[0], *params_argv(files[1:])]
 
 
 def lookup(params: dict[str, Any], dotted: str) -> Any:

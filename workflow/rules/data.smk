@@ -4,7 +4,8 @@
 
 rule data:
     output:
-        "resources/dataset.json",
+        manifest="resources/dataset.json",
+        records=directory("resources/scenes"),
     log:
         "logs/data.log",
     benchmark:
@@ -19,7 +20,7 @@ rule data:
         declared=declared("dataset", "synth", "download"),
         file=PARAMS_FILE,
     shell:
-        "allogrid data --params {params.file:q} --jobs {threads} --out {output:q} > {log:q} 2>&1"
+        "allogrid data --params {params.file:q} --jobs {threads} --out {output.manifest:q} > {log:q} 2>&1"
 
 
 rule lpips_weights:

@@ -21,6 +21,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from allogrid.analysis.run_files import SequencesFolder, baseline, paired_ratio_ci, predictor_terms
+from allogrid.atomic import atomic_path
 from allogrid.errors import AllogridError
 
 METRICS = ("mse", "ssim", "static_iou")
@@ -60,9 +61,10 @@ def train_and_score(params: dict, sequences_dir: Path, work: Path, tag: str, net
     predictor = load_predictor(net, frame, models_dir=out_dir, device="cpu",
                                frames_in=folder.frames_in, frames_out=folder.frames_out)
     terms = predictor_terms(predictor, folder, "test", predictor.input_size, metrics=METRICS)
-    np.savez(out_dir / f"{net}_{frame}.terms.npz",
-             **{f"{m}_{k}": v[i] for m, v in terms.items() for i, k in enumerate(("num", "den"))},
-             train_s=train_s, steps=summary["steps"])
+    # atomic: --report-only takes any terms file present for a finished job
+    with atomic_path(out_dir / f"{net}_{frame}.terms.npz") as tmp, open(tmp, "wb") as f:
+        np.savez(f, **{f"{m}_{k}": v[i] for m, v in terms.items() for i, k in enumerate(("num", "den"))},
+                 train_s=train_s, steps=summary["steps"])
 
 
 def launch_all(jobs, params_argv: list[str], sequences_dir: Path, work: Path, variants: dict, parallel: int):

@@ -44,6 +44,7 @@ def run(args) -> int:
     import time
 
     from allogrid.analysis import ablation
+    from allogrid.atomic import write_text_atomic
     from allogrid.params import load, params_argv
 
     params = load(args.params)
@@ -66,7 +67,7 @@ def run(args) -> int:
     cache: dict = {}
     rows = [ablation.row(params, variants, job, args.sequences, args.work, cache) for job, rc in results if rc == 0]
     out = args.out or args.work / ("ablation_partial.json" if args.report_only else "ablation.json")
-    out.write_text(json.dumps({"variants": variants, "rows": rows, "wall_s": wall}, indent=1) + "\n")
+    write_text_atomic(out, json.dumps({"variants": variants, "rows": rows, "wall_s": wall}, indent=1) + "\n")
     print(f"{len(jobs)} trainings in {wall:.0f} s ({args.jobs} at a time, 1 thread each); figures in {out}")
     print("\n".join(ablation.table(rows)))
     return 0 if all(rc == 0 for _, rc in results) else 1

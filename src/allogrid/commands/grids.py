@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         boxes_at = scene.boxes
 
     n_hint = scene.n_sweeps // max(1, round(20 * wcfg.dt_s))
-    n_windows = storage.windows_in(n_hint, wcfg.frames, round(wcfg.warmup_s / wcfg.dt_s), wcfg.window_stride)
+    n_windows = len(wcfg.starts(n_hint))
     storage.check_free_space(args.out, storage.expected_bytes(n_windows, wcfg.frames, cfg.view_cells))
 
     import torch

@@ -13,7 +13,6 @@ import hashlib
 import logging
 import os
 import re
-import shutil
 import time
 import urllib.error
 import urllib.parse
@@ -274,7 +273,6 @@ def fetch(url_or_path: str | os.PathLike, dest: str | os.PathLike, sha256: str |
 
 def disk_free_bytes(path: str | os.PathLike) -> int:
     """Free bytes on the file system that holds ``path`` (or its nearest existing parent)."""
-    path = Path(path).absolute()
-    while not path.exists():
-        path = path.parent
-    return shutil.disk_usage(path).free
+    from allogrid.atomic import free_bytes
+
+    return free_bytes(path)

@@ -19,7 +19,7 @@ import numpy as np
 from allogrid.data import invariants
 from allogrid.data import splits as splits_mod
 from allogrid.data.scene_record import CHANNEL, FORMAT, IndexedScene
-from allogrid.data.tables import TABLES, check_version_folder
+from allogrid.data.tables import TABLES, check_version_folder, refer_error
 from allogrid.errors import AllogridError
 
 log = logging.getLogger(__name__)
@@ -104,11 +104,7 @@ class SceneReader:
         try:
             return nusc.get(table, token)
         except KeyError as exc:
-            root = Path(nusc.table_root)
-            raise AllogridError(
-                f"{root / (by + '.json')}: {referrer} refers to {table} token {token!r}, which "
-                f"{root / (table + '.json')} does not hold (expected every reference to resolve)"
-            ) from exc
+            raise refer_error(Path(nusc.table_root), by, referrer, table, token) from exc
 
     def _versions(self) -> list[str]:
         return [self.version] + ([self.test_version] if self.test_version else [])

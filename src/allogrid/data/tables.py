@@ -94,7 +94,7 @@ def _index(path: Path, tokens: list[str], what: str = "token") -> dict[str, int]
     return index
 
 
-def _refer(root: Path, by: str, referrer: str, table: str, token: str, extra: str = "") -> AllogridError:
+def refer_error(root: Path, by: str, referrer: str, table: str, token: str, extra: str = "") -> AllogridError:
     return AllogridError(
         f"{root / (by + '.json')}: {referrer} refers to {table} token {token!r}, which "
         f"{root / (table + '.json')} does not hold{extra} (expected every reference to resolve)")
@@ -168,9 +168,10 @@ class VersionTables:
         del lidar
         path = self.root / "ego_pose.json"
         poses = _parse(path)
-        _index(path, _strings(path, poses, "token"))
+        tokens = _strings(path, poses, "token")
+        _index(path, tokens)
         needed = set(self.sd_pose)
-        self.pose = {p["token"]: p for p in poses if p["token"] in needed}
+        self.pose = {t: p for t, p in zip(tokens, poses, strict=True) if t in needed}
 
     def _read_annotations(self) -> None:
         path = self.root / "category.json"
@@ -183,7 +184,7 @@ class VersionTables:
         inst_cat = _strings(path, instances, "category_token")
         missing = next((c for c in inst_cat if c not in category), None)
         if missing is not None:
-            raise _refer(self.root, "instance", "an instance", "category", missing)
+            raise refer_error(self.root, "instance", "an instance", "category", missing)
         inst_category = {t: category[c] for t, c in zip(inst_tokens, inst_cat, strict=True)}
         path = self.root / "sample_annotation.json"
         anns = _parse(path)
@@ -202,7 +203,7 @@ class VersionTables:
         for tok_list, table, name in ((sample_of, "sample", self.sample_index), (instance, "instance", inst_category)):
             bad = next((k for k, t in enumerate(tok_list) if t not in name), None)
             if bad is not None:
-                raise _refer(self.root, "sample_annotation", f"record {tokens[bad]!r}", table, tok_list[bad])
+                raise refer_error(self.root, "sample_annotation", f"record {tokens[bad]!r}", table, tok_list[bad])
         bad = np.flatnonzero((prev == -2) | (nxt == -2))
         if len(bad):
             raise AllogridError(f"{path}: annotation {tokens[bad[0]]!r} has a prev or next token that the table "
@@ -238,7 +239,7 @@ class VersionTables:
 
     def _sample(self, token: str, referrer: str, by: str) -> int:
         if token not in self.sample_index:
-            raise _refer(self.root, by, referrer, "sample", token)
+            raise refer_error(self.root, by, referrer, "sample", token)
         return self.sample_index[token]
 
     def _keyframe_chain(self, scene: dict, name: str) -> list[int]:
@@ -271,7 +272,7 @@ class VersionTables:
             if not token:
                 break
             if token not in self.sd_index:
-                raise _refer(self.root, "sample_data", f"the {CHANNEL} chain of {where}", "sample_data", token,
+                raise refer_error(self.root, "sample_data", f"the {CHANNEL} chain of {where}", "sample_data", token,
                              f" as a {CHANNEL} record")
             i = self.sd_index[token]
             if self.sd_time[i] > end_us:
@@ -303,7 +304,7 @@ class VersionTables:
         pose_tokens = [self.sd_pose[i] for i in chain]
         missing = next((k for k, t in enumerate(pose_tokens) if t not in self.pose), None)
         if missing is not None:
-            raise _refer(root, "sample_data", f"sweep {self.sd_token[chain[missing]]!r} of {where}", "ego_pose",
+            raise refer_error(root, "sample_data", f"sweep {self.sd_token[chain[missing]]!r} of {where}", "ego_pose",
                          pose_tokens[missing])
         poses = [self.pose[t] for t in pose_tokens]
         calib_tokens = [self.sd_calib[i] for i in chain]

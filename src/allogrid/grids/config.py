@@ -107,6 +107,15 @@ class WindowConfig:
     def frames(self) -> int:
         return self.frames_in + self.frames_out
 
+    @property
+    def first_frame(self) -> int:
+        """The frame the first window starts at: the filter has warmed up for ``warmup_s``."""
+        return int(round(self.warmup_s / self.dt_s))
+
+    def starts(self, n_frames: int) -> list[int]:
+        """The first frame of every window that fits in ``n_frames`` (one every ``window_stride``)."""
+        return list(range(self.first_frame, n_frames - self.frames + 1, self.window_stride))
+
 
 def _sub(cls, mapping: dict[str, Any]):
     mapping = dict(mapping)

@@ -49,11 +49,6 @@ class SceneResult:
     extra: dict = field(default_factory=dict)
 
 
-def window_starts(n_frames: int, w: WindowConfig) -> list[int]:
-    first = int(round(w.warmup_s / w.dt_s))
-    return list(range(first, n_frames - w.frames + 1, w.window_stride))
-
-
 def run_scene(
     frames: Iterable,
     cfg: GridsConfig,
@@ -72,7 +67,7 @@ def run_scene(
     allo_spec = views.allo_spec(cfg.size_m, cfg.resolution_m, cfg.allo_ahead_m)
     h = ego_spec.cells
     T = wcfg.frames
-    first = int(round(wcfg.warmup_s / wcfg.dt_s))
+    first = wcfg.first_frame
     filt = None
     scorer = None
     if boxes_at is not None and static_lookup is not None:

@@ -71,11 +71,6 @@ RAW_BYTES_PER_PIXEL = 2 * 3 + 2 * 2 * 2 + 2
 SIZE_OVER_RAW = 0.25
 
 
-def windows_in(n_frames: int, frames: int, first: int, stride: int) -> int:
-    """How many windows of ``frames`` frames, one every ``stride`` from frame ``first``, fit."""
-    return max(0, (n_frames - first - frames) // stride + 1)
-
-
 def expected_bytes(n_windows: int, frames: int, cells: int) -> int:
     """About how large a grid file of ``n_windows`` windows of ``frames`` frames of
     ``cells`` x ``cells`` pixels is (``SIZE_OVER_RAW`` of the raw arrays)."""
@@ -84,15 +79,12 @@ def expected_bytes(n_windows: int, frames: int, cells: int) -> int:
 
 def check_free_space(path: str | Path, n_bytes: int) -> None:
     """Refuse, before the filter runs, a grid file the output's file system has no room for."""
-    from allogrid.atomic import free_bytes
+    from allogrid.atomic import existing_folder, free_bytes, free_space_text
 
-    folder = Path(path).parent
-    while not folder.exists():
-        folder = folder.parent
-    free = free_bytes(folder)
-    if free < n_bytes:
+    folder = existing_folder(Path(path).parent)
+    if free_bytes(folder) < n_bytes:
         raise AllogridError(f"not enough space to write {path}: about {n_bytes / 1e6:.1f} MB needed, "
-                            f"{free / 1e6:.1f} MB free on the file system of {folder} (free some space and rerun)")
+                            f"{free_space_text(folder)} (free some space and rerun)")
 
 
 def write(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> None:

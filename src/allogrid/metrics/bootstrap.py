@@ -61,19 +61,7 @@ def paired_difference(num_a: np.ndarray, den_a: np.ndarray, num_b: np.ndarray, d
     example its allo- and its ego-centric grids), so one replicate draws one set of rows for
     both: what the two have in common (a hard sequence is hard in both frames) cancels.
     """
-    if num_a.shape != num_b.shape:
-        raise ValueError(f"paired terms must have one row per sequence in both, got {num_a.shape} and {num_b.shape}")
-    n = num_a.shape[0]
-    point = float(ratio(num_a, den_a) - ratio(num_b, den_b))
-    if n == 0:
-        return point, float("nan"), float("nan")
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, n, size=(samples, n))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rep = num_a[idx].sum(1) / den_a[idx].sum(1) - num_b[idx].sum(1) / den_b[idx].sum(1)
-    alpha = (1 - level) / 2
-    lo, hi = np.nanquantile(rep, [alpha, 1 - alpha])
-    return point, float(lo), float(hi)
+    return paired_contrast([(num_a, den_a), (num_b, den_b)], [1.0, -1.0], samples, seed, level)
 
 
 def paired_ratio(num_a: np.ndarray, den_a: np.ndarray, num_b: np.ndarray, den_b: np.ndarray,

@@ -56,11 +56,6 @@ def _ensure_loaded() -> None:
     _LOADED.append(True)
 
 
-def module_of(name: str, block: dict[str, Any]) -> str:
-    """The module that registers network ``name``: its block's ``module``, else this package's."""
-    return block.get("module") or f"allogrid.models.{name}"
-
-
 def import_modules(params: dict[str, Any]) -> None:
     """Import the modules that ``models.<name>.module`` names (networks outside the package),
     from the working directory (the project) or the installed packages, and check that each

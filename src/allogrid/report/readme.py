@@ -81,6 +81,8 @@ def update(sections: list[tuple[str | Path, str | Path, str]], tag: str | None =
         page, source = Path(page), Path(source)
         if not source.is_file():
             raise AllogridError(f"{source} is missing: run the study first (make reproduce)")
+        if not page.is_file():
+            raise AllogridError(f"{page} is missing: expected the page that holds the markers of {label}")
         text = source.read_text()
         found = COMMIT.search(text)
         commits.add(found.group(1) if found else None)

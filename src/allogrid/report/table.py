@@ -187,8 +187,7 @@ def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None,
                 if paper is not None:
                     row.append(_fmt(paper_value(e, paper)))
                 if metric == "mse":
-                    rel = vs_base.get(e.key)
-                    row.append(NA if rel is None else f"{rel.value:.4f} [{rel.lo:.4f}, {rel.hi:.4f}]")
+                    row.append(_vs_shown(vs_base.get(e.key)))
             out.append(" & ".join(row) + r" \\")
         out.append(r"\hline")
     out.append(r"\end{tabular}")
