@@ -1,15 +1,34 @@
 # The same DAG as the Snakefile (tests/test_workflow_agree.py checks it), for `dvc repro`.
-# Every stage calls the `allogrid` command line and declares the params.yaml keys it reads.
-# Per-scene stages iterate over workflow/scenes.yaml (`allogrid scenes --write` keeps it in
-# step with params.yaml), and the report reads the set of networks there. Source folders
-# are declared as deps so a code change reruns.
+# Every stage calls the `allogrid` command line and declares the params.yaml keys it reads
+# and its code (allogrid.workflow.STAGE_CODE: Snakemake lists the same files). Per-scene
+# stages iterate over workflow/scenes.yaml, and the report reads the set of networks there:
+# the `scenes` stage, before every other, keeps that file in step with params.yaml
+# (allogrid.dvc_vars).
 vars:
   - workflow/scenes.yaml
 
 stages:
+  scenes:
+    # every key the vars file's lists come from; when they no longer match the file, the
+    # stage rewrites it and stops the run, which the same command run again plans anew
+    cmd: allogrid scenes --params params.yaml --sync workflow/scenes.yaml --out resources/scenes-in-step.txt
+    deps:
+      - src/allogrid/dvc_vars.py
+      - src/allogrid/scenes.py
+    params:
+      - dataset
+      - synth
+      - train.nets
+      - train.frames
+      - models
+    outs:
+      - resources/scenes-in-step.txt:
+          cache: false
+
   data:
     cmd: allogrid data --params params.yaml --jobs 2 --out resources/dataset.json
     deps:
+      - resources/scenes-in-step.txt
       - src/allogrid/data
     params:
       - dataset
@@ -24,6 +43,7 @@ stages:
   lpips_weights:
     cmd: allogrid lpips-weights --params params.yaml --out resources/lpips/alex_lpips_v0.1.pt
     deps:
+      - resources/scenes-in-step.txt
       - src/allogrid/metrics
     params:
       - evaluate.lpips_url

@@ -40,15 +40,30 @@ def test_same_inputs(steps):
     for job in smk:
         stage = by_output[job.outputs]
         data_deps = {d for d in stage.inputs if not d.startswith("src/")}
-        # DVC may name a folder (resources/grids) where Snakemake lists its files; a source
-        # file Snakemake lists (a network's own, for its trainings) is a DVC dep as it is
+        # DVC may name a folder (resources/grids) where Snakemake lists its files
         for path in job.inputs:
-            if path.startswith("src/"):
-                assert path in stage.inputs, f"{stage.rule}: source {path} is not a DVC dep"
-                continue
-            assert _covers(data_deps, path), f"{stage.rule}: input {path} is not a DVC dep"
+            if not path.startswith("src/"):
+                assert _covers(data_deps, path), f"{stage.rule}: input {path} is not a DVC dep"
         for dep in data_deps:
             assert any(_covers({dep}, p) for p in job.inputs), f"{stage.rule}: DVC dep {dep} is not a Snakemake input"
+
+
+def test_same_code(steps):
+    """Each stage's code is declared in both tools, the same files: DVC names folders and
+    files (allogrid.workflow.STAGE_CODE, and a network's own file for its trainings),
+    Snakemake the files under them, so that an edit reruns the same stages in both."""
+    from allogrid.workflow import STAGE_CODE, code_files
+
+    smk, dvc = steps
+    by_output = {s.outputs: s for s in dvc}
+    for job in smk:
+        stage = by_output[job.outputs]
+        dvc_code = sorted(d for d in stage.inputs if d.startswith("src/"))
+        own = [d for d in dvc_code if d.startswith("src/allogrid/models/") and job.rule == "train"
+               and d not in STAGE_CODE["train"]]
+        assert sorted(set(dvc_code) - set(own)) == sorted(STAGE_CODE[job.rule]), f"{stage.rule}: DVC code deps {dvc_code}"
+        assert sorted(p for p in job.inputs if p.startswith("src/")) == sorted(code_files(dvc_code, str(ROOT))), \
+            f"{stage.rule}: Snakemake's code inputs are not the files of DVC's code deps"
 
 
 def test_same_params(steps):
@@ -129,5 +144,7 @@ def test_a_params_file_whose_path_has_a_space_reaches_every_command_whole(tmp_pa
     out = subprocess.run(["snakemake", "-n", "-p", "--forceall", "--cores", "1", "--configfile", str(params)],
                          cwd=ROOT, capture_output=True, text=True, check=True)
     commands = [line for line in (out.stdout + out.stderr).splitlines() if "allogrid " in line and "--params" in line]
+    # but the `scenes` stage's: it checks the DVC vars file against params.yaml, DVC's file
+    commands = [c for c in commands if "allogrid scenes " not in c]
     assert len(commands) > 10
     assert all(f"--params {shlex.quote(str(params))} " in c for c in commands), commands[:3]

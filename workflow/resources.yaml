@@ -13,6 +13,7 @@
 # evaluation figures are not measured here (they need a GPU and the full dataset): those rows
 # say what they come from.
 default: &default
+  scenes: {mem_mb: 1000, runtime: 10}         # the vars-file check: params.yaml alone, under 2 s
   data: {mem_mb: 1000, runtime: 10}           # 214 MB, 49 s for 16 synthetic scenes on 2 workers
   lpips_weights: {mem_mb: 1000, runtime: 10}  # 313 MB, 4 s
   grids: {mem_mb: 1500, runtime: 10}          # 723 MB, 19 s a 20 s scene at 0.5 m
@@ -25,6 +26,7 @@ default: &default
   report: {mem_mb: 1000, runtime: 10}         # 164 MB, 8 s
 micro: *default
 paper: &paper
+  scenes: {mem_mb: 1000, runtime: 10}         # 1,000 scene names from the devkit's split lists
   data: {mem_mb: 12000, runtime: 60}          # 7.43 GB, 136 s idle (730 s at load 12) for 850 + 150 scenes
   lpips_weights: {mem_mb: 1000, runtime: 10}
   grids: {mem_mb: 4500, runtime: 60}          # 2.90 GB, 1,345 s a 20 s scene at 0.1 m with 1e6 particles on one loaded CPU thread

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 
 from allogrid.errors import AllogridError
@@ -81,7 +82,15 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"allogrid {args.command}: interrupted", file=sys.stderr)
         return 130
-    return int(result or 0)
+    code = int(result or 0)
+    if code == 0 and os.environ.get("DVC_STAGE"):
+        # a stage of `dvc repro`: record it for Snakemake too (allogrid.workflow.record_in_snakemake)
+        from allogrid.workflow import record_in_snakemake, snakemake_target
+
+        target = snakemake_target(args.command, args)
+        if target is not None:
+            record_in_snakemake(target)
+    return code
 
 
 if __name__ == "__main__":

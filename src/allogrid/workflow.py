@@ -84,6 +84,50 @@ def network_source(params: dict[str, Any], net: str) -> str:
     return spec.origin if path.startswith("..") else path
 
 
+# The code each stage runs beyond the shared plumbing (the command line, params, atomic
+# writes), declared in both tools so that an edit of it reruns the same stages: DVC lists
+# these paths as deps (by content hash), Snakemake the files under them as inputs (by time
+# stamp, `stage_code`). A network's own file is its trainings' dep besides these
+# (network_source). tests/test_workflow_agree.py checks that dvc.yaml says the same.
+STAGE_CODE = {
+    "scenes": ["src/allogrid/dvc_vars.py", "src/allogrid/scenes.py"],
+    "data": ["src/allogrid/data"],
+    "lpips_weights": ["src/allogrid/metrics"],
+    "grids": ["src/allogrid/grids"],
+    "grids_figure": ["src/allogrid/grids"],
+    "grid_accuracy": ["src/allogrid/grids"],
+    "sequences": ["src/allogrid/sequences.py"],
+    "train": ["src/allogrid/models/base.py", "src/allogrid/models/baselines.py", "src/allogrid/models/convlstm.py",
+              "src/allogrid/models/predict.py", "src/allogrid/models/registry.py", "src/allogrid/training"],
+    "evaluate": ["src/allogrid/metrics"],
+    "evaluate_baseline": ["src/allogrid/metrics", "src/allogrid/models/baselines.py", "src/allogrid/models/predict.py"],
+    "report": ["src/allogrid/report"],
+}
+
+
+def code_files(paths: Iterable[str], root: str = ".") -> list[str]:
+    """The files under ``paths`` (files or folders, relative to ``root``) that DVC hashes for
+    them: every file but Python's byte-code caches (.dvcignore leaves those out too)."""
+    import os
+
+    files = []
+    for path in paths:
+        full = os.path.join(root, path)
+        if os.path.isfile(full):
+            files.append(path)
+            continue
+        for folder, dirs, names in os.walk(full):
+            dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+            rel = os.path.relpath(folder, root)
+            files += [os.path.join(rel, n) for n in sorted(names) if not n.endswith(".pyc")]
+    return files
+
+
+def stage_code(stage: str, root: str = ".") -> list[str]:
+    """A rule's code inputs for Snakemake: the files of ``STAGE_CODE[stage]``."""
+    return code_files(STAGE_CODE[stage], root)
+
+
 # Training time per sequence of each network, relative (fp32, one thread, the default
 # profile's configuration: 1.00, 0.53 and 0.67 s, `benchmarks/bench_models.py --amp fp32
 # --threads 1`, 2026-12-15). A scheduling hint only: it changes no result.
@@ -230,6 +274,52 @@ def record_in_dvc(workdir: str = ".", dvc: str = "dvc") -> bool:
             pass
     print("recorded this run's outputs in dvc.lock (dvc commit): `dvc status` sees them as up to date",
           file=sys.stderr)
+    return True
+
+
+# The other way: a stage that DVC ran (DVC_STAGE is set in its environment) is recorded for
+# Snakemake when it ends, so that after a plain `dvc repro` Snakemake has nothing to do
+# either. `snakemake --touch TARGET` records the job that makes TARGET (and any job before
+# it that Snakemake would rerun) as done, with this run's parameters, without running it.
+# The commands DVC's stages run, and the output that names their Snakemake job:
+SNAKEMAKE_TARGET = {
+    "scenes": "out", "data": "out", "lpips-weights": "out", "grids": "out", "grids-figure": "out",
+    "grid-accuracy": "out", "sequences": "out", "evaluate": "out",
+    "train": "out/model.pt", "report": "out/table.md",
+}
+
+
+def snakemake_target(command: str, args) -> str | None:
+    """The output that names this command's Snakemake job, or None for commands no stage runs."""
+    import os
+
+    spec = SNAKEMAKE_TARGET.get(command)
+    out = getattr(args, "out", None)
+    if spec is None or out is None:
+        return None
+    return os.path.join(str(out), spec.split("/", 1)[1]) if "/" in spec else str(out)
+
+
+def record_in_snakemake(target: str, workdir: str = ".", snakemake: str = "snakemake") -> bool:
+    """`snakemake --touch TARGET`, after a stage that DVC ran. A failure (no Snakefile here,
+    no snakemake, a Snakemake run holding the lock) is reported and changes nothing: the
+    stage's own outputs are complete either way. Returns whether it recorded the job."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    if not (Path(workdir) / "Snakefile").is_file() or shutil.which(snakemake) is None:
+        return False
+    env = {**os.environ, "ALLOGRID_DVC_LOCK_CURRENT": "1"}  # DVC writes its own lock for this stage
+    proc = subprocess.run([snakemake, "--touch", "--cores", "1", "--quiet", "all", "--", target], cwd=workdir,
+                          env=env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+        print(f"Snakemake's records not updated for {target} (`snakemake --touch` failed: {' / '.join(tail)}); "
+              "`snakemake --touch --cores 1` records them later", file=sys.stderr)
+        return False
     return True
 
 

@@ -4,6 +4,7 @@ import os
 
 from snakemake.utils import validate
 
+from allogrid.dvc_vars import sync_file
 from allogrid.scenes import scene_names
 from allogrid.workflow import (
     declared_values,
@@ -11,6 +12,7 @@ from allogrid.workflow import (
     network_source,
     params_files,
     record_in_dvc,
+    stage_code,
     training_priority,
     whole_dag,
 )
@@ -27,6 +29,10 @@ if workflow.config_settings.config:
     )
 
 validate(config, "../schemas/params.schema.yaml")
+
+# DVC plans its per-scene and per-training stages from workflow/scenes.yaml: keep it in step
+# with params.yaml (the file DVC reads, whatever --configfile this run merges over it)
+sync_file("params.yaml")
 
 SCENES = scene_names(config, "all")
 # the scene of the Fig. 2 picture: the first test scene
@@ -88,6 +94,14 @@ def prediction_files(wildcards=None):
     return expand(
         "results/predictions/{model}_{frame}.npz", model=NETS + BASELINES, frame=FRAMES
     )
+
+
+def code(stage):
+    """The files of a stage's code (allogrid.workflow.STAGE_CODE): an edit reruns it, as in DVC."""
+    return [
+        os.path.relpath(os.path.join(workflow.basedir, f))
+        for f in stage_code(stage, workflow.basedir)
+    ]
 
 
 def network_source_file(wildcards):

@@ -2,7 +2,31 @@
 # resources/dataset.json is written last, once the dataroot is complete.
 
 
+# DVC's first stage (allogrid.dvc_vars): here workflow/scenes.yaml is already in step (the
+# Snakefile keeps it so), and the stamp is an input of the first stages as `ancient`, so that
+# rerunning this rule after an edit of its parameters reruns nothing after it.
+rule scenes:
+    input:
+        code=code("scenes"),
+    output:
+        "resources/scenes-in-step.txt",
+    log:
+        "logs/scenes.log",
+    conda:
+        "../envs/allogrid.yaml"
+    resources:
+        mem_mb=mem_mb("scenes"),
+        runtime=runtime("scenes"),
+    params:
+        declared=declared("dataset", "synth", "train.nets", "train.frames", "models"),
+    shell:
+        "allogrid scenes --params params.yaml --sync workflow/scenes.yaml --out {output:q} > {log:q} 2>&1"
+
+
 rule data:
+    input:
+        in_step=ancient("resources/scenes-in-step.txt"),
+        code=code("data"),
     output:
         manifest="resources/dataset.json",
         records=directory("resources/scenes"),
@@ -24,6 +48,9 @@ rule data:
 
 
 rule lpips_weights:
+    input:
+        in_step=ancient("resources/scenes-in-step.txt"),
+        code=code("lpips_weights"),
     output:
         "resources/lpips/alex_lpips_v0.1.pt",
     log:

@@ -6,6 +6,7 @@ rule evaluate:
         sequences="resources/sequences/{frame}",
         lpips="resources/lpips/alex_lpips_v0.1.pt",
         model="results/models/{net}_{frame}/model.pt",
+        code=code("evaluate"),
     output:
         metrics="results/metrics/{net}_{frame}.json",
         per_frame="results/metrics/{net}_{frame}_per_frame.csv",
@@ -43,6 +44,7 @@ rule evaluate_baseline:
     input:
         sequences="resources/sequences/{frame}",
         lpips="resources/lpips/alex_lpips_v0.1.pt",
+        code=code("evaluate_baseline"),
     output:
         metrics="results/metrics/{baseline}_{frame}.json",
         per_frame="results/metrics/{baseline}_{frame}_per_frame.csv",

@@ -3,7 +3,8 @@
 
 rule grids:
     input:
-        "resources/dataset.json",
+        dataset="resources/dataset.json",
+        code=code("grids"),
     output:
         grid="resources/grids/{scene}.npz",
         accuracy="resources/grids/{scene}.accuracy.json",
@@ -36,12 +37,13 @@ rule grids:
         ),
         file=PARAMS_FILE,
     shell:
-        "allogrid grids --params {params.file:q} --dataset {input:q} --scene {wildcards.scene} --out {output.grid:q} > {log:q} 2>&1"
+        "allogrid grids --params {params.file:q} --dataset {input.dataset:q} --scene {wildcards.scene} --out {output.grid:q} > {log:q} 2>&1"
 
 
 rule grid_accuracy:
     input:
-        test_accuracy_files,
+        accuracy=test_accuracy_files,
+        code=code("grid_accuracy"),
     output:
         "results/grid_accuracy.json",
     log:
@@ -69,7 +71,8 @@ rule grid_accuracy:
 
 rule grids_figure:
     input:
-        "resources/grids/{scene}.npz",
+        grid="resources/grids/{scene}.npz",
+        code=code("grids_figure"),
     output:
         png="results/grids/fig2_{scene}.png",
         gif="results/grids/fig2_{scene}.gif",
@@ -86,4 +89,4 @@ rule grids_figure:
         declared=declared(),
         file=PARAMS_FILE,
     shell:
-        "allogrid grids-figure --params {params.file:q} --grids {input:q} --out {output.png:q} --gif {output.gif:q} > {log:q} 2>&1"
+        "allogrid grids-figure --params {params.file:q} --grids {input.grid:q} --out {output.png:q} --gif {output.gif:q} > {log:q} 2>&1"

@@ -6,6 +6,7 @@ rule report:
         metrics=metrics_files,
         predictions=prediction_files,
         sequences=expand("resources/sequences/{frame}", frame=FRAMES),
+        code=code("report"),
     output:
         table=report("results/table.md", category="Table I"),
         findings="results/findings.md",

@@ -3,7 +3,8 @@
 
 rule sequences:
     input:
-        grid_files,
+        grids=grid_files,
+        code=code("sequences"),
     output:
         directory("resources/sequences/{frame}"),
     log:

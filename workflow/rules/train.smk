@@ -6,6 +6,7 @@ rule train:
         sequences="resources/sequences/{frame}",
         # the network's own file: editing it retrains this network only
         source=network_source_file,
+        code=code("train"),
     output:
         model="results/models/{net}_{frame}/model.pt",
         log="results/models/{net}_{frame}/train.json",
