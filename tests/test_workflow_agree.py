@@ -44,8 +44,22 @@ def test_same_inputs(steps):
         for path in job.inputs:
             if not path.startswith("src/"):
                 assert _covers(data_deps, path), f"{stage.rule}: input {path} is not a DVC dep"
-        for dep in data_deps:
+        for dep in data_deps - {IN_STEP}:
             assert any(_covers({dep}, p) for p in job.inputs), f"{stage.rule}: DVC dep {dep} is not a Snakemake input"
+
+
+# the `scenes` stage's stamp: in DVC every stage waits for it (the first stages depend on
+# it), because the vars file it checks is what DVC planned from; Snakemake plans from
+# params.yaml and rewrites that file as it parses, so its rule is a final output that no rule
+# waits for (and waiting for it, even as `ancient`, kept Snakemake from rerunning jobs whose
+# parameters changed in the same edit)
+IN_STEP = "resources/scenes-in-step.txt"
+
+
+def test_only_dvc_waits_for_the_scenes_stage(steps):
+    smk, dvc = steps
+    assert sorted(s.rule for s in dvc if IN_STEP in s.inputs) == ["data", "lpips_weights"]
+    assert [j.rule for j in smk if IN_STEP in j.inputs] == []
 
 
 def test_same_code(steps):

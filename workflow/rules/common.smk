@@ -124,4 +124,5 @@ def final_outputs():
         "results/table.md",
         "results/grid_accuracy.json",
         f"results/grids/fig2_{FIGURE_SCENE}.png",
+        "resources/scenes-in-step.txt",
     ]

@@ -2,9 +2,9 @@
 # resources/dataset.json is written last, once the dataroot is complete.
 
 
-# DVC's first stage (allogrid.dvc_vars): here workflow/scenes.yaml is already in step (the
-# Snakefile keeps it so), and the stamp is an input of the first stages as `ancient`, so that
-# rerunning this rule after an edit of its parameters reruns nothing after it.
+# DVC's first stage (allogrid.dvc_vars), which there every other stage waits for. Here
+# workflow/scenes.yaml is already in step (the Snakefile keeps it so), so no rule waits for
+# it: its stamp is a final output, made so that DVC finds it after a Snakemake run.
 rule scenes:
     input:
         code=code("scenes"),
@@ -25,7 +25,6 @@ rule scenes:
 
 rule data:
     input:
-        in_step=ancient("resources/scenes-in-step.txt"),
         code=code("data"),
     output:
         manifest="resources/dataset.json",
@@ -49,7 +48,6 @@ rule data:
 
 rule lpips_weights:
     input:
-        in_step=ancient("resources/scenes-in-step.txt"),
         code=code("lpips_weights"),
     output:
         "resources/lpips/alex_lpips_v0.1.pt",
