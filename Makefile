@@ -77,7 +77,7 @@ lint: $(STAMP)
 
 # The README's results section (Table I and the generated findings), the results page's
 # metrics per horizon and their figures, from the last default run's results/; the run is
-# named by the git tag on its commit (tag it first: git tag release-run-YYYY-MM-DD).
+# named by its commit (commit first: a run of a dirty tree is refused).
 readme: readme-figures
 	$(BIN)/allogrid readme --table results/table.md --readme README.md --horizons results/plots/horizons.md --results-page docs/results.md
 

@@ -1,6 +1,6 @@
 """The README's results section is a run's results/table.md, and the docs' results page's
 tables its results/plots/horizons.md, spliced in by `allogrid readme`, which names the run
-by the git tag on its commit."""
+by its commit (12 hex digits), a commit of the checkout's history: no git tag is needed."""
 
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ from allogrid.errors import AllogridError
 from allogrid.report.readme import BEGIN, END, HORIZONS, markers, splice
 
 ROOT = Path(__file__).resolve().parents[1]
-TAG = "release-run-2026-12-21"
 
 
 def _git(cwd, *args) -> str:
@@ -23,14 +22,13 @@ def _git(cwd, *args) -> str:
 
 @pytest.fixture
 def run(tmp_path):
-    """A git checkout whose tagged HEAD wrote a table and a horizons file: (folder, commit, args)."""
+    """A git checkout whose HEAD wrote a table and a horizons file: (folder, commit, args)."""
     h_begin, h_end = markers(HORIZONS)
     (tmp_path / "README.md").write_text(f"# x\n\nintro\n\n{BEGIN}\n\nold numbers\n\n{END}\n\nrest\n")
     (tmp_path / "results.md").write_text(f"# Results\n\n{h_begin}\n\nold horizons\n\n{h_end}\n")
     _git(tmp_path, "init", "-q")
     _git(tmp_path, "add", "README.md", "results.md")
     _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@example.org", "commit", "-q", "-m", "run")
-    _git(tmp_path, "tag", TAG)
     commit = _git(tmp_path, "rev-parse", "--short", "HEAD")
     _write_run(tmp_path, commit)
     args = ["readme", "--table", str(tmp_path / "table.md"), "--readme", str(tmp_path / "README.md"),
@@ -52,36 +50,43 @@ def test_the_sections_between_the_markers_are_the_runs_text(run):
     assert "old numbers" not in readme and "| a | b |" in readme
     assert "old horizons" not in page and "| h | 0.5 s |" in page
     assert readme.startswith("# x\n\nintro\n") and readme.endswith("\n\nrest\n")
-    # the run is named by its tag, not by the hash its files carry
+    # the run is named by its commit, written with 12 hex digits whatever length its files carry
+    long = _git(folder, "rev-parse", "--short=12", "HEAD")
+    assert len(commit) < 12 and long.startswith(commit)
     for text in (readme, page):
-        assert f"tag: {TAG};" in text and commit not in text
+        assert f"commit: {long};" in text and "tag" not in text
     # twice gives the same files
     assert cli.main(args) == 0
     assert (folder / "README.md").read_text() == readme and (folder / "results.md").read_text() == page
 
 
 @pytest.mark.parametrize("case, message", [
-    ("untagged", "has no git tag"),
-    ("wrong tag", "does not point at the run's commit"),
-    ("dirty", "committed, tagged tree"),
+    ("unknown commit", "not in the history of this checkout's HEAD"),
+    ("other branch", "not in the history of this checkout's HEAD"),
+    ("dirty", "run of a committed tree"),
+    ("outside git", "run of a committed tree"),
     ("no commit", "names no commit"),
     ("two runs", "different runs"),
     ("no markers", "must hold the markers"),
 ])
-def test_what_names_no_tagged_run_is_refused_and_nothing_is_written(run, capsys, case, message):
+def test_what_names_no_committed_run_of_this_history_is_refused_and_nothing_is_written(run, capsys, case, message):
     folder, commit, args = run
-    if case == "untagged":
-        _git(folder, "tag", "-d", TAG)
-    elif case == "wrong tag":
-        _git(folder, "tag", "other", "HEAD")
-        args = [*args, "--tag", "elsewhere"]
+    if case == "unknown commit":
+        _write_run(folder, "0123456789ab")
+    elif case == "other branch":  # a commit the checkout has but its branch does not reach
+        _git(folder, "checkout", "-q", "-b", "side")
+        _git(folder, "-c", "user.name=t", "-c", "user.email=t@example.org", "commit", "-q", "--allow-empty", "-m", "s")
+        side = _git(folder, "rev-parse", "--short", "HEAD")
+        _git(folder, "checkout", "-q", "-")
+        _write_run(folder, side)
     elif case == "dirty":
         _write_run(folder, commit + "+dirty")
+    elif case == "outside git":
+        _write_run(folder, "unknown")
     elif case == "no commit":
         (folder / "table.md").write_text("| a | b |\n")
     elif case == "two runs":
         _git(folder, "-c", "user.name=t", "-c", "user.email=t@example.org", "commit", "-q", "--allow-empty", "-m", "2")
-        _git(folder, "tag", "second-run")
         _write_run(folder, commit, horizons_commit=_git(folder, "rev-parse", "--short", "HEAD"))
     elif case == "no markers":
         (folder / "results.md").write_text("# Results without markers\n")

@@ -1,7 +1,7 @@
 """The repository stands alone and stays readable: no tracked file cites a file outside it,
-no function in ``src/`` is longer than a maintainer can hold in mind (80 lines), and the
-user-facing pages name old results by git tag, never by commit hash, and never by the
-number of an issue in a tracker the clone does not have."""
+no function in ``src/`` is longer than a maintainer can hold in mind (80 lines), no file
+names an issue of a tracker the clone does not have, and the pages' links resolve (their
+commits: ``tests/test_doc_references.py``)."""
 
 from __future__ import annotations
 
@@ -16,8 +16,6 @@ import pytest
 ROOT = Path(__file__).parents[1]
 MAX_FUNCTION_LINES = 80
 PAGES = ["README.md", "CHANGELOG.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").glob("*.md"))]
-# a word of 7 to 40 hex digits with a letter in it: what an abbreviated commit looks like
-HEXWORD = re.compile(r"(?<![0-9a-fA-F])(?=[0-9a-f]*[a-f])[0-9a-f]{7,40}(?![0-9a-fA-F])")
 
 
 def _tracked_files() -> list[Path]:
@@ -58,20 +56,6 @@ def test_no_function_in_src_is_over_80_lines():
     assert not long, f"functions over {MAX_FUNCTION_LINES} lines: {long}"
 
 
-def test_pages_name_no_commit_of_this_repository():
-    """A figure that only an old commit reproduces names a tag (``git tag -l``)."""
-    _tracked_files()
-    found = []
-    for page in PAGES:
-        for i, line in enumerate((ROOT / page).read_text(encoding="utf-8").splitlines(), 1):
-            for word in HEXWORD.findall(line):
-                ok = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{word}^{{commit}}"],
-                                    cwd=ROOT, capture_output=True).returncode == 0
-                if ok:
-                    found.append(f"{page}:{i} {word}")
-    assert not found, f"commit hashes in the pages (name a git tag instead): {found}"
-
-
 def test_no_tracked_file_names_an_issue_of_a_tracker():
     """The tracker the work came from is not in the repository: say what the goal was."""
     issue = re.compile(r"\b[Ii]ssues? \d+")
@@ -106,19 +90,33 @@ def _anchors(page: Path) -> set[str]:
 
 
 def test_every_link_between_the_pages_resolves():
-    """A relative link names a file of the repository, and its #anchor a heading there."""
-    link = re.compile(r"\]\(([^)\s]+)\)")
+    """A relative link names a file of the repository, and its #anchor a heading there; a link
+    whose text is a page's file name leads to that page."""
+    link = re.compile(r"\[([^\]]*)\]\(([^)\s]+)\)")
     broken = []
     for page in PAGES:
         path = ROOT / page
         for i, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
-            for target in link.findall(line):
+            for text, target in link.findall(line):
                 if re.match(r"[a-z]+:", target):
                     continue  # a web address
                 file, _, anchor = target.partition("#")
                 dest = (path.parent / file).resolve() if file else path
+                named = re.fullmatch(r"`?((?:docs/)?[\w-]+\.md)`?", text)
                 if not dest.exists():
                     broken.append(f"{page}:{i} {target} (no such file)")
                 elif anchor and dest.suffix == ".md" and anchor not in _anchors(dest):
                     broken.append(f"{page}:{i} {target} (no such heading)")
+                elif named and Path(named.group(1)).name != dest.name:
+                    broken.append(f"{page}:{i} [{text}]({target}) (the text names another page)")
     assert not broken, f"broken links: {broken}"
+
+
+def test_every_page_a_doc_or_a_comment_names_exists():
+    """``docs/<page>.md`` named in prose, in params.yaml's comments or a profile's is a page."""
+    named = re.compile(r"\bdocs/([\w-]+\.md)")
+    sources = [*PAGES, "params.yaml", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "profiles").rglob("*.yaml"))]
+    missing = [f"{source}:{i} docs/{name}" for source in sources
+               for i, line in enumerate((ROOT / source).read_text(encoding="utf-8").splitlines(), 1)
+               for name in named.findall(line) if not (ROOT / "docs" / name).is_file()]
+    assert not missing, f"names a page that does not exist: {missing}"

@@ -11,12 +11,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--readme", default="README.md")
     parser.add_argument("--horizons", default="results/plots/horizons.md", help="the report's metrics per horizon")
     parser.add_argument("--results-page", default="docs/results.md", help="the page that shows them")
-    parser.add_argument("--tag", default=None,
-                        help="the git tag that names the run (default: the tag on the table's commit)")
 
 
 def run(args: argparse.Namespace) -> int:
     from allogrid.report.readme import HORIZONS, TABLE, update
 
-    update([(args.readme, args.table, TABLE), (args.results_page, args.horizons, HORIZONS)], args.tag)
+    update([(args.readme, args.table, TABLE), (args.results_page, args.horizons, HORIZONS)])
     return 0

@@ -3,9 +3,10 @@ page's tables, taken from its ``results/plots/horizons.md``.
 
 The section between two markers is what ``allogrid report`` wrote for the run, word for
 word (Table I and the findings it generated; the metrics per horizon): nobody types its
-numbers. ``make readme`` splices both in after a default run (with the figures). The README names the
-run by a git tag instead of the commit hash the table carries: a tag says what the run was
-and stays valid when history is rewritten, and ``git checkout TAG`` reruns it.
+numbers. ``make readme`` splices both in after a default run (with the figures). The run is
+named by its commit, checked to be in the history of HEAD: only a branch reaches a clone
+(git tags do not travel with it), so a commit of the branch is what ``git checkout COMMIT``
+can rerun anywhere.
 """
 
 from __future__ import annotations
@@ -41,39 +42,38 @@ def splice(readme: str, table_md: str, label: str = TABLE, page: str = "the READ
     return f"{head}{begin}\n\n{table_md.strip()}\n\n{end}{tail}"
 
 
-def tags_of(commit: str, cwd: str | Path = ".") -> list[str]:
-    """The git tags that point at ``commit`` (none outside git or for an unknown commit)."""
+def resolve_commit(commit: str, cwd: str | Path = ".") -> str:
+    """``commit`` as the 12-digit short hash of a commit in the history of ``cwd``'s HEAD;
+    refused when it is dirty, unknown, or not a commit a clone of this branch has."""
+    if commit.endswith("+dirty") or commit == "unknown":
+        raise AllogridError(f"the run's commit is {commit!r}: the README shows a run of a committed tree "
+                            "(commit, then rerun it from a clean checkout)")
+
+    def git(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, timeout=10)
+
     try:
-        out = subprocess.run(["git", "tag", "--points-at", commit], cwd=cwd, capture_output=True, text=True,
-                             check=True, timeout=10).stdout
-    except (OSError, subprocess.SubprocessError):
-        return []
-    return sorted(out.split())
+        found = git("rev-parse", "--verify", "--quiet", "--short=12", f"{commit}^{{commit}}")
+        reachable = found.returncode == 0 and git("merge-base", "--is-ancestor", commit, "HEAD").returncode == 0
+    except (OSError, subprocess.SubprocessError) as e:
+        raise AllogridError(f"cannot ask git about the run's commit {commit} ({e}): run make readme in "
+                            "the git checkout the run was made in") from e
+    if not reachable:
+        raise AllogridError(f"the run's commit {commit} is not in the history of this checkout's HEAD: "
+                            "copy the files of a run of this branch (a clone of it could not check that commit out)")
+    return found.stdout.strip()
 
 
-def name_by_tag(table_md: str, tag: str | None = None, cwd: str | Path = ".") -> str:
-    """``table_md`` with its ``commit: HASH`` replaced by ``tag: NAME`` of a tag on that commit."""
+def name_commit(table_md: str, cwd: str | Path = ".") -> str:
+    """``table_md`` with its ``commit: HASH`` checked and written as the 12-digit short hash."""
     found = COMMIT.search(table_md)
     if found is None:
         raise AllogridError("the table names no commit (its first line has no 'commit: ...;'): "
                             "was it written by allogrid report?")
-    commit = found.group(1)
-    if commit.endswith("+dirty") or commit == "unknown":
-        raise AllogridError(f"the run's commit is {commit!r}: the README shows a run of a committed, "
-                            "tagged tree (rerun it from a clean checkout)")
-    tags = tags_of(commit, cwd)
-    if tag is None:
-        if not tags:
-            raise AllogridError(f"commit {commit} of the run has no git tag: tag it "
-                                f"(git tag release-run-YYYY-MM-DD {commit}) or pass --tag")
-        tag = tags[-1]
-    elif tag not in tags:
-        raise AllogridError(f"tag {tag!r} does not point at the run's commit {commit} "
-                            f"(tags there: {', '.join(tags) or 'none'})")
-    return table_md[:found.start()] + f"tag: {tag};" + table_md[found.end():]
+    return table_md[:found.start()] + f"commit: {resolve_commit(found.group(1), cwd)};" + table_md[found.end():]
 
 
-def update(sections: list[tuple[str | Path, str | Path, str]], tag: str | None = None) -> None:
+def update(sections: list[tuple[str | Path, str | Path, str]]) -> None:
     """Copy each ``(page, run file, label)`` section into its page. Every file is read and
     every page composed before any is written, and all must come from one run (one commit)."""
     composed, commits = [], set()
@@ -86,7 +86,7 @@ def update(sections: list[tuple[str | Path, str | Path, str]], tag: str | None =
         text = source.read_text()
         found = COMMIT.search(text)
         commits.add(found.group(1) if found else None)
-        composed.append((page, splice(page.read_text(), name_by_tag(text, tag, cwd=page.resolve().parent),
+        composed.append((page, splice(page.read_text(), name_commit(text, cwd=page.resolve().parent),
                                       label, str(page))))
     if len(commits) > 1:
         raise AllogridError(f"the files come from different runs (commits {', '.join(sorted(map(str, commits)))}): "
