@@ -15,7 +15,7 @@ dataset:
 synth:
   seed: 0
   scenes_train: 8
-  scenes_test: 8           # 24 test windows: with 4 scenes (12) the networks' 95 % intervals against persistence were ~+-12 %, with 8 ~+-7 % (allogrid error-budget)
+  scenes_test: 8           # 24 test windows: with 4 scenes (12) the networks' 95 % intervals against persistence are ~+-12 %, with 8 ~+-7 % (allogrid error-budget)
   duration_s: 20.0         # like nuScenes' scenes
   world_size_m: 400.0      # side of the square world a scene is generated in
   agent_density: 1.0       # multiplier on the number of agents per km of road
@@ -89,10 +89,10 @@ grids:
     birth_particles: 0.1   # newborns per step, as a share of the particles (Nuss et al. 2018)
     survival: 0.99         # per-step persistence of a dynamic hypothesis (~10 s half-life unobserved)
     birth_prior: 0.3       # Nuss's p_B: weight of "new object" against "the predicted particles"
-    birth_from_unknown: 0.05 # share of occupancy first seen in unknown space that is dynamic (0.1 before the
-                           # occlusion levers below; halved with them to keep static-as-dynamic under 4 %)
-    birth_from_free: 0.75  # share of occupancy appearing in known-free space that is dynamic (0.9 before the
-                           # occlusion levers: with them, walls' sliding particles cost 4.2 -> 5.3 % static-dynamic)
+    birth_from_unknown: 0.05 # share of occupancy first seen in unknown space that is dynamic (with the
+                           # occlusion levers below, 0.05 keeps static-as-dynamic under 4 %; docs/grids.md)
+    birth_from_free: 0.75  # share of occupancy appearing in known-free space that is dynamic (with the occlusion
+                           # levers, 0.9 lets walls' sliding particles raise static-as-dynamic from 4.2 to 5.3 %)
     static_keep: 0.98      # static evidence kept per unobserved step (half-life ~3.5 s = one window)
     free_keep: 0.95        # free evidence fades faster: something may drive in
     max_dynamic: 0.99      # cap of a cell's dynamic mass (keeps every cell revisable)
@@ -114,11 +114,11 @@ grids:
     streak_holds_unobserved: true   # not in Nuss et al.: a step without measurement keeps a particle's run of
                            # confirmations instead of ending it (a hidden agent keeps its tight noise)
     motion_transfer: 0.3   # share of static mass handed per step to particles that agree on a speed
-    motion_min_speed_mps: 1.2  # 0.8 before the occlusion levers (tighter particles agree more readily)
+    motion_min_speed_mps: 1.2  # slowest agreed speed that takes static mass (the levers' tight particles agree readily)
     motion_min_mass: 0.2
     motion_mahalanobis: 2.0
   accuracy:
-    moving_speed_mps: 1.0  # the issue's "moving agent"
+    moving_speed_mps: 1.0  # an agent faster than this counts as moving (docs/grids.md, "How good it is")
     seen_for_s: 1.0        # scored once an agent has been seen this long
     persistence_min_seen_s: 1.0  # occlusions counted for agents tracked at least this long
 
@@ -187,8 +187,8 @@ models:
 train:
   nets: [prednet, predrnn, lmc]   # which networks run, a set: Table I lists them in the paper's order (DVC: `make scenes` after a change)
   frames: [allo, ego]            # DVC: `make scenes` after a change (as after an input_size or module change)
-  epochs: 4                # paper: 30; 9 before: the cut to 4 keeps the study within 25 min on 2 cores without AMX,
-                           # at the cost docs/ablations.md measures ("The change of the default head, measured")
+  epochs: 4                # paper: 30; 4 keeps the study within 25 min on 2 cores without AMX, at the cost
+                           # docs/ablations.md measures ("The change of the default head, measured")
   seed: 0
   device: auto             # auto | cpu | cuda | mps (auto: CUDA, then MPS, then CPU); where it runs: reruns nothing
   amp: auto                # auto: bf16 autocast on CUDA (and AMX CPUs) | bf16: also on CPU | off. Changes results

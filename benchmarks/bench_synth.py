@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_var] = "1"  # before numpy is imported: one core, as the budget says
+    os.environ[_var] = "1"  # before numpy is imported: one core, the budget the speed goal is set for
 
 import argparse  # noqa: E402
 import platform  # noqa: E402

@@ -73,7 +73,7 @@ def test_snakefmt_and_lint():
 def test_every_key_is_declared_or_run_only(steps):
     """A key no stage declares would change results without rerunning anything; a key in
     RUN_ONLY must change none, so no stage declares it (tests/test_workflow_e2e.py checks
-    the table of the issue's run-only edits end to end)."""
+    the table of run-only edits end to end)."""
     import yaml
 
     from allogrid.workflow import RUN_ONLY, leaf_keys

@@ -51,7 +51,7 @@ def test_snakemake_second_run_does_nothing(project):
     assert "Nothing to be done" in out.stdout + out.stderr
 
 
-# The table: edits of params.yaml that decide only how or where a job runs, and
+# Edits of params.yaml that decide only how or where a job runs, and
 # for which neither tool may rerun anything. They are made together, which costs one dry
 # run of each tool instead of one per edit; the reruns of several edits are the union of
 # each one's, so an empty answer for all of them is an empty answer for each.

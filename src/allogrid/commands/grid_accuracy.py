@@ -4,7 +4,7 @@ Reads the ``<stem>.accuracy.json`` that ``allogrid grids`` wrote next to each ``
 file (or, with ``--grids-dir``, next to the grid file of each scene of ``--split``: the
 run's test scenes by default, which is what the workflow scores; ``--split train`` scores
 the training scenes the same way, as data the filter was not tuned on or was), and
-writes ``--out``: the issue's figures over all scored scenes (share of visible
+writes ``--out``: the accuracy figures (docs/grids.md, "How good it is") over all scored scenes (share of visible
 moving-agent cells classified dynamic, share of static-structure cells classified dynamic,
 median velocity error, persistence behind occluders) and the same per scene.
 """

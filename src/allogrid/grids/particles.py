@@ -12,7 +12,7 @@ tensors so that every step is a handful of whole-array operations:
   :func:`merge_by_cell`), the order in which the CPU step of ``allogrid.grids.ordered``
   keeps them, so that both give each particle the same random numbers;
 - systematic resampling (one uniform draw, a linear pass over the cumulative weights;
-  the issue measured ``torch.multinomial`` 6x slower);
+  ``torch.multinomial`` measured 6x slower);
 - birth: new particles drawn over cells in proportion to the birth mass, uniformly inside
   their cell, with a velocity drawn uniformly from the disc of radius ``birth_speed_mps``;
   where the cells around hold a confirmed velocity (``allogrid.grids.neighbourhood``), a

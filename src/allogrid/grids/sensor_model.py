@@ -12,8 +12,8 @@ azimuth bin (``azimuth_bins`` over 360 degrees):
 - an azimuth with no return is unknown.
 
 Each filter cell then reads the polar grid at its own range and bearing from the lidar,
-a lookup rather than tracing rays through cells (the issue measured 17.5 ms against
-185 ms for 600 x 600 cells). Occupancy is counted directly in the Cartesian cells the
+a lookup rather than tracing rays through cells (measured: 17.5 ms against 185 ms for
+600 x 600 cells). Occupancy is counted directly in the Cartesian cells the
 obstacle returns fall in, so a wall is occupied exactly where it was hit; cells next to a
 return are never marked free, which keeps beams that graze a wall from clearing it (the
 main source of static cells flickering to dynamic). Masses follow the Dempster-Shafer
