@@ -1,9 +1,10 @@
-"""The README's results section, taken from a run's ``results/table.md``, and the docs' results
-page's tables, taken from its ``results/plots/horizons.md``.
+"""The README's Table I in short, and the docs' results page's full Table I, findings and
+metrics per horizon, taken from a run's ``results/table.md`` and ``results/plots/horizons.md``.
 
-The section between two markers is what ``allogrid report`` wrote for the run, word for
-word (Table I and the findings it generated; the metrics per horizon): nobody types its
-numbers. ``make readme`` splices both in after a default run (with the figures). The run is
+The sections between two markers are what ``allogrid report`` wrote for the run, word for
+word (Table I and the findings it generated; the metrics per horizon), or in the README
+the columns of Table I that fit its first screen (``table_short``): nobody types their
+numbers. ``make readme`` splices them in after a default run (with the figures). The run is
 named by its commit, checked to be in the history of HEAD: only a branch reaches a clone
 (git tags do not travel with it), so a commit of the branch is what ``git checkout COMMIT``
 can rerun anywhere.
@@ -11,15 +12,20 @@ can rerun anywhere.
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 from pathlib import Path
 
 from allogrid.atomic import write_text_atomic
 from allogrid.errors import AllogridError
+from allogrid.report.table_short import short_table
 
 TABLE = "results/table.md"
 HORIZONS = "results/plots/horizons.md"
+SHORT = "results/table.md (in short)"  # the README's label: Table I's main columns
+# the results page's heading above the full Table I, which the README's short one links to
+FULL_TABLE_ANCHOR = "table-i-of-the-release-run"
 
 
 def markers(label: str) -> tuple[str, str]:
@@ -28,7 +34,7 @@ def markers(label: str) -> tuple[str, str]:
             f"<!-- end: {label} -->")
 
 
-BEGIN, END = markers(TABLE)
+BEGIN, END = markers(SHORT)
 COMMIT = re.compile(r"\bcommit: ([^;\s]+);")
 
 
@@ -73,23 +79,29 @@ def name_commit(table_md: str, cwd: str | Path = ".") -> str:
     return table_md[:found.start()] + f"commit: {resolve_commit(found.group(1), cwd)};" + table_md[found.end():]
 
 
-def update(sections: list[tuple[str | Path, str | Path, str]]) -> None:
-    """Copy each ``(page, run file, label)`` section into its page. Every file is read and
-    every page composed before any is written, and all must come from one run (one commit)."""
-    composed, commits = [], set()
-    for page, source, label in sections:
-        page, source = Path(page), Path(source)
-        if not source.is_file():
-            raise AllogridError(f"{source} is missing: run the study first (make reproduce)")
+def _run_file(source: Path) -> str:
+    if not source.is_file():
+        raise AllogridError(f"{source} is missing: run the study first (make reproduce)")
+    return source.read_text()
+
+
+def update(readme: str | Path, results_page: str | Path, table: str | Path, horizons: str | Path) -> None:
+    """Splice the run's Table I in short into ``readme``, and its full Table I with the
+    findings and its metrics per horizon into ``results_page``. Every file is read and both
+    pages composed before either is written, and the two files must come from one run."""
+    readme, results_page = Path(readme), Path(results_page)
+    texts = [_run_file(Path(table)), _run_file(Path(horizons))]
+    for page, labels in ((readme, SHORT), (results_page, f"{TABLE} and {HORIZONS}")):
         if not page.is_file():
-            raise AllogridError(f"{page} is missing: expected the page that holds the markers of {label}")
-        text = source.read_text()
-        found = COMMIT.search(text)
-        commits.add(found.group(1) if found else None)
-        composed.append((page, splice(page.read_text(), name_commit(text, cwd=page.resolve().parent),
-                                      label, str(page))))
+            raise AllogridError(f"{page} is missing: expected the page that holds the markers of {labels}")
+    commits = {found.group(1) if found else None for found in map(COMMIT.search, texts)}
     if len(commits) > 1:
         raise AllogridError(f"the files come from different runs (commits {', '.join(sorted(map(str, commits)))}): "
                             "copy the files of one run")
-    for page, text in composed:
-        write_text_atomic(page, text)
+    table_md, horizons_md = (name_commit(text, cwd=readme.resolve().parent) for text in texts)
+    link = Path(os.path.relpath(results_page.resolve(), readme.resolve().parent)).as_posix()
+    short = splice(readme.read_text(), short_table(table_md, f"{link}#{FULL_TABLE_ANCHOR}"), SHORT, str(readme))
+    full = splice(splice(results_page.read_text(), table_md, TABLE, str(results_page)),
+                  horizons_md, HORIZONS, str(results_page))
+    write_text_atomic(readme, short)
+    write_text_atomic(results_page, full)
