@@ -43,22 +43,19 @@ reproduce: $(STAMP)
 ifneq ($(PROFILE),)
 	$(BIN)/allogrid profile $(PROFILE)
 endif
-	$(BIN)/allogrid scenes --write workflow/scenes.yaml
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/allogrid reproduce --cores $(CORES)
 
 # DVC's per-scene stages iterate over workflow/scenes.yaml, and its report reads the set of
-# networks there, its trainings and input sizes too: regenerate it after changing the
-# dataset, the number of scenes, the members of train.nets, train.frames, a network's
-# input_size or its module in params.yaml.
+# networks there, its trainings and input sizes too. Nothing needs this target: the
+# Snakefile rewrites the file as it parses, and DVC's `scenes` stage does when params.yaml
+# changed it (docs/running.md); it writes the file by hand.
 scenes: $(STAMP)
 	$(BIN)/allogrid scenes --write workflow/scenes.yaml
 
-# `dvc repro`, then the same state for Snakemake: `snakemake --touch` records what DVC made
-# (Snakemake's parameter records would otherwise still be those of its own last run), and,
-# since dvc.lock is DVC's own and current, does not record the run back in DVC.
-dvc-repro: scenes
+# `dvc repro` with the environment's commands on the PATH; each stage it runs records its
+# job for Snakemake as it ends (allogrid.workflow.record_in_snakemake).
+dvc-repro: $(STAMP)
 	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/dvc repro
-	PATH=$(CURDIR)/$(BIN):$$PATH ALLOGRID_DVC_LOCK_CURRENT=1 $(BIN)/snakemake --touch --cores 1 --quiet
 
 # Four pytest-xdist workers on the 2-core machine, each test file whole on one of them (a
 # file's tests share a project copy), in the order of tests/conftest.py's FILE_ORDER: the

@@ -51,18 +51,18 @@ def project(tmp_path_factory):
                                    "hidden": 4}
     params["train"]["nets"].append("tinynet")
     (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    # 3. make scenes
-    run(["allogrid", "scenes", "--write", "workflow/scenes.yaml"], project)
+    # 3. nothing to regenerate: the Snakefile (and DVC's `scenes` stage) keeps DVC's lists in step
     return project
 
 
-NEW_JOBS = ["evaluate:net=tinynet, frame=allo", "evaluate:net=tinynet, frame=ego", "report",
+# and the `scenes` check of DVC's lists, whose parameters (train.nets, models) changed
+NEW_JOBS = ["evaluate:net=tinynet, frame=allo", "evaluate:net=tinynet, frame=ego", "report", "scenes",
             "train:net=tinynet, frame=allo", "train:net=tinynet, frame=ego"]
 
 
 def test_adding_a_network_plans_only_its_own_jobs(project):
-    assert snakemake_planned(project) == NEW_JOBS
-    assert dvc_changed(project) == ["evaluate@tinynet-allo", "evaluate@tinynet-ego", "report",
+    assert snakemake_planned(project) == NEW_JOBS  # and, parsing, it wrote DVC's lists
+    assert dvc_changed(project) == ["evaluate@tinynet-allo", "evaluate@tinynet-ego", "report", "scenes",
                                     "train@tinynet-allo", "train@tinynet-ego"]
 
 

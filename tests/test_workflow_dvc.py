@@ -46,7 +46,7 @@ def test_dvc_one_model_alone(project):
     """One model's evaluation builds just what it needs (a forced dry run: all is up to date)."""
     ran = dvc_ran(run(["dvc", "repro", "--dry", "--force", "evaluate@predrnn-allo"], project).stdout)
     scenes = yaml.safe_load((project / "workflow/scenes.yaml").read_text())["scenes"]
-    expected = ["data", "lpips_weights", "sequences@allo", "train@predrnn-allo", "evaluate@predrnn-allo"]
+    expected = ["scenes", "data", "lpips_weights", "sequences@allo", "train@predrnn-allo", "evaluate@predrnn-allo"]
     assert ran == sorted(expected + [f"grids@{s}" for s in scenes])
 
 
@@ -69,7 +69,8 @@ def test_dvc_learning_rate_change_reruns_that_network_only(project):
     Snakemake test lists."""
     with edited(project, "models.predrnn.lr", lambda lr: lr * 2):
         changed = dvc_changed(project)
-    assert changed == sorted(f"train@predrnn-{f}" for f in get_param(project, "train.frames"))
+    # and the check of the lists DVC plans from, which declares the models block
+    assert changed == sorted(["scenes"] + [f"train@predrnn-{f}" for f in get_param(project, "train.frames")])
 
 
 def test_dvc_resolution_change_reruns_from_grids(project):

@@ -25,25 +25,14 @@ from micro_project import (
 
 pytestmark = pytest.mark.slow
 
-# what `make dvc-repro` sets for its `snakemake --touch`: dvc.lock is DVC's own and current
-TOUCH_AFTER_DVC = {"ALLOGRID_DVC_LOCK_CURRENT": "1"}
-
-
-@pytest.fixture(scope="module")
-def project(tmp_path_factory):
-    return copy_of_reference(tmp_path_factory, "dvc-handover")
-
-
 def test_what_dvc_makes_is_recorded_for_snakemake(project):
-    """The other direction: after `dvc repro` (a report setting changed, so DVC runs the
-    report alone), `snakemake --touch` (as `make dvc-repro` runs it) records DVC's outputs for
-    Snakemake without recomputing them, and neither tool has anything left to do."""
+    """The other direction: after a plain `dvc repro` (a report setting changed, so DVC runs
+    the report alone), the stage has recorded its job for Snakemake as it ended
+    (allogrid.workflow.record_in_snakemake), so neither tool has anything left to do."""
     # the new setting stays: the project is consistent in both tools afterwards, as the
     # tests below need it (going back would only repeat the round trip)
     set_param(project, "report.dpi", get_param(project, "report.dpi") + 10)
     assert dvc_ran(run(["dvc", "repro"], project).stdout) == ["report"]
-    assert snakemake_planned(project) == ["report"]  # without the touch, its params records are stale
-    run(["snakemake", "--touch", "--cores", "1"], project, env_extra=TOUCH_AFTER_DVC)
     assert snakemake_planned(project) == [] and dvc_changed(project) == []
 
 

@@ -75,7 +75,9 @@ def test_run_only_edits_rerun_nothing(project):
         for key, value in old.items():
             set_param(project, key, value)
     assert planned == [], f"snakemake -n after editing {sorted(RUN_ONLY_EDITS)}"
-    assert changed == [], f"dvc status after editing {sorted(RUN_ONLY_EDITS)}"
+    # DVC compares train.nets in order: its check of the lists it plans from reruns (and
+    # writes the same stamp, so nothing after it does)
+    assert changed == ["scenes"], f"dvc status after editing {sorted(RUN_ONLY_EDITS)}"
 
 
 def test_no_baselines_reruns_the_report_alone(project):
@@ -86,18 +88,17 @@ def test_no_baselines_reruns_the_report_alone(project):
 
 
 def test_a_network_left_out_reruns_the_report_alone(project):
-    """Membership of train.nets does change the table: both tools rebuild the report (DVC
-    once workflow/scenes.yaml is regenerated, as `make dvc-repro` and `make reproduce` do)."""
+    """Membership of train.nets does change the table: both tools rebuild the report (and
+    rerun the check of DVC's lists, which Snakemake's parse has already rewritten)."""
     nets = get_param(project, "train.nets")
     set_param(project, "train.nets", nets[:-1])
     try:
-        run(["allogrid", "scenes", "--write", "workflow/scenes.yaml"], project)
         planned, changed = snakemake_planned(project), dvc_changed(project)
     finally:
         set_param(project, "train.nets", nets)
-        run(["allogrid", "scenes", "--write", "workflow/scenes.yaml"], project)
-    assert planned == ["report"]
-    assert changed == ["report"]
+    assert planned == ["report", "scenes"]
+    assert changed == ["report", "scenes"]
+    snakemake_planned(project)  # back in step
     assert dvc_changed(project) == []
 
 
@@ -108,7 +109,7 @@ def test_snakemake_learning_rate_change_reruns_that_network_only(project):
     expected = sorted(
         [f"train:net=predrnn, frame={f}" for f in frames]
         + [f"evaluate:net=predrnn, frame={f}" for f in frames]
-        + ["report"]
+        + ["report", "scenes"]  # the check of DVC's lists declares the models block
     )
     assert planned == expected
 
