@@ -29,6 +29,7 @@ COMMANDS: dict[str, str] = {
     "train": "train",
     "lpips-weights": "lpips_weights",
     "evaluate": "evaluate",
+    "predict": "predict",
     "report": "report",
     "reproduce": "reproduce",
     "profile": "profile",

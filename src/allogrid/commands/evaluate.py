@@ -92,19 +92,31 @@ def json_default(obj):
     raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
 
 
-def evaluation_device(name: str):
-    """``evaluate.device`` as a torch device; on the CPU, one thread."""
+def evaluation_device(name: str, key: str = "evaluate.device"):
+    """``evaluate.device`` (or the option ``key`` names) as a torch device; on the CPU, one thread."""
     import torch
 
     from allogrid.devices import resolve_device
 
-    device = resolve_device(name, "evaluate.device")
+    device = resolve_device(name, key)
     if device.type == "cpu":
         # one thread: float32 reductions split across threads round differently, so scores
         # moved in the 7th digit with the core count (Snakemake runs a job with
         # OMP_NUM_THREADS=1, DVC with all cores); single-threaded, both write the same bytes
         torch.set_num_threads(1)
     return device
+
+
+def fix_arithmetic(seed: int) -> None:
+    """Seed torch and keep float32 matmuls and convolutions in full precision, so that a
+    prediction does not depend on where it was computed."""
+    import torch
+
+    torch.manual_seed(seed)
+    # cuDNN's default TF32 convolutions keep 10 mantissa bits; scores must not depend on
+    # whether they were computed on a GPU or the CPU
+    torch.backends.cudnn.allow_tf32 = False
+    torch.backends.cuda.matmul.allow_tf32 = False
 
 
 def checked_predictor(args, ev: dict, seq: dict, device):
@@ -176,8 +188,6 @@ def write_outputs(args, summary: dict, terms, frames, masks, pose, keep: list[in
 
 
 def run(args: argparse.Namespace) -> int:
-    import torch
-
     from allogrid.errors import AllogridError
     from allogrid.metrics.evaluate import evaluate_sequences, summarise
     from allogrid.metrics.lpips import load_lpips
@@ -212,11 +222,7 @@ def run(args: argparse.Namespace) -> int:
     velocity = (load_last_input_velocity(frame_dir, "test", size, frames_in, frames.shape, frame=args.frame)
                 if predictor.needs_velocity else None)
     lpips_net = load_lpips(args.lpips, device, source_sha256=ev["lpips_sha256"])
-    torch.manual_seed(ev["seed"])
-    # cuDNN's default TF32 convolutions keep 10 mantissa bits; scores must not depend on
-    # whether they were computed on a GPU or the CPU
-    torch.backends.cudnn.allow_tf32 = False
-    torch.backends.cuda.matmul.allow_tf32 = False
+    fix_arithmetic(ev["seed"])
 
     def predict(x, velocity=None):
         return predictor.predict(x, batch_size=ev["batch_size"], velocity=velocity)

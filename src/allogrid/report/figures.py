@@ -73,14 +73,33 @@ def panel(frame: str, position: int, target: dict, models: dict[str, dict], hori
     plt.close(fig)
 
 
-def _tile(img_chw: np.ndarray, side: int):
+# the outline of the common region: yellow is no state's colour (R, G, B = unknown,
+# dynamic, static; free is black), so it stands out over every cell it crosses
+OUTLINE_RGB = (255, 255, 0)
+
+
+def _tile(img_chw: np.ndarray, side: int, region: np.ndarray | None = None):
+    """A frame scaled to ``side`` px; given ``region`` (H, W) bool, its edge drawn over it."""
     from PIL import Image
 
-    return Image.fromarray(hwc(img_chw)).resize((side, side), Image.NEAREST)
+    tile = Image.fromarray(hwc(img_chw)).resize((side, side), Image.NEAREST)
+    if region is None:
+        return tile
+    scaled = np.asarray(Image.fromarray(np.asarray(region, np.uint8) * 255).resize((side, side), Image.NEAREST)) > 0
+    # a cell inside whose 4-neighbour is outside (or off the image) is on the edge
+    padded = np.pad(scaled, 1, constant_values=False)
+    interior = padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & padded[1:-1, 2:]
+    pixels = np.array(tile)
+    pixels[scaled & ~interior] = OUTLINE_RGB
+    return Image.fromarray(pixels)
 
 
-def animation(position: int, target: dict, models: dict[str, dict], path: Path, fps: float, min_side: int = 128) -> None:
-    """A GIF of target and predictions side by side; tiles are scaled to a common size."""
+def animation(position: int, target: dict, models: dict[str, dict], path: Path, fps: float, min_side: int = 128,
+              region: np.ndarray | None = None) -> None:
+    """A GIF of target and predictions side by side; tiles are scaled to a common size.
+
+    ``region``: the window's common region, (inputs + outputs, H, W) bool, outlined on every
+    tile (`allogrid predict`; the report's animations have none)."""
     from PIL import Image, ImageDraw
 
     sources = [("target", target["targets"])] + [(display_name(n), z["predictions"]) for n, z in models.items()]
@@ -96,12 +115,12 @@ def animation(position: int, target: dict, models: dict[str, dict], path: Path, 
         for i, (name, arr) in enumerate(sources):
             img = inputs[t] if t < n_in else arr[position, t - n_in]
             x = i * (side + 2)
-            canvas.paste(_tile(img, side), (x, label_h))
+            canvas.paste(_tile(img, side, None if region is None else region[t]), (x, label_h))
             stamp = f"input {(t - n_in + 1) * dt_s:+.1f}s" if t < n_in else f"{name} +{(t - n_in + 1) * dt_s:.1f}s"
             draw.text((x + 2, 1), stamp, fill=(0, 0, 0))
         frames.append(canvas.convert("P", palette=Image.ADAPTIVE))
     path.parent.mkdir(parents=True, exist_ok=True)
-    frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
+    frames[0].save(path, format="GIF", save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
 
 
 def qualitative(frame: str, by_model: dict[str, dict], horizons_s, out_dir: Path, fps: float, dpi: int,
