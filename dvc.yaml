@@ -80,6 +80,8 @@ stages:
       - dataset.version
       - dataset.test_version
       - dataset.max_scenes
+      - dataset.split
+      - dataset.test_locations
       - synth.scenes_test
     metrics:
       - results/grid_accuracy.json
@@ -101,6 +103,8 @@ stages:
         - dataset.version
         - dataset.test_version
         - dataset.max_scenes
+        - dataset.split
+        - dataset.test_locations
         - synth.scenes_train
         - synth.scenes_test
       outs:

@@ -11,6 +11,10 @@ dataset:
   root: resources/synth    # the dataroot every later stage reads
   test_version: null       # paper profile: v1.0-test (its 150 scenes are the test split, next to v1.0-trainval)
   max_scenes: null         # nuScenes: the first N scenes of each split only (null: all), to try a profile on part of it
+  split: official          # nuScenes: official (the devkit's lists; the paper) | location: test the scenes recorded
+                           # at test_locations, train on the rest (needs the dataroot first; docs/data-nuscenes.md)
+  test_locations: []       # split: location: e.g. [singapore-hollandvillage] (boston-seaport, singapore-onenorth,
+                           # singapore-queenstown, singapore-hollandvillage)
 
 synth:
   seed: 0

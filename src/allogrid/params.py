@@ -95,6 +95,18 @@ def merge(base: dict[str, Any], overlay: dict[str, Any]) -> dict[str, Any]:
 
 def check_consistent(params: dict[str, Any], source: str) -> None:
     """Values that must agree with each other (the schema checks each alone)."""
+    ds = params["dataset"]
+    split, locations = ds.get("split", "official"), ds.get("test_locations") or []
+    if split == "location" and ds["source"] != "nuscenes":
+        raise AllogridError(f"invalid parameters in {source}: dataset.split 'location' needs dataset.source nuscenes "
+                            f"(got {ds['source']!r}; a synthetic run's split is synth.scenes_train / scenes_test)")
+    if split == "location" and not locations:
+        raise AllogridError(f"invalid parameters in {source}: dataset.split is 'location' but dataset.test_locations "
+                            "is empty: name the locations whose scenes are tested (nuScenes: boston-seaport, "
+                            "singapore-onenorth, singapore-queenstown, singapore-hollandvillage)")
+    if split != "location" and locations:
+        raise AllogridError(f"invalid parameters in {source}: dataset.test_locations is {locations} but dataset.split "
+                            f"is {split!r}: set dataset.split: location, or test_locations: []")
     g = params["grids"]
     if abs(g["allo_behind_m"] + g["allo_ahead_m"] - g["size_m"]) > 1e-6:
         raise AllogridError(

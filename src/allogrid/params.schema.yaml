@@ -21,6 +21,8 @@ properties:
       root: {type: string, minLength: 1}
       test_version: {type: [string, "null"], pattern: "^v1\\.0-[a-z]+$"}
       max_scenes: {anyOf: [{type: "null"}, {$ref: "#/$defs/posint"}]}
+      split: {enum: [official, location]}
+      test_locations: {type: array, items: {type: string, minLength: 1}, uniqueItems: true}
   synth:
     type: object
     additionalProperties: false

@@ -60,6 +60,8 @@ rule grid_accuracy:
             "dataset.version",
             "dataset.test_version",
             "dataset.max_scenes",
+            "dataset.split",
+            "dataset.test_locations",
             "synth.scenes_test",
         ),
         file=PARAMS_FILE,

@@ -23,6 +23,8 @@ rule sequences:
             "dataset.version",
             "dataset.test_version",
             "dataset.max_scenes",
+            "dataset.split",
+            "dataset.test_locations",
             "synth.scenes_train",
             "synth.scenes_test",
         ),

@@ -33,25 +33,34 @@ def write_all(dataset: dict[str, Any], planned: dict[str, list[str]], folder: Pa
     """Check and write the record of every planned scene into ``folder``; their sha256 by name.
 
     Version folders are read one after the other, so that only one version's tables are
-    held at a time."""
+    held at a time. Under the official split each version holds the splits
+    ``tables.versions_of`` gives it; under ``dataset.split: location`` a scene of either
+    version may be in either split, so each version writes the planned scenes it holds."""
     root = Path(dataset["root"])
     synth_splits = splits_mod.read_synth_splits(root) if splits_mod.is_synthetic(root) else None
+    by_location = dataset.get("split", "official") == "location"
     digests: dict[str, str] = {}
     for version, param, splits in tables.versions_of(dataset["version"], dataset.get("test_version")):
         version_tables = tables.VersionTables(root, version, param)
-        present = set(version_tables.scene_names())
-        for split in splits:
+        present, before = set(version_tables.scene_names()), len(digests)
+        for split in (planned if by_location else splits):
             allowed = present & set(synth_splits[split]) if synth_splits is not None else present
-            missing = [name for name in planned[split] if name not in allowed]
-            if missing:
-                raise AllogridError(
-                    f"{len(missing)} {split} scene(s) the run plans with are not in {root}: "
-                    f"{missing[:5]}{' ...' if len(missing) > 5 else ''}")
-            for name in planned[split]:
+            names = [name for name in planned[split] if name in allowed] if by_location else planned[split]
+            _refuse_missing(root, split, [name for name in names if name not in allowed])
+            for name in names:
                 digests[name] = scene_record.write(folder / f"{name}.json", version_tables.record(name))
-        log.info("%s: %d scene records written", version, sum(len(planned[s]) for s in splits))
+        log.info("%s: %d scene records written", version, len(digests) - before)
         del version_tables
+    for split in planned:
+        _refuse_missing(root, split, [name for name in planned[split] if name not in digests])
     return digests
+
+
+def _refuse_missing(root: Path, split: str, missing: list[str]) -> None:
+    if missing:
+        raise AllogridError(
+            f"{len(missing)} {split} scene(s) the run plans with are not in {root}: "
+            f"{missing[:5]}{' ...' if len(missing) > 5 else ''}")
 
 
 def from_manifest(manifest: str | Path, dataset: dict[str, Any], scene: str) -> dict[str, Any]:

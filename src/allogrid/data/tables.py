@@ -356,6 +356,23 @@ def versions_of(version: str, test_version: str | None) -> list[tuple[str, str, 
     return [(version, "dataset.version", ("train", "test"))]
 
 
+def scene_locations(dataroot: str | Path, version: str, param: str = "dataset.version") -> dict[str, str]:
+    """Scene name -> the ``location`` of its log (nuScenes: boston-seaport,
+    singapore-onenorth, singapore-queenstown, singapore-hollandvillage), in the order of the
+    version's scene table; only the two small tables ``scene`` and ``log`` are read."""
+    root = Path(dataroot) / version
+    check_version_folder(root, param)
+    scenes, logs = _parse(root / "scene.json"), _parse(root / "log.json")
+    names = _strings(root / "scene.json", scenes, "name")
+    log_tokens = _strings(root / "scene.json", scenes, "log_token")
+    location_of = dict(zip(_strings(root / "log.json", logs, "token"), _strings(root / "log.json", logs, "location"),
+                           strict=True))
+    for name, token in zip(names, log_tokens, strict=True):
+        if token not in location_of:
+            raise refer_error(root, "scene", f"scene {name!r}", "log", token)
+    return {name: location_of[token] for name, token in zip(names, log_tokens, strict=True)}
+
+
 def find_scene(dataroot: str | Path, version: str, test_version: str | None, name: str) -> dict[str, Any]:
     """One scene's record, read from whichever version folder holds it (its small scene
     table says which, so the other version's large tables are not read)."""

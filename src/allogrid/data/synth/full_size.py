@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import os
 import shutil
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -73,8 +74,10 @@ class _Writer:
                         for i, ch in enumerate(RATES_HZ)}
         self.tables["sensor"] = list(self.sensors.values())
 
-    def add_copied_scene(self, tables: dict[str, list[dict]], scene: dict, name: str, k: int, annotate: bool) -> None:
-        """A synthetic scene's own records, renamed, plus cameras and radars along its drive."""
+    def add_copied_scene(self, tables: dict[str, list[dict]], scene: dict, name: str, k: int, annotate: bool,
+                         location: str | None = None) -> None:
+        """A synthetic scene's own records, renamed, plus cameras and radars along its drive;
+        its log's ``location`` replaced where one is given."""
         samples = _chain(tables["sample"], scene["first_sample_token"])
         sample_tokens = {s["token"] for s in samples}
         lidar = [r for r in tables["sample_data"] if r["sample_token"] in sample_tokens]
@@ -89,7 +92,8 @@ class _Writer:
         self.tables["ego_pose"].extend(poses[r["ego_pose_token"]] for r in lidar)
         calib = {c["token"]: c for c in tables["calibrated_sensor"]}[lidar[0]["calibrated_sensor_token"]]
         self.tables["calibrated_sensor"].append({**calib, "sensor_token": self.sensors["LIDAR_TOP"]["token"]})
-        self.tables["log"].extend(r for r in tables["log"] if r["token"] == scene["log_token"])
+        self.tables["log"].extend({**r, "location": location or r["location"]}
+                                  for r in tables["log"] if r["token"] == scene["log_token"])
         if annotate:
             anns = [a for a in tables["sample_annotation"] if a["sample_token"] in sample_tokens]
             instance_tokens = {a["instance_token"] for a in anns}
@@ -102,8 +106,9 @@ class _Writer:
 
         self._other_sensors(k, samples, pose_at, skip_lidar=True)
 
-    def add_metadata_scene(self, name: str, k: int, t0_us: int, annotate: bool) -> None:
-        """A straight 20 s drive: samples, every sensor's records, boxes along tracks."""
+    def add_metadata_scene(self, name: str, k: int, t0_us: int, annotate: bool, location: str | None = None) -> None:
+        """A straight 20 s drive: samples, every sensor's records, boxes along tracks; its
+        log at ``location`` (default: synth-city)."""
         n_samples = int(SCENE_S * KEYFRAME_HZ)
         times = t0_us + np.arange(n_samples, dtype=np.int64) * int(1e6 / KEYFRAME_HZ)
         tokens = _tok(2, k, np.arange(n_samples))
@@ -116,7 +121,7 @@ class _Writer:
                                      "first_sample_token": tokens[0], "last_sample_token": tokens[-1], "name": name,
                                      "description": "metadata only (allogrid.data.synth.full_size)"})
         self.tables["log"].append({"token": log_token, "logfile": name, "vehicle": "synth-ego",
-                                   "date_captured": "2018-08-01", "location": "synth-city"})
+                                   "date_captured": "2018-08-01", "location": location or "synth-city"})
         offset = 100.0 * k  # drives of different scenes do not overlap
 
         def pose_at(t_us):
@@ -204,14 +209,17 @@ def _chain(samples: list[dict], first: str) -> list[dict]:
 
 
 def write_version(synth_root: str | Path, synth_version: str, out_root: str | Path, version: str,
-                  real_scenes: int = 2, scenes: int | None = None, copy_from: int = 0) -> Path:
+                  real_scenes: int = 2, scenes: int | None = None, copy_from: int = 0,
+                  locations: Sequence[str] | None = None) -> Path:
     """Write ``out_root/version`` at the size of nuScenes' ``version``; returns its folder.
 
     The first ``real_scenes`` scenes are copies of the synthetic dataroot's (lidar files
     linked); the rest are metadata alone, their LIDAR_TOP records naming files that exist
     (symbolic links to one empty file, so that a check that every file is present passes)
     but hold no points. The copies are of the synthetic scenes from the ``copy_from``-th in
-    its scene table on. ``scenes`` caps the count (tests); default: the whole version."""
+    its scene table on. ``scenes`` caps the count (tests); default: the whole version.
+    ``locations``: the ``log.location`` of the k-th scene is ``locations[k % len(locations)]``
+    (a split by location, tested); default: the synthetic dataroot's (synth-city)."""
     import orjson
 
     synth_root, out_root = Path(synth_root), Path(out_root)
@@ -222,10 +230,11 @@ def write_version(synth_root: str | Path, synth_version: str, out_root: str | Pa
     base_t0 = 1_533_000_000_000_000
     copied = src["scene"][copy_from:copy_from + real_scenes]
     for k, name in enumerate(names):
+        location = locations[k % len(locations)] if locations else None
         if k < len(copied):
-            writer.add_copied_scene(src, copied[k], name, k, annotate)
+            writer.add_copied_scene(src, copied[k], name, k, annotate, location)
         else:
-            writer.add_metadata_scene(name, k, base_t0 + k * 10**9, annotate)
+            writer.add_metadata_scene(name, k, base_t0 + k * 10**9, annotate, location)
     tables = writer.tables
     tables["map"] = [{**src["map"][0], "log_tokens": [r["token"] for r in tables["log"]]}]
     folder = out_root / version
