@@ -1,8 +1,8 @@
 """DVC and Snakemake hand the study to each other, and DVC's experiments (micro profile).
 
 In a copy of the uninterrupted Snakemake run of tests/test_workflow_e2e.py
-(micro_project.copy_of_reference), as tests/test_workflow_dvc.py, beside it: after `dvc
-repro`, `snakemake --touch` records DVC's outputs for Snakemake; `dvc exp run` runs a
+(micro_project.copy_of_reference), as tests/test_workflow_dvc.py, beside it: a plain `dvc
+repro` records what it ran for Snakemake (each stage as it ends); `dvc exp run` runs a
 variant and `dvc exp show`, `dvc metrics diff` and `dvc plots diff` compare it with the
 committed run. The tests share the copy and run top to bottom.
 """

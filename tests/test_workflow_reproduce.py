@@ -91,8 +91,8 @@ def test_a_live_run_is_never_unlocked(fake):
 
 
 def test_a_touch_after_dvc_repro_does_not_commit_again(tmp_path, monkeypatch):
-    """`make dvc-repro` sets ALLOGRID_DVC_LOCK_CURRENT for its `snakemake --touch`: the
-    onsuccess handler then leaves dvc.lock (DVC's own, current) alone and runs nothing;
+    """A stage that DVC ran sets ALLOGRID_DVC_LOCK_CURRENT for its `snakemake --touch`
+    (allogrid.workflow.record_in_snakemake): the onsuccess handler then leaves dvc.lock (DVC's own, current) alone and runs nothing;
     without it the same call checks the scene list and commits."""
     (tmp_path / ".dvc").mkdir()
     ran = []

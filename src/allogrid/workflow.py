@@ -244,7 +244,7 @@ def record_in_dvc(workdir: str = ".", dvc: str = "dvc") -> bool:
     recomputed; DVC hashes the outputs and caches those it caches. Returns whether it did.
 
     Skipped where the caller says dvc.lock is already current (``ALLOGRID_DVC_LOCK_CURRENT``
-    set, as `make dvc-repro` does for the `snakemake --touch` after `dvc repro`): the commit
+    set, as record_in_snakemake does for its `snakemake --touch` after a DVC stage): the commit
     would hash every output again to write the same lock (on a micro project after `dvc repro`,
     the touch takes 19-19.5 s with the commit and 4-5 s without, on a 2-core machine).
     """
