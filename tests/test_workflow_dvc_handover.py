@@ -25,6 +25,11 @@ from micro_project import (
 
 pytestmark = pytest.mark.slow
 
+@pytest.fixture(scope="module")
+def project(tmp_path_factory):
+    return copy_of_reference(tmp_path_factory, "dvc-handover")
+
+
 def test_what_dvc_makes_is_recorded_for_snakemake(project):
     """The other direction: after a plain `dvc repro` (a report setting changed, so DVC runs
     the report alone), the stage has recorded its job for Snakemake as it ended

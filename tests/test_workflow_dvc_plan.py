@@ -16,7 +16,15 @@ import shutil
 
 import pytest
 
-from micro_project import copy_of_reference, dvc_changed, dvc_ran, get_param, run, set_param, snakemake_planned
+from micro_project import (
+    copy_of_reference,
+    dvc_changed,
+    dvc_ran,
+    get_param,
+    run,
+    set_param,
+    snakemake_planned,
+)
 
 pytestmark = pytest.mark.slow
 

@@ -39,7 +39,7 @@ def render(params: dict) -> str:
     nets = declared_value(params, "train.nets")
     sources = {net: network_source(params, net) for net in nets}
     sizes = declared_value(params, "input_sizes")
-    lines = [f"# Generated from params.yaml by allogrid.dvc_vars (the Snakefile and DVC's `scenes` stage keep it in step).",
+    lines = ["# Generated from params.yaml by allogrid.dvc_vars (the Snakefile and DVC's `scenes` stage keep it in step).",
              f"figure_scene: {scene_names(params, 'test')[0]}  # the scene of the grids' Fig. 2 picture",
              "# the set of train.nets, sorted: the report stage's parameter (DVC compares lists",
              "# in order, and the order of train.nets changes no output)",
