@@ -13,6 +13,7 @@ import importlib
 import logging
 import sys
 
+from allogrid import __version__
 from allogrid.errors import AllogridError
 from allogrid.params import ParamsFiles
 
@@ -43,10 +44,11 @@ COMMANDS: dict[str, str] = {
 log = logging.getLogger("allogrid")
 
 
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="allogrid", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}",
+                        help="print the installed package's version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="STAGE")
     for name, module_name in COMMANDS.items():
         module = importlib.import_module(f"allogrid.commands.{module_name}")

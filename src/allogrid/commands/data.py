@@ -18,7 +18,8 @@ log = logging.getLogger(__name__)
 
 def add_arguments(parser) -> None:
     parser.add_argument("--jobs", type=positive_int, default=1, help="parallel processes for synth")
-    parser.add_argument("--out", type=Path, default=Path("resources/dataset.json"))
+    parser.add_argument("--out", type=Path, default=Path("resources/dataset.json"),
+                        help="the dataset manifest, written last; the scene records go into its folder's scenes/")
 
 
 def _package_sha256(package: str) -> str:

@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--net", required=True, help="registered network or baseline name")
-    parser.add_argument("--frame", required=True, choices=["allo", "ego"])
+    parser.add_argument("--frame", required=True, choices=["allo", "ego"], help="the frame kind the model was trained on")
     parser.add_argument("--data", default="resources/sequences", help="sequences stage output folder")
     parser.add_argument("--sequences", default=None,
                         help="this frame kind's sequences folder (default: <data>/<frame>)")

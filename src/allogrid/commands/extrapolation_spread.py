@@ -12,7 +12,7 @@ from pathlib import Path
 
 def add_arguments(parser) -> None:
     parser.add_argument("--sequences", type=Path, default=Path("resources/sequences"), help="the sequences stage's folder")
-    parser.add_argument("--frame", default="allo", choices=["allo", "ego"])
+    parser.add_argument("--frame", default="allo", choices=["allo", "ego"], help="the frame kind to analyse")
     parser.add_argument("--size", type=int, help="input size to score at (default: the folder's largest)")
     parser.add_argument("--spreads", type=float, nargs="+", default=[0.0, 0.04, 0.06, 0.08],
                         help="sigma per predicted step, pixels (default: %(default)s)")

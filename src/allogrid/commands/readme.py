@@ -8,7 +8,7 @@ import argparse
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--table", default="results/table.md", help="the report's Table I and findings")
-    parser.add_argument("--readme", default="README.md")
+    parser.add_argument("--readme", default="README.md", help="the README whose results section is replaced")
     parser.add_argument("--horizons", default="results/plots/horizons.md", help="the report's metrics per horizon")
     parser.add_argument("--results-page", default="docs/results.md", help="the page that shows them")
     parser.add_argument("--tag", default=None,

@@ -12,7 +12,8 @@ from pathlib import Path
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--split", default="all", choices=["train", "test", "all"])
+    parser.add_argument("--split", default="all", choices=["train", "test", "all"],
+                        help="which split's scenes to list (default: both)")
     parser.add_argument("--write", type=Path, help="write the DVC vars file (e.g. workflow/scenes.yaml)")
     parser.add_argument("--check", type=Path, help="fail if this vars file is out of date")
 

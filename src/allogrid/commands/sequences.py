@@ -11,8 +11,8 @@ from pathlib import Path
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--frame", required=True, choices=["allo", "ego"])
-    parser.add_argument("--grids-dir", default="resources/grids", type=Path)
+    parser.add_argument("--frame", required=True, choices=["allo", "ego"], help="which view of the grids to cut into windows")
+    parser.add_argument("--grids-dir", default="resources/grids", type=Path, help="the grids stage's folder of per-scene files")
     parser.add_argument("--out", required=True, type=Path, help="output folder, e.g. resources/sequences/allo")
 
 

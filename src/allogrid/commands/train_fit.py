@@ -13,7 +13,7 @@ from pathlib import Path
 def add_arguments(parser) -> None:
     parser.add_argument("--sequences", type=Path, default=Path("resources/sequences"), help="the sequences stage's folder")
     parser.add_argument("--models", type=Path, default=Path("results/models"), help="<net>_<frame>/model.pt of each network")
-    parser.add_argument("--frame", default="allo", choices=["allo", "ego"])
+    parser.add_argument("--frame", default="allo", choices=["allo", "ego"], help="the frame kind to analyse")
     parser.add_argument("--model", action="append", metavar="LABEL=PATH",
                         help="a model.pt to score (default: every network of train.nets in --models)")
 
