@@ -47,7 +47,7 @@ def test_micro_profile_runs_through_the_slurm_executor(cluster, tmp_path):
     (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     # the CI node has 2 CPUs, ~23 GB and no GPU: shrink the profile's requests to fit it
     fit = []
-    for rule in ("data", "grids", "train", "evaluate", "evaluate_baseline"):
+    for rule in ("grids", "train", "evaluate", "evaluate_baseline"):  # data is a local rule
         fit += [f"{rule}:gpu=0", f"{rule}:mem_mb=2000", f"{rule}:cpus_per_task=1"]
     run(
         ["snakemake", "--workflow-profile", "workflow/profiles/slurm", "--jobs", "4",
@@ -61,3 +61,5 @@ def test_micro_profile_runs_through_the_slurm_executor(cluster, tmp_path):
     assert any("rule_train" in str(p) for p in slurm_logs), "training must have run as SLURM jobs"
     assert any("rule_grids" in str(p) for p in slurm_logs), "each scene's grids must be a SLURM job"
     assert any("rule_evaluate" in str(p) for p in slurm_logs), "evaluation must have run as a SLURM job"
+    assert not any("rule_data" in str(p) or "rule_lpips_weights" in str(p) for p in slurm_logs), \
+        "the rules that download run where snakemake runs (workflow/rules/data.smk)"

@@ -42,3 +42,23 @@ def test_snakemake_gives_each_job_the_measured_need():
                          cwd=ROOT, capture_output=True, text=True, check=True).stdout
     grids = TABLE["default"]["grids"]
     assert f"mem_mb={grids['mem_mb']}" in out and f"runtime={grids['runtime']}" in out
+
+
+def test_the_rules_that_download_run_where_snakemake_runs():
+    """A cluster's compute nodes usually have no internet: the data stage (nuScenes'
+    archives) and lpips_weights (the weights' sdist) are local rules, every other rule a
+    cluster job; the SLURM profile sets no resources that a local rule would ignore."""
+    script = (
+        "from pathlib import Path\n"
+        "from snakemake.api import SnakemakeApi\n"
+        "from snakemake.settings.types import OutputSettings, ResourceSettings\n"
+        "with SnakemakeApi(OutputSettings(quiet={'all'})) as api:\n"
+        "    wf = api.workflow(resource_settings=ResourceSettings(cores=1), snakefile=Path('Snakefile'),"
+        " workdir=Path('.'))._workflow\n"
+        "    print(' '.join(sorted(wf._localrules)))\n"
+    )
+    out = subprocess.run(["python", "-c", script], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["data", "lpips_weights"]
+    slurm = yaml.safe_load((ROOT / "workflow" / "profiles" / "slurm" / "config.yaml").read_text())
+    for key in ("set-resources", "set-threads"):
+        assert not set(slurm.get(key, {})) & {"data", "lpips_weights"}, key

@@ -2,6 +2,14 @@
 # resources/dataset.json is written last, once the dataroot is complete.
 
 
+# Both rules may download (nuScenes' archives; the LPIPS weights' sdist), and a cluster's
+# compute nodes usually have no internet: under an executor such as SLURM's they run where
+# Snakemake runs (docs/running.md, "On a cluster").
+localrules:
+    data,
+    lpips_weights,
+
+
 rule data:
     output:
         manifest="resources/dataset.json",

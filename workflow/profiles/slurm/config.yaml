@@ -14,9 +14,10 @@ slurm-status-command: squeue
 # workflow/resources.yaml holds the measured peaks and says how they were measured.
 default-resources:
   cpus_per_task: 1
+# data and lpips_weights are local rules (workflow/rules/data.smk: they may download, and
+# compute nodes usually have no internet), so they take nothing from here: they run where
+# snakemake runs, on the rule's 2 threads.
 set-resources:
-  data:
-    cpus_per_task: 4
   grids:
     gpu: 1           # the filter runs in torch; drop to 0 on CPU-only partitions
   train:
@@ -28,5 +29,4 @@ set-resources:
   evaluate_baseline:
     cpus_per_task: 4
 set-threads:
-  data: 4
   train: 8
