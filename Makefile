@@ -32,7 +32,7 @@ $(STAMP): requirements/lock.txt pyproject.toml
 	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
 	$(BIN)/python -c "import compileall as c, sysconfig as s; c.compile_dir(s.get_paths()['purelib'], quiet=2, workers=0)"
 	$(BIN)/python -c "import importlib.util as u, torch, nuscenes, snakemake, dvc, allogrid; assert u.find_spec('lpips'), 'lpips missing'"
-	$(BIN)/python -c "from allogrid.grids.ordered import warm_cache; print(f'numba kernels compiled into their cache in {warm_cache():.0f} s')"
+	$(BIN)/python -c "from allogrid.grids.compile_cache import warm_cache; print(f'numba kernels compiled into their cache in {warm_cache():.0f} s')"
 	touch $(STAMP)
 
 # `make reproduce PROFILE=paper` writes params.yaml as its defaults with profiles/paper.yaml's

@@ -60,6 +60,7 @@ from torch.profiler import record_function
 from allogrid.grids import ground, neighbourhood, particles, sensor_model
 from allogrid.grids.config import FilterConfig, GridsConfig
 from allogrid.grids.geometry import GridGeometry, cell_index
+from allogrid.grids.step_state import Cells, Draws
 
 log = logging.getLogger(__name__)
 
@@ -229,27 +230,6 @@ class DynamicGridFilter:
         n_birth = int(round(fc.birth_particles * fc.particles))
         birth = particles.BirthDraws.draw(n_birth, self.gen, dev, prior=fc.birth_velocity_share > 0)
         return Draws(motion, birth, particles.uniform_offset(self.gen, dev))
-
-
-@dataclass
-class Cells:
-    """The per-cell state a step carries forward: (n, n) masses and the (2, n, n) velocity."""
-
-    static: torch.Tensor
-    dynamic: torch.Tensor
-    free: torch.Tensor
-    velocity: torch.Tensor
-    velocity_mass: torch.Tensor  # mass of the particles that voted on ``velocity``
-    silent: torch.Tensor  # (n, n) bool: the last measurement said nothing there (a shadow)
-
-
-@dataclass
-class Draws:
-    """A step's random numbers, drawn before its arithmetic (which then holds no generator)."""
-
-    motion: torch.Tensor  # (N, 4) standard normal: prediction noise (position, velocity)
-    birth: particles.BirthDraws
-    resample: torch.Tensor  # (1,) float64 uniform: the systematic resampling's offset
 
 
 @dataclass

@@ -28,6 +28,8 @@ import torch
 
 from allogrid.grids import jit, neighbourhood, ordered_kernels
 from allogrid.grids.config import FilterConfig
+from allogrid.grids.particles import Particles
+from allogrid.grids.step_state import Cells
 
 f32 = np.float32
 
@@ -45,10 +47,7 @@ def _flat(t: torch.Tensor) -> np.ndarray:
 
 
 def advance(cells, p, m_occ, m_free, draws, origin_m, n, res, fc: FilterConfig, dt_s: float):
-    """``dogm.advance`` for CPU tensors: returns the new ``dogm.Cells`` and particles."""
-    from allogrid.grids.dogm import Cells
-    from allogrid.grids.particles import Particles
-
+    """``dogm.advance`` for CPU tensors: returns the new ``step_state.Cells`` and particles."""
     threads = jit.match_torch_threads()
     ox, oy = (f32(v) for v in origin_m.tolist())
     sorted_p, start = _predict_and_sort(cells, p, draws, ox, oy, n, f32(res), fc, dt_s, threads)
@@ -106,28 +105,3 @@ def _resample(cells, sorted_p, start, out, m_occ, draws, ox, oy, n, res, fc: Fil
                              _flat(m_occ > 0), spacing, float(draws.resample[0]), n, ox, oy, res, bc,
                              f32(fc.velocity_min_age), f32(f32(total) / f32(count)), new_p, velocity)
     return new_p, velocity
-
-
-def warm_cache(params_path: str = "params.yaml") -> float:
-    """Compile every kernel of the numba path into its on-disk cache (``allogrid.grids.jit``)
-    by running two steps and both views of a small toy scene; returns the seconds it took
-    (the compile on a fresh machine, a load from the cache afterwards). ``make env`` calls
-    it, so that neither the first grid job nor the tests pay the compile."""
-    import time
-    from dataclasses import replace
-
-    from allogrid.grids import toy, views
-    from allogrid.grids.config import default_grids_config
-    from allogrid.grids.dogm import DynamicGridFilter
-    from allogrid.grids.scene import render_views
-
-    t0 = time.perf_counter()
-    cfg = default_grids_config(params_path)
-    cfg = replace(cfg, backend="numba", filter_size_m=40.0, filter=replace(cfg.filter, particles=2000))
-    frames = list(toy.crossing_scene().frames((0.0, 0.0), (2.0, 0.0), 0.0, 2, 0.1))
-    filt = DynamicGridFilter(cfg, frames[0].ego_xy_m)
-    spec = views.ego_spec(20.0, cfg.resolution_m)
-    for fr in frames:
-        filt.step(fr.points_ego, fr.sensor_xyz_ego_m, fr.ego_xy_m, fr.ego_yaw_rad, 0.1)
-        render_views(filt, [(spec, np.array([*fr.ego_xy_m, fr.ego_yaw_rad]))])
-    return time.perf_counter() - t0
