@@ -45,7 +45,7 @@ def one(net: str, config: str, device_name: str, amp: bool, batch: int, repeats:
 
     from allogrid.devices import resolve_device
     from allogrid.models import registry
-    from allogrid.training.devices import autocast, to_channels_last
+    from allogrid.training.compute import autocast, to_channels_last
     from allogrid.training.methods import create_method
     from allogrid.training.trainer import TRAINER_KEYS
 

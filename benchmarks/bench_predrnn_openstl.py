@@ -141,7 +141,7 @@ def main() -> None:
     if args.channels_last:
         import copy
 
-        from allogrid.training.devices import to_channels_last
+        from allogrid.training.compute import to_channels_last
 
         ours_cl = to_channels_last(copy.deepcopy(ours))
         theirs_cl = to_channels_last(copy.deepcopy(theirs))

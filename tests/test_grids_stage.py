@@ -166,7 +166,7 @@ def test_generator_scene_semantics(stage):
     from scipy.ndimage import binary_erosion
 
     from allogrid.data.reader import SceneReader
-    from allogrid.data.synth_truth import load_static_map
+    from allogrid.data.synth.truth import load_static_map
     from allogrid.grids.accuracy import AccuracyScorer
     from allogrid.grids.config import grids_config
     from allogrid.grids.dogm import DynamicGridFilter

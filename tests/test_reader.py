@@ -182,7 +182,7 @@ def test_read_points_layout(dataroot):
 def test_every_obstacle_return_is_ground_truth(tmp_path):
     """Each return above the ground lies on the static map or inside an annotated box: the
     truth the grid filter is scored against explains the whole sweep."""
-    from allogrid.data.synth_truth import load_static_map
+    from allogrid.data.synth.truth import load_static_map
 
     params = make_tiny_dataroot(tmp_path, agent_density=4.0, duration_s=2.0)
     root, version = params["dataset"]["root"], params["dataset"]["version"]

@@ -13,8 +13,8 @@ from allogrid.data.synth import dataroot as dataroot_mod
 from allogrid.data.synth import scene as scene_mod
 from allogrid.data.synth.agents import _circles
 from allogrid.data.synth.lidar import LidarModel, cast
+from allogrid.data.synth.truth import load_static_map
 from allogrid.data.synth.world import BUILDING, WALL, box_corners
-from allogrid.data.synth_truth import load_static_map
 from allogrid.errors import AllogridError
 from allogrid.scenes import scene_names
 from synth_fixtures import make_tiny_dataroot, tiny_params

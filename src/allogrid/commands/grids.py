@@ -42,8 +42,9 @@ def run(args: argparse.Namespace) -> int:
 
     from allogrid import startup
     from allogrid.atomic import write_text_atomic
-    from allogrid.data import records, synth_truth
+    from allogrid.data import records
     from allogrid.data import splits as splits_mod
+    from allogrid.data.synth import truth as synth_truth
     from allogrid.errors import AllogridError
     from allogrid.grids import storage
     from allogrid.grids.config import grids_config, window_config

@@ -29,7 +29,7 @@ from allogrid.params import model_epochs
 from allogrid.progress import progress
 from allogrid.torch_files import save_atomic
 from allogrid.training import distributed
-from allogrid.training.devices import (
+from allogrid.training.compute import (
     amp_enabled,
     autocast,
     set_threads,

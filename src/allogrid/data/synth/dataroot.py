@@ -16,7 +16,7 @@ import numpy as np
 
 from allogrid.atomic import atomic_path
 from allogrid.data import splits as splits_mod
-from allogrid.data import synth_truth
+from allogrid.data.synth import truth as synth_truth
 from allogrid.data.tables import TABLES
 from allogrid.errors import AllogridError
 from allogrid.progress import progress

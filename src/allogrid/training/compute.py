@@ -1,4 +1,6 @@
-"""Device choice, threads and mixed precision for training and benchmarks."""
+"""How a training computes on the device it was given (allogrid.devices chooses that):
+bf16 autocast, channels-last convolution weights, the CPU thread count.
+"""
 
 from __future__ import annotations
 
