@@ -35,7 +35,7 @@ $(STAMP): requirements/lock.txt pyproject.toml
 	$(BIN)/python -c "from allogrid.grids.compile_cache import warm_cache; print(f'numba kernels compiled into their cache in {warm_cache():.0f} s')"
 	touch $(STAMP)
 
-# `make reproduce PROFILE=paper` writes params.yaml as its defaults with profiles/paper.yaml's
+# `make reproduce PROFILE=paper` writes params.yaml as its defaults with params/paper.yaml's
 # keys over them (both Snakemake and DVC read params.yaml; `git checkout params.yaml` brings
 # the defaults back), then runs the study: `snakemake --cores N` through `allogrid
 # reproduce`, so that after an interruption the same command continues.

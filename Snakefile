@@ -1,5 +1,5 @@
 # allogrid: from lidar to Table I. `snakemake --cores 2` runs the whole study on params.yaml;
-# `snakemake --configfile profiles/paper.yaml ...` merges a profile over it. Every rule calls
+# `snakemake --configfile params/paper.yaml ...` merges a profile over it. Every rule calls
 # the `allogrid` command line; the logic lives in src/allogrid/.
 from snakemake.utils import min_version
 

@@ -1,8 +1,8 @@
 # allogrid parameters: the embedded default profile (synthetic data, sized for 2 CPU cores).
 # One section per stage; every stage reads only the sections it declares in dvc.yaml and in
 # workflow/rules/*.smk. Validated against src/allogrid/params.schema.yaml at start-up.
-# Other profiles: profiles/paper.yaml (nuScenes trainval/test at the paper's scale) and
-# profiles/micro.yaml (the test suite); each holds only the keys it changes from this file.
+# Other profiles: params/paper.yaml (nuScenes trainval/test at the paper's scale) and
+# params/micro.yaml (the test suite); each holds only the keys it changes from this file.
 # Select one with `make reproduce PROFILE=paper` (docs/configuration.md).
 
 dataset:

@@ -76,7 +76,7 @@ def make_dataroot(root: Path, real_scenes: int) -> Path:
 def paper_params(dataroot: Path, work: Path) -> Path:
     from allogrid.params import load
 
-    params = load([ROOT / "params.yaml", ROOT / "profiles" / "paper.yaml"])  # the profile is an overlay
+    params = load([ROOT / "params.yaml", ROOT / "params" / "paper.yaml"])  # the profile is an overlay
     params["dataset"].update(source="nuscenes", root=str(dataroot), version="v1.0-trainval", test_version="v1.0-test")
     params["download"]["archives"] = []
     path = work / "params.yaml"

@@ -68,7 +68,7 @@ PATHS = ("numba", "torch", "unsorted")
 PROFILES = {
     # name: (resolution_m, particles, azimuth_bins, the profile whose grids section the scene job runs)
     "default (0.5 m)": (0.5, 100_000, 720, "params.yaml"),
-    "paper (0.1 m)": (0.1, 1_000_000, 2160, "profiles/paper.yaml"),
+    "paper (0.1 m)": (0.1, 1_000_000, 2160, "params/paper.yaml"),
 }
 
 

@@ -25,8 +25,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 # the paper's configuration of each network: the `models` blocks of params.yaml with
-# profiles/paper.yaml over them, the one place it is written (Sec. IV-B of the paper, official code where the paper is silent)
-PAPER_PROFILE = REPO / "profiles" / "paper.yaml"
+# params/paper.yaml over them, the one place it is written (Sec. IV-B of the paper, official code where the paper is silent)
+PAPER_PROFILE = REPO / "params" / "paper.yaml"
 
 
 def profile_block(params: dict, net: str, config: str) -> dict:

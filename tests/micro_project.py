@@ -39,11 +39,11 @@ def run(cmd, cwd, check=True, env_extra=None, **kw):
 
 
 def write_profile_params(profile: str, dest: Path) -> None:
-    """``dest`` = params.yaml with ``profiles/<profile>.yaml`` merged over it, as
+    """``dest`` = params.yaml with ``params/<profile>.yaml`` merged over it, as
     `make reproduce PROFILE=<profile>` writes it."""
     from allogrid.commands.profile import merged_profile
 
-    merged = merged_profile(ROOT / "params.yaml", ROOT / "profiles" / f"{profile}.yaml", profile)
+    merged = merged_profile(ROOT / "params.yaml", ROOT / "params" / f"{profile}.yaml", profile)
     dest.write_text(yaml.safe_dump(merged, sort_keys=False))
 
 

@@ -18,7 +18,7 @@ def test_default_params_are_valid():
     params.load(ROOT / "params.yaml")
 
 
-PROFILES = sorted((ROOT / "profiles").glob("*.yaml"))
+PROFILES = sorted((ROOT / "params").glob("*.yaml"))
 
 
 def test_default_params_read_as_pyyaml_reads_them():
@@ -30,7 +30,41 @@ def test_default_params_read_as_pyyaml_reads_them():
 def test_profiles_merged_over_the_defaults_are_valid(profile):
     merged = params.load([ROOT / "params.yaml", profile])
     assert merged["report"]["profile"] == profile.stem
-    assert merged == params.merge(default(), yaml.safe_load(profile.read_text()))
+    assert merged == params.merge(_base_of(profile), _own_keys(profile))
+
+
+def _own_keys(profile: Path) -> dict:
+    overlay = yaml.safe_load(profile.read_text())
+    overlay.pop(params.EXTENDS, None)
+    return overlay
+
+
+def _base_of(profile: Path) -> dict:
+    """What ``profile`` is merged over: params.yaml, with the profile it extends merged first."""
+    base = yaml.safe_load(profile.read_text()).get(params.EXTENDS)
+    return default() if base is None else params.load([ROOT / "params.yaml", profile.parent / f"{base}.yaml"])
+
+
+def test_a_profile_extends_another_beside_it(tmp_path):
+    (tmp_path / "base.yaml").write_text("train:\n  epochs: 7\n  threads: 1\nreport:\n  profile: base\n")
+    (tmp_path / "variant.yaml").write_text("extends: base\ntrain:\n  epochs: 2\nreport:\n  profile: variant\n")
+    merged = params.load([ROOT / "params.yaml", tmp_path / "variant.yaml"])
+    assert (merged["train"]["epochs"], merged["train"]["threads"], merged["report"]["profile"]) == (2, 1, "variant")
+    assert params.EXTENDS not in merged
+
+
+@pytest.mark.parametrize("extends, message", [
+    ("variant", r"extends makes a circle \(variant -> variant\)"),
+    ("loop", r"extends makes a circle \(variant -> loop -> variant\)"),
+    ("missing", r"extends: missing names no file .*missing.yaml \(profiles there: loop\)"),
+    ("paper.yaml", "must name a profile beside it"),
+    (3, "must name a profile beside it"),
+])
+def test_a_wrong_extends_is_named(tmp_path, extends, message):
+    (tmp_path / "loop.yaml").write_text("extends: variant\n")
+    (tmp_path / "variant.yaml").write_text(yaml.safe_dump({"extends": extends}))
+    with pytest.raises(AllogridError, match=message):
+        params.load([ROOT / "params.yaml", tmp_path / "variant.yaml"])
 
 
 def test_merge_replaces_leaves_and_merges_mappings():
@@ -129,26 +163,26 @@ def test_profiles_name_only_default_keys_they_change(profile):
     default (a repeated default would hide a later change of params.yaml)."""
     from allogrid.workflow import lookup
 
-    ours = _dotted_keys(yaml.safe_load(profile.read_text()))
-    defaults = default()
-    unknown = sorted(ours - _dotted_keys(defaults))
+    ours = _dotted_keys(_own_keys(profile))
+    defaults = _base_of(profile)  # for a profile that extends another: what it is merged over
+    unknown = sorted(ours - _dotted_keys(default()))
     # a value given per frame kind ({allo: ..., ego: ...}) is one value: the profile may
     # spell it where the default is one flag
     unknown = [k for k in unknown if k.rsplit(".", 1)[-1] not in ("allo", "ego")]
     assert not unknown, f"{profile.name} names keys params.yaml does not have: {unknown}"
-    overlay = yaml.safe_load(profile.read_text())
+    overlay = _own_keys(profile)
     same = sorted(k for k in ours if k.rsplit(".", 1)[-1] not in ("allo", "ego")
                   and lookup(overlay, k) == lookup(defaults, k))
-    assert not same, f"{profile.name} repeats defaults of params.yaml: {same}"
+    assert not same, f"{profile.name} repeats values of what it is merged over: {same}"
 
 
 def test_paper_smoke_differs_from_paper_only_in_counts():
-    """profiles/paper-smoke.yaml is the paper profile with fewer scenes, windows, epochs and
+    """params/paper-smoke.yaml is the paper profile with fewer scenes, windows, epochs and
     training windows, on synthetic data (its header says why each key may differ)."""
     from allogrid.workflow import leaf_keys, lookup
 
-    paper = params.load([ROOT / "params.yaml", ROOT / "profiles/paper.yaml"])
-    smoke = params.load([ROOT / "params.yaml", ROOT / "profiles/paper-smoke.yaml"])
+    paper = params.load([ROOT / "params.yaml", ROOT / "params/paper.yaml"])
+    smoke = params.load([ROOT / "params.yaml", ROOT / "params/paper-smoke.yaml"])
     allowed = {"dataset.source", "dataset.version", "dataset.root", "dataset.test_version",
                "synth.scenes_train", "synth.scenes_test", "synth.duration_s", "sequence.per_scene",
                "train.epochs", "train.max_train_sequences", "report.profile"}
@@ -156,3 +190,18 @@ def test_paper_smoke_differs_from_paper_only_in_counts():
     differ = {k for k in leaf_keys(paper) if lookup(paper, k) != lookup(smoke, k)}
     assert differ - allowed == set()
     assert smoke["dataset"]["source"] == "synth"
+    # it stacks on paper.yaml rather than repeating it: a change of the paper profile is one edit
+    assert yaml.safe_load((ROOT / "params/paper-smoke.yaml").read_text())[params.EXTENDS] == "paper"
+    assert _dotted_keys(_own_keys(ROOT / "params/paper-smoke.yaml")) <= allowed
+
+
+def test_allogrid_profile_writes_a_profile_that_extends_another_resolved(tmp_path):
+    from allogrid.cli import main
+
+    out = tmp_path / "params.yaml"
+    assert main(["profile", "paper-smoke", "--params", str(ROOT / "params.yaml"),
+                 "--profiles", str(ROOT / "params"), "--out", str(out)]) == 0
+    written = yaml.safe_load(out.read_text())
+    assert params.EXTENDS not in written
+    assert written == params.load([ROOT / "params.yaml", ROOT / "params" / "paper-smoke.yaml"])
+    assert written["grids"]["resolution_m"] == 0.1  # paper's, through extends

@@ -131,3 +131,26 @@ def test_a_params_file_whose_path_has_a_space_reaches_every_command_whole(tmp_pa
     commands = [line for line in (out.stdout + out.stderr).splitlines() if "allogrid " in line and "--params" in line]
     assert len(commands) > 10
     assert all(f"--params {shlex.quote(str(params))} " in c for c in commands), commands[:3]
+
+
+def test_snakemake_resolves_a_profile_that_extends_another():
+    """`--configfile params/paper-smoke.yaml` (`extends: paper`) gives the workflow's config
+    paper.yaml's keys too, as the commands read them, not Snakemake's merge of the file alone."""
+    import json
+
+    script = (
+        "import json\n"
+        "from pathlib import Path\n"
+        "from snakemake.api import SnakemakeApi\n"
+        "from snakemake.settings.types import ConfigSettings, OutputSettings, ResourceSettings\n"
+        "with SnakemakeApi(OutputSettings(quiet={'all'})) as api:\n"
+        "    wf = api.workflow(resource_settings=ResourceSettings(cores=1), snakefile=Path('Snakefile'), workdir=Path('.'),\n"
+        "                      config_settings=ConfigSettings(configfiles=[Path('params/paper-smoke.yaml')]))._workflow\n"
+        "    print(json.dumps(wf.config))\n"
+    )
+    out = subprocess.run(["python", "-c", script], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    config = json.loads(out.strip().splitlines()[-1])
+    from allogrid.params import load
+
+    assert config == load([ROOT / "params.yaml", ROOT / "params" / "paper-smoke.yaml"])
+    assert config["grids"]["resolution_m"] == 0.1 and "extends" not in config  # paper's, resolved

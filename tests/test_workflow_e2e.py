@@ -1,4 +1,4 @@
-"""What users do with the workflow, end to end on the micro profile (profiles/micro.yaml).
+"""What users do with the workflow, end to end on the micro profile (params/micro.yaml).
 
 One project copy is built once per session (micro_project.reference_run): Snakemake runs
 the whole study in it, then the tests change parameters and check what each front end

@@ -18,10 +18,10 @@ def rules() -> set[str]:
 
 
 def test_every_rule_has_a_measured_need_in_every_profile():
-    profiles = [p.stem for p in (ROOT / "profiles").glob("*.yaml")] + ["default"]
+    profiles = [p.stem for p in (ROOT / "params").glob("*.yaml")] + ["default"]
     for profile in profiles:
         # a profile file's own name, as the report names it
-        name = yaml.safe_load((ROOT / "profiles" / f"{profile}.yaml").read_text())["report"]["profile"] \
+        name = yaml.safe_load((ROOT / "params" / f"{profile}.yaml").read_text())["report"]["profile"] \
             if profile != "default" else "default"
         assert name in TABLE, f"workflow/resources.yaml has no entry for the {name!r} profile"
     for profile, needs in TABLE.items():

@@ -8,7 +8,7 @@
 # release-run-2026-12-21b, on an idle 2-core AMD EPYC without AMX). The paper's data and
 # grids figures are measured: `python benchmarks/bench_dataroot.py` (allogrid data on tables
 # of v1.0-trainval's and v1.0-test's size) and one 20 s scene through `allogrid grids` with
-# profiles/paper.yaml's grids section under /usr/bin/time. Headroom: about 1.5x the memory
+# params/paper.yaml's grids section under /usr/bin/time. Headroom: about 1.5x the memory
 # peak (at least 1 GB) and 2x the time (at least 10 minutes). The paper's training and
 # evaluation figures are not measured here (they need a GPU and the full dataset): those rows
 # say what they come from.

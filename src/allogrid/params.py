@@ -80,6 +80,33 @@ def _read(path: Path) -> dict[str, Any]:
     return params
 
 
+# A profile's top-level ``extends: NAME``: it is params/NAME.yaml (the file beside it) with
+# its own keys over it, so that a variant repeats none of its base's keys.
+EXTENDS = "extends"
+
+
+def _with_bases(path: Path, within: tuple[Path, ...] = ()) -> list[dict[str, Any]]:
+    """The params file ``path`` preceded by the profiles it extends, base first; each one
+    without its ``extends`` key."""
+    params = _read(path)
+    if EXTENDS not in params:
+        return [params]
+    name = params.pop(EXTENDS)
+    if not isinstance(name, str) or not name or "/" in name or name.endswith(".yaml"):
+        raise AllogridError(f"params file {path}: {EXTENDS} must name a profile beside it (a file name without "
+                            f".yaml, e.g. {EXTENDS}: paper), got {name!r}")
+    base = path.parent / f"{name}.yaml"
+    chain = (*within, path.resolve())
+    if base.resolve() in chain:
+        names = " -> ".join(p.stem for p in (*chain, base.resolve()))
+        raise AllogridError(f"params file {path}: {EXTENDS} makes a circle ({names})")
+    if not base.is_file():
+        found = sorted(p.stem for p in path.parent.glob("*.yaml") if p.resolve() != path.resolve())
+        raise AllogridError(f"params file {path}: {EXTENDS}: {name} names no file {base} "
+                            f"(profiles there: {', '.join(found) or 'none'})")
+    return [*_with_bases(base, chain), params]
+
+
 def merge(base: dict[str, Any], overlay: dict[str, Any]) -> dict[str, Any]:
     """``base`` with ``overlay`` over it: mappings merge key by key, any other value (a list,
     a number, a string, null) replaces the base's whole. Snakemake's ``--configfile`` merges
@@ -127,13 +154,15 @@ def params_argv(paths: str | Path | Sequence[str | Path]) -> list[str]:
 
 def load(paths: str | Path | Sequence[str | Path] = "params.yaml") -> dict[str, Any]:
     """Read and validate a params file, or a params file with overlays (profiles) merged over
-    it in order: the merged values are validated, so a key a profile misspells is named."""
+    it in order, each after the profile it ``extends``: the merged values are validated, so
+    a key a profile misspells is named."""
     # a command's --params (allogrid.cli.ParamsFiles) is a str that carries its files
     paths = getattr(paths, "paths", paths)
     files = [Path(paths)] if isinstance(paths, (str, Path)) else [Path(p) for p in paths]
     params: dict[str, Any] = {}
     for path in files:
-        params = merge(params, _read(path))
+        for layer in _with_bases(path):
+            params = merge(params, layer)
     source = describe(paths)
     validate(params, source=source)
     check_consistent(params, source)

@@ -37,9 +37,18 @@ def check_params_files(paths: Iterable[str]) -> None:
     load(list(dict.fromkeys(str(p) for p in paths)))
 
 
+def resolved_params(configfiles: Iterable[str]) -> dict[str, Any]:
+    """What the commands read from params.yaml and each --configfile: the workflow's config.
+    Snakemake's own merge knows no ``extends`` (allogrid.params.EXTENDS): with
+    `--configfile params/paper-smoke.yaml` it would miss every key of paper.yaml."""
+    from allogrid.params import load
+
+    return load(list(dict.fromkeys(["params.yaml", *(str(p) for p in configfiles)])))
+
+
 def params_files(configfiles: Iterable[str]) -> list[str]:
     """The `--params {params.file:q}` words of every job: params.yaml, then each
-    --configfile in order (`params.yaml --params profiles/x.yaml`), so that the commands
+    --configfile in order (`params.yaml --params params/x.yaml`), so that the commands
     merge what Snakemake merged."""
     from allogrid.params import params_argv
 

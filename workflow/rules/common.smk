@@ -11,6 +11,7 @@ from allogrid.workflow import (
     network_source,
     params_files,
     record_in_dvc,
+    resolved_params,
     training_priority,
     whole_dag,
 )
@@ -25,6 +26,11 @@ if workflow.config_settings.config:
         "allogrid takes its parameters from a params file only: put the change in "
         f"{PARAMS_FILE[-1]} (or a profile passed with --configfile) instead of --config"
     )
+
+# A profile that extends another (params/paper-smoke.yaml: `extends: paper`) holds only its
+# own keys, and Snakemake's merge knows no `extends`: the workflow's config is the commands'.
+config.clear()
+config.update(resolved_params(workflow.overwrite_configfiles))
 
 validate(config, "../schemas/params.schema.yaml")
 

@@ -1,6 +1,7 @@
 """Write params.yaml as the defaults with a profile's keys over them (`make reproduce PROFILE=x`).
 
-A profile (``profiles/<name>.yaml``) holds only the keys it changes. Snakemake merges it
+A profile (``params/<name>.yaml``) holds only the keys it changes, from the defaults or from
+the profile it names in ``extends`` (allogrid.params.EXTENDS). Snakemake merges it
 itself (``--configfile``), but DVC reads ``params.yaml`` alone, so selecting a profile for
 both tools writes the merged file there, validated. The defaults come back with
 ``git checkout params.yaml``; merging onto a params.yaml that holds another profile is
@@ -11,14 +12,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-HEADER = ("# Written by `allogrid profile {name}`: the defaults of params.yaml with profiles/{name}.yaml\n"
-          "# over them. Both Snakemake and DVC read this file; `git checkout params.yaml` restores the\n"
-          "# defaults (with their comments).\n")
+HEADER = ("# Written by `allogrid profile {name}`: the defaults of params.yaml with params/{name}.yaml\n"
+          "# (after any profile it extends) over them. Both Snakemake and DVC read this file;\n"
+          "# `git checkout params.yaml` restores the defaults (with their comments).\n")
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("name", help="the profile: profiles/<name>.yaml")
-    parser.add_argument("--profiles", type=Path, default=Path("profiles"), help="folder of the profiles (default: %(default)s)")
+    parser.add_argument("name", help="the profile: params/<name>.yaml")
+    parser.add_argument("--profiles", type=Path, default=Path("params"), help="folder of the profiles (default: %(default)s)")
     parser.add_argument("--out", type=Path, help="where to write the merged parameters (default: the --params file)")
 
 
