@@ -28,6 +28,14 @@ def test_output_shape(name):
     assert torch.isfinite(y).all()
 
 
+@pytest.mark.parametrize("name", registry.names())
+def test_every_registered_network_passes_allogrid_check_network(name):
+    """The checks `allogrid check-network NAME` runs on a network outside the package."""
+    from allogrid.models.checks import run_checks
+
+    assert len(run_checks(name)) == (5 if registry.is_trainable(name) else 3)
+
+
 @pytest.mark.parametrize("name", registry.names(trainable=True))
 def test_output_shape_non_square_frames_in(name):
     # more input frames than frames_in: the network uses the last frames_in

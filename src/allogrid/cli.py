@@ -33,6 +33,7 @@ COMMANDS: dict[str, str] = {
     "report": "report",
     "reproduce": "reproduce",
     "profile": "profile",
+    "check-network": "check_network",
     "readme": "readme",
     # analyses of a finished run (allogrid.analysis): they print, and the workflow runs none
     "error-budget": "error_budget",

@@ -82,13 +82,16 @@ def network_source(params: dict[str, Any], net: str) -> str:
     if os.getcwd() not in sys.path:
         sys.path.append(os.getcwd())  # as allogrid.models.registry.import_modules finds it
     try:
-        spec = importlib.util.find_spec(module)
-    except (ImportError, ValueError):
-        spec = None
+        spec, error = importlib.util.find_spec(module), None
+    except (ImportError, ValueError) as exc:  # a parent package that is missing or fails to import
+        spec, error = None, f"{type(exc).__name__}: {exc}"
     if spec is None or not spec.origin or not os.path.isfile(spec.origin):
-        where = f"models.{net}.module = {module!r}" if "module" in block else f"no file src/allogrid/models/{net}.py"
-        raise AllogridError(f"train.nets names {net!r}, but {where}: a network outside the package names "
-                            "its module in models.<name>.module")
+        if "module" not in block:
+            raise AllogridError(f"train.nets names {net!r}, but there is no file src/allogrid/models/{net}.py: a "
+                                f"network outside the package names its module in models.{net}.module")
+        why = error or f"no file {module.replace('.', '/')}.py under {os.getcwd()} or an installed package"
+        raise AllogridError(f"train.nets names {net!r}, whose module models.{net}.module = {module!r} cannot be "
+                            f"imported ({why}); expected a module under the project folder or an installed one")
     path = os.path.relpath(spec.origin)
     return spec.origin if path.startswith("..") else path
 

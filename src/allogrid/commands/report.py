@@ -77,12 +77,14 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.params import load
     from allogrid.report import dvc_outputs, figures, findings, paired, plots, relative, table
     from allogrid.report.horizons import markdown as horizons_markdown
+    from allogrid.report.paper import use_network_names
     from allogrid.report.provenance import describe
     from allogrid.report.results import load_entries, load_predictions
     from allogrid.sequence_files import read_meta
     from allogrid.writable import check_outputs
 
     params = load(args.params)
+    use_network_names(params)
     rp = params["report"]
     frames = params["train"]["frames"]
     out = Path(args.out)

@@ -1,5 +1,19 @@
 """The base class of the networks: ``forward`` is inference unless an ``entry`` is named.
 
+What a network class must offer (``allogrid check-network NAME`` checks it):
+
+- a constructor that accepts the keyword arguments ``frames_in`` and ``frames_out`` (the
+  registry passes ``sequence.frames_in`` and ``sequence.frames_out``; a constructor without
+  them fails the training with ``TypeError: ... unexpected keyword argument 'frames_in'``)
+  and keeps them as ``self.frames_in``/``self.frames_out``; its other keyword arguments are
+  the network's keys of its ``models.<name>`` block;
+- ``infer(inputs, velocity=None)``: ``(B, T >= frames_in, 3, H, W)`` floats in [0, 1] to
+  ``(B, frames_out, 3, H, W)``, predicting from the last ``frames_in`` frames;
+- optionally ``tiny_config`` (the smallest keyword arguments that still exercise all of it,
+  for the checks), ``size_multiple``/``size_multiple_reason`` (what ``input_size`` must be a
+  multiple of) and ``display_name`` (a string literal: its name in Table I and the figures;
+  without one the report's own name, else the registered name).
+
 Training methods reach a network's training entry points (PredRNN's masked rollout,
 LMC-Memory's phases) through ``forward(..., entry=name)`` rather than by calling the method
 directly, because DistributedDataParallel only synchronises gradients of calls that go
@@ -38,6 +52,7 @@ from allogrid.models.registry import RESIDUAL_BASES
 class Network(nn.Module):
     frames_in: int
     frames_out: int
+    display_name: str | None = None  # read from the class's source by the report (allogrid.report.paper)
     residual: bool = False
     residual_base: str = "fed"
     hold_static: bool = False

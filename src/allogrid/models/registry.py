@@ -15,6 +15,7 @@ arguments that still exercise all of it, which the registry-parametrised tests b
 
 from __future__ import annotations
 
+import ast
 import inspect
 from collections.abc import Callable
 from typing import Any
@@ -87,6 +88,13 @@ def tiny_config(name: str) -> dict[str, Any]:
     return dict(getattr(_REGISTRY[name], "tiny_config", {}))
 
 
+def network_class(name: str) -> type:
+    """The class registered under ``name``."""
+    _ensure_loaded()
+    _check_name(name)
+    return _REGISTRY[name]
+
+
 def names(trainable: bool | None = None) -> list[str]:
     """Registered names; ``trainable=True`` gives the networks, ``False`` the baselines."""
     _ensure_loaded()
@@ -110,6 +118,37 @@ def network_keys(name: str) -> set[str]:
     _check_name(name)
     sig = inspect.signature(_REGISTRY[name].__init__)
     return {p for p in sig.parameters if p not in ("self", "frames_in", "frames_out")}
+
+
+def display_name_in_source(source: str, name: str) -> str | None:
+    """The ``display_name = "..."`` of the class registered as ``name`` in the module file
+    ``source``, read from its text (the report names a network in Table I without importing
+    torch); ``None`` where the class sets none (the report's own names apply)."""
+    from pathlib import Path
+
+    tree = ast.parse(Path(source).read_text(encoding="utf-8"))
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.ClassDef) or not any(_registers(d, name) for d in node.decorator_list):
+            continue
+        for item in node.body:
+            if isinstance(item, (ast.Assign, ast.AnnAssign)) and item.value is not None:
+                targets = item.targets if isinstance(item, ast.Assign) else [item.target]
+                if any(isinstance(t, ast.Name) and t.id == "display_name" for t in targets):
+                    if isinstance(item.value, ast.Constant) and isinstance(item.value.value, str):
+                        return item.value.value
+                    raise AllogridError(f"{source}: {node.name}.display_name must be a string literal "
+                                        "(the report reads it from the file)")
+    return None
+
+
+def _registers(decorator: ast.expr, name: str) -> bool:
+    """``@register_model("name", ...)``, by whatever module path it is called."""
+    if not isinstance(decorator, ast.Call) or not decorator.args:
+        return False
+    func = decorator.func
+    called = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", None)
+    first = decorator.args[0]
+    return called == "register_model" and isinstance(first, ast.Constant) and first.value == name
 
 
 # what a residual head may add its change to (allogrid.models.base.Network.set_residual);

@@ -36,5 +36,23 @@ def table_order(nets) -> list[str]:
     return sorted(set(nets), key=lambda net: (rank.get(net, len(PAPER_ORDER)), net))
 
 
+# a network's own name for the report (its class's ``display_name``), set by use_network_names
+_OWN_NAMES: dict[str, str] = {}
+
+
+def use_network_names(params: dict) -> None:
+    """Name each network of ``train.nets`` as its class names itself (a ``display_name``
+    string in its class body, read from the module's file, so that the report imports no
+    torch), else as DISPLAY does."""
+    from allogrid.models.registry import display_name_in_source
+    from allogrid.workflow import network_source
+
+    _OWN_NAMES.clear()
+    for net in params["train"]["nets"]:
+        label = display_name_in_source(network_source(params, net), net)
+        if label:
+            _OWN_NAMES[net] = label
+
+
 def display_name(net: str) -> str:
-    return DISPLAY.get(net, net)
+    return _OWN_NAMES.get(net) or DISPLAY.get(net, net)
