@@ -3,6 +3,12 @@
 Every stage writes into a temporary sibling and renames it into place only once the
 content is whole, so an interrupted run (Ctrl-C, SIGKILL, a failed job) never leaves a
 file or folder that a workflow manager would take for finished.
+
+The rename alone covers a killed process, not a power cut: the file system may commit the
+rename before the data, and after a crash a "complete" output is then empty. So the
+content is flushed to the disk before the rename (the file, or for a folder every file and
+folder in it) and the parent folder after it, so that the rename itself is on the disk
+before the command reports success.
 """
 
 from __future__ import annotations
@@ -46,9 +52,35 @@ def _remove(path: Path) -> None:
         path.unlink(missing_ok=True)
 
 
+def _fsync(path: Path, directory: bool) -> None:
+    """Flush ``path``'s content (a file's data, a folder's entries) to the disk."""
+    flags = os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0)
+    try:
+        fd = os.open(path, flags)
+    except (IsADirectoryError, PermissionError):
+        if directory:  # Windows opens no folder: its renames are not made durable this way
+            return
+        raise
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_tree(root: Path) -> None:
+    """Every file and folder under ``root``, then ``root`` itself, deepest first (a folder's
+    entries are only worth flushing once the files they name are)."""
+    for folder, _dirs, files in os.walk(root, topdown=False):
+        for name in files:
+            if not os.path.islink(os.path.join(folder, name)):
+                _fsync(Path(folder, name), directory=False)
+        _fsync(Path(folder), directory=True)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, directory: bool = False) -> Iterator[Path]:
     """Yield a temporary path; on success it replaces ``path``, on any error it is removed.
+    What it holds is on the disk before the rename, and the rename before this returns.
 
     >>> with atomic_path("out.npz") as tmp:
     ...     np.savez(tmp, a=a)
@@ -57,9 +89,14 @@ def atomic_path(path: str | os.PathLike, directory: bool = False) -> Iterator[Pa
     tmp = _tmp_sibling(final, directory)
     try:
         yield tmp
+        if directory:
+            _fsync_tree(tmp)
+        else:
+            _fsync(tmp, directory=False)
         if final.exists() and directory:
             _remove(final)
         os.replace(tmp, final)
+        _fsync(final.parent, directory=True)
     except BaseException as exc:
         _remove(tmp)
         if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):

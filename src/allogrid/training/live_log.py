@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from pathlib import Path
+
+from allogrid.atomic import atomic_path
 
 # the curves, in the order they are logged at each epoch (it is the order of metrics.json)
 CURVES = ("train/loss", "val/loss", "val/mse", "val/mse_persistence", "lr")
@@ -22,10 +23,22 @@ CURVES = ("train/loss", "val/loss", "val/mse", "val/mse_persistence", "lr")
 
 def write_dvclive(dvclive_dir: Path, history: list[dict[str, float]]) -> None:
     """Rewrite the logs from the whole history (one row an epoch), so a resumed run logs each
-    epoch once. An epoch without a curve's key has no row in that curve's table."""
-    dvclive_dir = Path(dvclive_dir)
-    metrics_dir = dvclive_dir / "plots" / "metrics"
-    shutil.rmtree(metrics_dir, ignore_errors=True)
+    epoch once. An epoch without a curve's key has no row in that curve's table. The folder
+    is replaced whole (allogrid.atomic), as every output is: a kill between epochs leaves
+    the last epoch's logs, not a folder half rewritten."""
+    summary, tables = _logs(history)
+    with atomic_path(dvclive_dir, directory=True) as tmp:
+        metrics_dir = tmp / "plots" / "metrics"
+        for curve, lines in tables.items():
+            path = metrics_dir / f"{curve}.tsv"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text("".join(line + os.linesep for line in lines), encoding="utf-8")
+        metrics_dir.mkdir(parents=True, exist_ok=True)
+        (tmp / "metrics.json").write_text(json.dumps(summary, indent=4) + "\n", encoding="utf-8")
+
+
+def _logs(history: list[dict[str, float]]) -> tuple[dict, dict[str, list[str]]]:
+    """metrics.json's summary and each curve's table lines, from the history."""
     summary: dict = {}
     tables: dict[str, list[str]] = {}
     for step, row in enumerate(history):
@@ -40,9 +53,4 @@ def write_dvclive(dvclive_dir: Path, history: list[dict[str, float]]) -> None:
                 node = node.setdefault(group, {})
             node[leaf] = value
         summary["step"] = step  # placed after the first epoch's curves, as DVCLive places it
-    metrics_dir.mkdir(parents=True, exist_ok=True)
-    for curve, lines in tables.items():
-        path = metrics_dir / f"{curve}.tsv"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text("".join(line + os.linesep for line in lines), encoding="utf-8")
-    (dvclive_dir / "metrics.json").write_text(json.dumps(summary, indent=4) + "\n", encoding="utf-8")
+    return summary, tables
