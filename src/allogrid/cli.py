@@ -14,6 +14,7 @@ import logging
 import os
 import sys
 
+from allogrid import __version__
 from allogrid.errors import AllogridError
 from allogrid.params import ParamsFiles
 
@@ -34,6 +35,7 @@ COMMANDS: dict[str, str] = {
     "report": "report",
     "reproduce": "reproduce",
     "profile": "profile",
+    "check-network": "check_network",
     "readme": "readme",
     # analyses of a finished run (allogrid.analysis): they print, and the workflow runs none
     "error-budget": "error_budget",
@@ -45,10 +47,11 @@ COMMANDS: dict[str, str] = {
 log = logging.getLogger("allogrid")
 
 
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="allogrid", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}",
+                        help="print the installed package's version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="STAGE")
     for name, module_name in COMMANDS.items():
         module = importlib.import_module(f"allogrid.commands.{module_name}")

@@ -2,6 +2,16 @@
 # resources/dataset.json is written last, once the dataroot is complete.
 
 
+# data and lpips_weights may download (nuScenes' archives; the LPIPS weights' sdist), and a
+# cluster's compute nodes usually have no internet: under an executor such as SLURM's they
+# run where Snakemake runs (docs/running.md, "On a cluster"), as does the second-long scenes
+# check, which is not worth a job of its own.
+localrules:
+    data,
+    lpips_weights,
+    scenes,
+
+
 # DVC's first stage (allogrid.dvc_vars), which there every other stage waits for. Here
 # workflow/scenes.yaml is already in step (the Snakefile keeps it so), so no rule waits for
 # it: its stamp is a final output, made so that DVC finds it after a Snakemake run.
