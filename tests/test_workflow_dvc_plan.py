@@ -116,21 +116,35 @@ def test_dvc_exp_run_of_the_networks(project, tmp_path):
     assert sorted(as_snakemake_job(s) for s in ran) == expected == ["report", "scenes"]
 
 
-def test_an_edit_of_the_grid_filter_reruns_the_same_stages(project):
-    """A stage's code is declared in both tools (allogrid.workflow.STAGE_CODE): the jobs an
-    edit of src/allogrid/grids/ triggers itself are the stages DVC sees as changed."""
-    source = project / "src/allogrid/grids/config.py"
-    source.write_text(source.read_text() + "\n# an edit\n")
-    out = run(["snakemake", "-n", "--cores", "2"], project).stdout
-    direct = []
+def jobs_with_outputs(project) -> dict[str, list[str]]:
+    """rule -> the first output of each of its jobs, from a forced dry run."""
+    out = run(["snakemake", "-n", "--forceall", "--cores", "2"], project).stdout
+    jobs: dict[str, list[str]] = {}
     for block in re.split(r"\n(?=\[[^\n]*\]\n(?:local)?rule )", out):
         rule = re.search(r"^(?:local)?rule (\w+):", block, re.M)
-        reason = re.search(r"^    reason: (.*)$", block, re.M)
-        if rule and reason and "src/allogrid/grids/config.py" in reason.group(1):
-            wildcards = re.search(r"^    wildcards: (.*)$", block, re.M)
-            direct.append(rule.group(1) + (f":{wildcards.group(1)}" if wildcards else ""))
+        output = re.search(r"^    output: ([^,\n]+)", block, re.M)
+        if rule and output and rule.group(1) != "all":
+            jobs.setdefault(rule.group(1), []).append(output.group(1).strip())
+    return jobs
+
+
+def test_an_edit_of_the_grid_filter_reruns_the_same_stages(project):
+    """A stage's code is declared in both tools (allogrid.workflow.STAGE_CODE): the jobs an
+    edit of src/allogrid/grids/ triggers itself are the stages DVC sees as changed. A dry run
+    of one rule's jobs at a time (`--allowed-rules`, its outputs as targets) shows the jobs
+    the edit triggers directly: other rules' outputs count as done, so nothing is planned
+    only because an earlier job reruns (Snakemake's own cascade, not the edit's reach)."""
+    jobs = jobs_with_outputs(project)
+    source = project / "src/allogrid/grids/config.py"
+    source.write_text(source.read_text() + "\n# an edit\n")
+    direct = []
+    for rule, outputs in sorted(jobs.items()):
+        planned = snakemake_planned(project, "--allowed-rules", rule, "--", *outputs)
+        direct += [job for job in planned if job.split(":")[0] == rule]
+    # DVC's one Fig. 2 stage is Snakemake's job for the figure scene
+    direct = sorted(job.split(":")[0] if job.startswith("grids_figure:") else job for job in direct)
     changed = sorted(as_snakemake_job(s) for s in dvc_changed(project))
-    assert sorted(direct) == changed
+    assert direct == changed
     scenes = get_param(project, "synth.scenes_train") + get_param(project, "synth.scenes_test")
     assert len([j for j in changed if j.startswith("grids:")]) == scenes
-    assert "grid_accuracy" in changed and any(j.startswith("grids_figure:") for j in changed)
+    assert "grid_accuracy" in changed and "grids_figure" in changed
