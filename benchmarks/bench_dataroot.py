@@ -48,8 +48,9 @@ def _allogrid() -> str:
     return str(Path(sys.executable).with_name("allogrid"))
 
 
-def make_dataroot(root: Path, real_scenes: int) -> Path:
-    """The full-size dataroot under ``root/nuscenes`` (made once)."""
+def make_dataroot(root: Path, real_scenes: int, sweep_drop_rate: float = 0.0) -> Path:
+    """The full-size dataroot under ``root/nuscenes`` (made once; ``sweep_drop_rate``: the
+    share of non-keyframe lidar sweeps left out, ``full_size.write_version``)."""
     from allogrid.data.synth.dataroot import generate_dataroot
     from allogrid.data.synth.full_size import write_version
     from allogrid.params import load, validate
@@ -66,8 +67,10 @@ def make_dataroot(root: Path, real_scenes: int) -> Path:
         generate_dataroot(validate(params), jobs=2)
         print(f"synthetic dataroot of {2 * real_scenes} scenes: {time.perf_counter() - t0:.0f} s", flush=True)
     t0 = time.perf_counter()
-    write_version(root / "synth", SYNTH_VERSION, out, "v1.0-trainval", real_scenes=real_scenes)
-    write_version(root / "synth", SYNTH_VERSION, out, "v1.0-test", real_scenes=real_scenes, copy_from=real_scenes)
+    write_version(root / "synth", SYNTH_VERSION, out, "v1.0-trainval", real_scenes=real_scenes,
+                  sweep_drop_rate=sweep_drop_rate)
+    write_version(root / "synth", SYNTH_VERSION, out, "v1.0-test", real_scenes=real_scenes, copy_from=real_scenes,
+                  sweep_drop_rate=sweep_drop_rate)
     size = sum(p.stat().st_size for p in (out / "v1.0-trainval").glob("*.json"))
     print(f"full-size tables: {time.perf_counter() - t0:.0f} s, trainval tables {size / 1e9:.2f} GB", flush=True)
     return out
@@ -125,10 +128,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--root", type=Path, default=Path(tempfile.gettempdir()) / "allogrid-full")
     parser.add_argument("--real-scenes", type=int, default=1, help="scenes with lidar sweeps in each version")
+    parser.add_argument("--sweep-drop-rate", type=float, default=0.0,
+                        help="share of non-keyframe lidar sweeps left out of the tables (default 0: none)")
     parser.add_argument("--devkit", action="store_true", help="also the start-up through nuscenes-devkit (> 8 GB)")
     args = parser.parse_args()
     args.root.mkdir(parents=True, exist_ok=True)
-    dataroot = make_dataroot(args.root, args.real_scenes)
+    dataroot = make_dataroot(args.root, args.real_scenes, args.sweep_drop_rate)
     work = Path(tempfile.mkdtemp(dir=args.root))
     params = paper_params(dataroot, work)
     manifest = work / "dataset.json"

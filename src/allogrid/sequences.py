@@ -35,12 +35,15 @@ import numpy as np
 from allogrid.atomic import atomic_path
 from allogrid.errors import AllogridError
 from allogrid.grids import storage
+from allogrid.values import is_count
 
 log = logging.getLogger(__name__)
 
 FRAME_KINDS = ("allo", "ego")
 # the grid meta fields this stage reads (the rest of the grid contract: storage.check_view)
 META_NEEDS = ("scene", "frames_in", "frames_out", "size_m", "dt_s")
+# the paper's windows (Section V-A): 850 trainval scenes x 5 for training, 150 test scenes x 5
+PAPER_WINDOWS = {"train": 4250, "test": 750}
 
 
 @dataclass(frozen=True)
@@ -111,19 +114,30 @@ def scene_of(path: Path) -> str:
     return path.name.removesuffix(".npz")
 
 
-def list_windows(paths: Sequence[Path], window_len: int, disjoint_only: bool, per_scene: int | None) -> list[WindowRef]:
-    """The windows to take from each file.
+def list_windows(paths: Sequence[Path], window_len: int, disjoint_only: bool, per_scene: int | None,
+                 split: str = "") -> tuple[list[WindowRef], dict]:
+    """The windows to take from each file, and the split's window counts (``window_counts``).
 
     For the test set only windows that do not overlap are kept (starts a multiple of the
     window length after the first, as the paper's five 3.5 s sequences per scene), at most
     ``per_scene`` of them; the training set takes every window the grids stage rendered.
+    A scene left without a window (too short, or its windows dropped at gaps in its sweep
+    chain) is logged and named in the counts, never left out silently.
     """
     refs: list[WindowRef] = []
+    dropped = {"at_gap": 0, "at_scene_end": 0}
+    empty: list[str] = []
     for path in paths:
         with _open_grid_file(path) as grid:
             starts = storage.check_window_start(path, np.asarray(grid["window_start"]))
+            grid_dropped = grid.meta.get("windows_dropped") if isinstance(grid.meta, dict) else None
+        for why in dropped:
+            count = grid_dropped.get(why) if isinstance(grid_dropped, dict) else None
+            dropped[why] += count if is_count(count) else 0
         if starts.size == 0:
-            log.warning("%s holds no window (scene too short for one sequence?)", path)
+            log.warning("%s scene %s has no window (too short for one sequence of %d frames, or its windows were "
+                        "dropped at gaps in its sweep chain: %s)", split, scene_of(path), window_len, grid_dropped)
+            empty.append(scene_of(path))
             continue
         keep = np.ones(starts.size, dtype=bool)
         if disjoint_only:
@@ -132,7 +146,17 @@ def list_windows(paths: Sequence[Path], window_len: int, disjoint_only: bool, pe
         if per_scene is not None:
             idx = idx[:per_scene]
         refs.extend(WindowRef(scene_of(path), path, int(i), int(starts[i])) for i in idx)
-    return refs
+    return refs, window_counts(split, len(refs), len(paths), empty, dropped)
+
+
+def window_counts(split: str, windows: int, scenes: int, empty: list[str], dropped: dict) -> dict:
+    """A split's window counts against the paper's (``PAPER_WINDOWS``), as ``meta.json`` keeps them."""
+    paper = PAPER_WINDOWS.get(split)
+    log.info("%s: %d windows from %d scenes (the paper: %s); %d scene(s) without a window; the grids stage "
+             "dropped %d window(s) at gaps in the sweep chain", split, windows, scenes,
+             f"{paper:,}" if paper else "-", len(empty), dropped["at_gap"])
+    return {"scenes": scenes, "scenes_without_window": empty, "grid_windows_dropped": dropped,
+            "paper_count": paper}
 
 
 def resize_frames(frames_u8: np.ndarray, size: int) -> np.ndarray:
@@ -283,8 +307,10 @@ def build_sequences(
     # before the output folder exists: a mismatch is found in seconds and leaves nothing
     made_with = check_made_alike([Path(p) for p in [*train_paths, *test_paths]], window_len, expect)
     with atomic_path(out_dir, directory=True) as tmp_dir:
-        train_refs = list_windows([Path(p) for p in train_paths], window_len, disjoint_only=False, per_scene=None)
-        test_refs = list_windows([Path(p) for p in test_paths], window_len, disjoint_only=True, per_scene=test_per_scene)
+        train_refs, train_counts = list_windows([Path(p) for p in train_paths], window_len, disjoint_only=False,
+                                                per_scene=None, split="train")
+        test_refs, test_counts = list_windows([Path(p) for p in test_paths], window_len, disjoint_only=True,
+                                              per_scene=test_per_scene, split="test")
         for split, refs, paths in (("train", train_refs, train_paths), ("test", test_refs, test_paths)):
             if paths and not refs:
                 names = [str(p) for p in paths]
@@ -304,8 +330,8 @@ def build_sequences(
             "velocity": {"channels": ["v_col", "v_row"], "dtype": "float16", "unit": "m/s",
                          "axes": "image axes: v_col along increasing column (right), v_row along increasing "
                                  "row (down); over the ground; 0 where the filter has no estimate"},
-            "train": train,
-            "test": test,
+            "train": {**train, **train_counts},
+            "test": {**test, **test_counts},
             # what every grid file was made with (storage.PER_SCENE keys aside), for the
             # stages downstream to compare against
             "grids": made_with,

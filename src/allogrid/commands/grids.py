@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
              cfg.filter_cells, cfg.resolution_m, device)
     result = run_scene(itertools.chain([first], frames), cfg, wcfg, device, boxes_at, static_lookup,
                        n_frames_hint=n_hint)
-    meta = grid_meta(args.scene, ds, cfg, wcfg, result.frames)
+    meta = {**grid_meta(args.scene, ds, cfg, wcfg, result.frames), **result.extra}
     storage.write(args.out, result.arrays, meta)
     fps = result.frames / result.filter_s if result.filter_s > 0 else None
     report = {
@@ -99,8 +99,11 @@ def run(args: argparse.Namespace) -> int:
                    "device": str(device), "threads": torch.get_num_threads()},
     }
     write_text_atomic(accuracy_path(args.out), json.dumps(report, indent=1) + "\n")
-    log.info("scene %s: %d frames, %d windows, filter %.1f frames/s, total %.1f s", args.scene,
-             result.frames, len(result.arrays["window_start"]), fps or 0.0, result.total_s)
+    dropped = result.extra["windows_dropped"]
+    log.info("scene %s: %d frames, %d windows (%d dropped across %d gap(s) in the sweep chain, %d at the "
+             "scene's end), filter %.1f frames/s, total %.1f s", args.scene, result.frames,
+             len(result.arrays["window_start"]), dropped["at_gap"], len(result.extra["frame_gaps"]),
+             dropped["at_scene_end"], fps or 0.0, result.total_s)
     return 0
 
 

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from allogrid.atomic import write_text_atomic
+from allogrid.data import frame_clock
 from allogrid.data.points import read_points
 from allogrid.data.quaternions import quaternion_matrix, quaternion_yaw, quaternion_yaws
 from allogrid.errors import AllogridError
@@ -212,14 +213,9 @@ class IndexedScene:
 
     def frames(self, rate_hz: float = 10.0) -> Iterator[Frame]:
         """The scene's sweeps at ``rate_hz``: for each tick of a clock starting at the first
-        sweep, the sweep nearest in time (each sweep used at most once)."""
-        times = self.record["sweeps"]["timestamp_us"]
-        period_us = 1e6 / rate_hz
-        ticks = times[0] + np.arange(0, times[-1] - times[0] + period_us / 2, period_us)
-        pos = np.clip(np.searchsorted(times, ticks), 1, len(times) - 1)
-        nearer_left = (ticks - times[pos - 1]) <= (times[pos] - ticks)
-        chosen = np.unique(np.where(nearer_left, pos - 1, pos)) if len(times) > 1 else np.array([0])
-        for i in chosen:
+        sweep, the sweep nearest in time if it is within half a sweep period of the tick
+        (``allogrid.data.frame_clock``; a tick in a gap of the chain has no frame)."""
+        for i in frame_clock.frame_sweeps(self.record["sweeps"]["timestamp_us"], 1.0 / rate_hz):
             yield self.frame(int(i))
 
     def frame(self, i: int) -> Frame:

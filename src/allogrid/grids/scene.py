@@ -6,6 +6,12 @@ filter needs a few frames before its evidence means anything), the next ones eve
 rendered once; its allo view once per window it belongs to (windows overlap when the
 stride is shorter than T, and each window has its own anchor). Each view comes with the
 filter's per-cell velocity in that view's image axes (``allogrid.grids.velocity``).
+
+A gap in the sweep chain (a tick of the ``dt_s`` clock without a frame, or a frame more than
+``frame_clock.TOLERANCE_S`` off its tick) ends every window open across it, unmade; the filter predicts
+over the real elapsed time there, and the next window starts ``warmup_s`` after the gap,
+on the stride counted from there. The gaps and the windows dropped are in
+``SceneResult.extra`` (the grid file's meta, the log).
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from allogrid.data import frame_clock
 from allogrid.grids import common_region, velocity, views
 from allogrid.grids.accuracy import AccuracyScorer
 from allogrid.grids.config import GridsConfig, WindowConfig
@@ -49,6 +56,44 @@ class SceneResult:
     extra: dict = field(default_factory=dict)
 
 
+@dataclass
+class _Gaps:
+    """The scene's gaps so far (``allogrid.data.frame_clock``): where windows may start,
+    what was dropped and why."""
+
+    dt_s: float
+    resume: int = 0  # the first frame after the latest gap
+    first_us: int | None = None
+    previous: tuple[int, int] | None = None  # (tick, timestamp [us]) of the frame before
+    found: list = field(default_factory=list)
+    dropped_at_gap: int = 0
+
+    def step(self, k: int, timestamp_us: int, open_windows: list) -> float:
+        """The filter's time step to frame ``k``; at a gap (a skipped tick, or a frame off its
+        tick by more than the tolerance) the open windows are dropped."""
+        if self.first_us is None:
+            self.first_us = timestamp_us
+        tick, off_s = frame_clock.tick_of(timestamp_us, self.first_us, self.dt_s)
+        previous, self.previous = self.previous, (tick, timestamp_us)
+        if previous is None:
+            return self.dt_s
+        if tick == previous[0] + 1 and abs(off_s) <= frame_clock.TOLERANCE_S:
+            return self.dt_s
+        step = (timestamp_us - previous[1]) * 1e-6
+        self.found.append({"after_frame": k - 1, "step_s": round(step, 6)})
+        self.dropped_at_gap += len(open_windows)
+        log.warning("frames %d and %d are %.3f s apart, not %.3f s +- %.3f s (a gap in the sweep chain): "
+                    "%d window(s) open across it dropped", k - 1, k, step, self.dt_s, frame_clock.TOLERANCE_S,
+                    len(open_windows))
+        open_windows.clear()
+        self.resume = k
+        return step
+
+    def opens_window(self, k: int, wcfg: WindowConfig) -> bool:
+        since = k - self.resume - wcfg.first_frame
+        return since >= 0 and since % wcfg.window_stride == 0
+
+
 def run_scene(
     frames: Iterable,
     cfg: GridsConfig,
@@ -67,28 +112,29 @@ def run_scene(
     allo_spec = views.allo_spec(cfg.size_m, cfg.resolution_m, cfg.allo_ahead_m)
     h = ego_spec.cells
     T = wcfg.frames
-    first = wcfg.first_frame
     filt = None
     scorer = None
     if boxes_at is not None and static_lookup is not None:
         scorer = AccuracyScorer(cfg.accuracy, static_lookup, cfg.sensor.max_range_m)
     open_windows: list[_Window] = []
     done: list[_Window] = []
+    gaps = _Gaps(wcfg.dt_s)
     filter_s = 0.0
     k = -1
     for k, frame in enumerate(progress(frames, total=n_frames_hint, desc="grids", unit="frame")):
         pose = np.array([frame.ego_xy_m[0], frame.ego_xy_m[1], frame.ego_yaw_rad], dtype=np.float64)
         if filt is None:
             filt = DynamicGridFilter(cfg, frame.ego_xy_m, device=device)
+        dt_s = gaps.step(k, frame.timestamp_us, open_windows)
         t0 = time.perf_counter()
-        info = filt.step(frame.points_ego, frame.sensor_xyz_ego_m, frame.ego_xy_m, frame.ego_yaw_rad, wcfg.dt_s)
+        info = filt.step(frame.points_ego, frame.sensor_xyz_ego_m, frame.ego_xy_m, frame.ego_yaw_rad, dt_s)
         if filt.device.type == "cuda":
             torch.cuda.synchronize()
         filter_s += time.perf_counter() - t0
         if scorer is not None:
             scorer.update(frame.timestamp_us * 1e-6, filt, info.hits, boxes_at(frame.timestamp_us),
                           frame.ego_xy_m, info.m_free)
-        if k >= first and (k - first) % wcfg.window_stride == 0:
+        if gaps.opens_window(k, wcfg):
             open_windows.append(_Window(
                 k, np.zeros((T, 3, h, h), np.uint8), np.zeros((T, 3, h, h), np.uint8),
                 np.zeros((T, 2, h, h), velocity.DTYPE), np.zeros((T, 2, h, h), velocity.DTYPE),
@@ -114,7 +160,9 @@ def run_scene(
         log.info("dropping %d window(s) that do not fit in the scene's %d frames", len(open_windows), n_frames)
     arrays = _stack(done, allo_spec, ego_spec, T, h)
     accuracy = scorer.result() if scorer is not None else None
-    return SceneResult(arrays, accuracy, n_frames, filter_s, time.perf_counter() - t_start)
+    extra = {"frame_gaps": gaps.found,
+             "windows_dropped": {"at_gap": gaps.dropped_at_gap, "at_scene_end": len(open_windows)}}
+    return SceneResult(arrays, accuracy, n_frames, filter_s, time.perf_counter() - t_start, extra)
 
 
 def render_views(filt, requests) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -45,7 +45,7 @@ FORMAT_VERSION = 2
 ZLIB_LEVEL = 1
 # meta keys that describe the file's own scene; every other key records how the file was
 # made and must agree between the grid files a later stage combines
-PER_SCENE = frozenset({"scene", "scene_frames"})
+PER_SCENE = frozenset({"scene", "scene_frames", "frame_gaps", "windows_dropped"})
 REQUIRED = {
     "ego": np.uint8, "allo": np.uint8, "ego_velocity": np.float16, "allo_velocity": np.float16,
     "common_ego": np.bool_, "common_allo": np.bool_,

@@ -3,5 +3,6 @@
 The modules, in the order a scene is made: ``world`` (roads and static structure),
 ``paths`` (lane routes, sidewalk walks), ``traffic`` (who drives and walks where),
 ``agents`` (the interaction model), ``lidar`` (ray casting), ``scene`` (one scene's
-simulation), ``writer`` (nuScenes records and sweep files), ``dataroot`` (all scenes).
+simulation), ``writer`` (nuScenes records and sweep files), ``dataroot`` (all scenes). ``gaps`` puts a
+gap into a written scene's sweep chain (tests); ``full_size`` writes tables at nuScenes' size.
 """

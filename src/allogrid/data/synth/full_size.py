@@ -7,7 +7,10 @@ this writes a version folder of that size and shape: the first scenes are copies
 of a generated synthetic dataroot, with their real lidar sweeps (hard links) and
 annotations; every other scene is metadata alone, a straight drive whose sweeps name files
 that hold no points. Every scene has the camera and radar records a reader must skip, at
-nuScenes' rates. Scene names are the official ones of the version's split, so that a run of
+nuScenes' rates. ``sweep_drop_rate`` leaves out that share of the LIDAR_TOP sweeps that are
+not keyframes, each on its own (a chain with a sweep missing now and then, as recordings
+have: the grids stage makes no window across the gap, ``allogrid.data.frame_clock``); the
+default 0 keeps every sweep. Scene names are the official ones of the version's split, so that a run of
 the paper profile plans with them. ``v1.0-test`` is written as nuScenes ships it: without
 annotations or instances.
 
@@ -24,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from allogrid.data.tables import TABLES
+from allogrid.errors import AllogridError
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +67,10 @@ def _link(tokens: list[str]) -> tuple[list[str], list[str]]:
 class _Writer:
     """Accumulates the records of every table, scene after scene."""
 
-    def __init__(self, shared: dict[str, list[dict]]):
+    def __init__(self, shared: dict[str, list[dict]], sweep_drop_rate: float = 0.0):
+        if not 0.0 <= sweep_drop_rate < 1.0:
+            raise AllogridError(f"sweep_drop_rate is {sweep_drop_rate!r}, expected a share in [0, 1)")
+        self.sweep_drop_rate = sweep_drop_rate
         self.tables: dict[str, list[dict]] = {t: [] for t in TABLES}
         for table in ("category", "attribute", "visibility"):
             self.tables[table] = list(shared[table])
@@ -78,6 +85,12 @@ class _Writer:
         samples = _chain(tables["sample"], scene["first_sample_token"])
         sample_tokens = {s["token"] for s in samples}
         lidar = [r for r in tables["sample_data"] if r["sample_token"] in sample_tokens]
+        if self.sweep_drop_rate:
+            keep = self._kept(k, np.array([r["is_key_frame"] for r in lidar]))
+            lidar = [{**r} for r, kept in zip(lidar, keep, strict=True) if kept]
+            prev, nxt = _link([r["token"] for r in lidar])
+            for r, p, n in zip(lidar, prev, nxt, strict=True):
+                r["prev"], r["next"] = p, n
         poses = {p["token"]: p for p in tables["ego_pose"]}
         times = np.array([r["timestamp"] for r in lidar], dtype=np.int64)
         xy = np.array([poses[r["ego_pose_token"]]["translation"][:2] for r in lidar])
@@ -143,6 +156,9 @@ class _Writer:
             # a sweep belongs to the next keyframe at or after it (the devkit's convention)
             sample_of = np.clip(np.searchsorted(key_times, times), 0, len(samples) - 1)
             sample_of = np.where(is_key, key_of, sample_of)
+            if channel == "LIDAR_TOP" and self.sweep_drop_rate:
+                keep = self._kept(k, is_key)
+                times, is_key, sample_of = times[keep], is_key[keep], sample_of[keep]
             sd_tokens = _tok(10 + c, k, np.arange(len(times)))
             pose_tokens = _tok(40 + c, k, np.arange(len(times)))
             calib_token = _tok(70 + c, k, 0)[0]
@@ -167,6 +183,11 @@ class _Writer:
                 "token": pose, "timestamp": t, "rotation": [c, 0.0, 0.0, sn], "translation": [x, y, 0.0],
             } for pose, t, c, sn, x, y in zip(pose_tokens, stamps, np.cos(yaw / 2).tolist(), np.sin(yaw / 2).tolist(),
                                               xy[:, 0].tolist(), xy[:, 1].tolist(), strict=True))
+
+    def _kept(self, k: int, is_key: np.ndarray) -> np.ndarray:
+        """Which of scene ``k``'s sweeps stay: every keyframe, the rest but ``sweep_drop_rate``."""
+        rng = np.random.default_rng([k, 1])
+        return is_key | (rng.random(len(is_key)) >= self.sweep_drop_rate)
 
     def _boxes(self, k: int, samples: list[dict], pose_at) -> None:
         n_tracks = BOXES_PER_SAMPLE * len(samples) // SAMPLES_PER_TRACK
@@ -204,21 +225,23 @@ def _chain(samples: list[dict], first: str) -> list[dict]:
 
 
 def write_version(synth_root: str | Path, synth_version: str, out_root: str | Path, version: str,
-                  real_scenes: int = 2, scenes: int | None = None, copy_from: int = 0) -> Path:
+                  real_scenes: int = 2, scenes: int | None = None, copy_from: int = 0,
+                  sweep_drop_rate: float = 0.0) -> Path:
     """Write ``out_root/version`` at the size of nuScenes' ``version``; returns its folder.
 
     The first ``real_scenes`` scenes are copies of the synthetic dataroot's (lidar files
     linked); the rest are metadata alone, their LIDAR_TOP records naming files that exist
     (symbolic links to one empty file, so that a check that every file is present passes)
     but hold no points. The copies are of the synthetic scenes from the ``copy_from``-th in
-    its scene table on. ``scenes`` caps the count (tests); default: the whole version."""
+    its scene table on. ``scenes`` caps the count (tests); default: the whole version.
+    ``sweep_drop_rate``: the share of non-keyframe LIDAR_TOP sweeps left out (module docstring)."""
     import orjson
 
     synth_root, out_root = Path(synth_root), Path(out_root)
     src = {t: orjson.loads((synth_root / synth_version / f"{t}.json").read_bytes()) for t in TABLES}
     names = official_names(version)[:scenes]
     annotate = version != "v1.0-test"
-    writer = _Writer(src)
+    writer = _Writer(src, sweep_drop_rate)
     base_t0 = 1_533_000_000_000_000
     copied = src["scene"][copy_from:copy_from + real_scenes]
     for k, name in enumerate(names):
