@@ -24,6 +24,7 @@ from allogrid.models.toy import TINY_CONFIGS, moving_boxes, tiny_params, write_t
 from allogrid.training.methods import create_method
 
 REPO = Path(__file__).resolve().parents[1]
+VELOCITY = "train_last_input_velocity_16.npy"  # the sequences stage's name at 16 px
 NETS = ("predrnn", "prednet", "lmc")
 torch.set_num_threads(1)
 
@@ -146,28 +147,28 @@ def test_train_command_reads_the_velocity_file(tmp_path):
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     seq = tmp_path / "seq" / "allo"
     write_toy_sequences(seq, 8, 7, 16, seed=3)
-    x, v = np.load(seq / "train_16.npy"), np.load(seq / "train_velocity_16.npy").astype(np.float32)
-    (seq / "train_velocity_16.npy").rename(tmp_path / "velocity.npy")
+    x, v = np.load(seq / "train_16.npy"), np.load(seq / VELOCITY).astype(np.float32)
+    (seq / VELOCITY).rename(tmp_path / "velocity.npy")
     env = {**os.environ, "ALLOGRID_NO_PROGRESS": "1", "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "allogrid.cli", "train", "--params", str(tmp_path / "params.yaml"), "--net",
            "predrnn", "--frame", "allo", "--sequences", str(seq), "--out", str(tmp_path / "m"), "--device", "cpu"]
 
     missing = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    assert missing.returncode == 2 and "train_velocity_16.npy" in missing.stderr, missing.stderr
+    assert missing.returncode == 2 and VELOCITY in missing.stderr, missing.stderr
     assert "Traceback" not in missing.stderr
 
     # a damaged velocity file is refused by name before any training
     good = (tmp_path / "velocity.npy").read_bytes()
-    (seq / "train_velocity_16.npy").write_bytes(good[: len(good) // 2])
+    (seq / VELOCITY).write_bytes(good[: len(good) // 2])
     cut = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    assert cut.returncode == 2 and "train_velocity_16.npy" in cut.stderr and "Traceback" not in cut.stderr, cut.stderr
+    assert cut.returncode == 2 and VELOCITY in cut.stderr and "Traceback" not in cut.stderr, cut.stderr
     bad = v.astype(np.float16)
-    bad[5, 2, 0, 3, 3] = np.nan
-    np.save(seq / "train_velocity_16.npy", bad)
+    bad[5, 0, 3, 3] = np.nan
+    np.save(seq / VELOCITY, bad)
     nan = subprocess.run(cmd, env=env, capture_output=True, text=True)
     assert nan.returncode == 2 and "windows [5]" in nan.stderr and "not finite" in nan.stderr, nan.stderr
     assert not (tmp_path / "m").exists()  # refused before the output folder was made
-    (tmp_path / "velocity.npy").rename(seq / "train_velocity_16.npy")
+    (tmp_path / "velocity.npy").rename(seq / VELOCITY)
     subprocess.run(cmd, env=env, check=True, capture_output=True)
     summary = json.loads((tmp_path / "m" / "train.json").read_text())
     assert summary["config"]["net_config"]["residual_base"] == "extrapolation"
@@ -176,7 +177,7 @@ def test_train_command_reads_the_velocity_file(tmp_path):
     assert len(summary["config"]["velocity_sha256"]) == 64
     p = load_predictor("predrnn", "allo", model_path=tmp_path / "m" / "model.pt")
     assert p.needs_velocity and p.net_config["residual_base"] == "extrapolation"
-    y = p.predict(x[:2, :3], velocity=v[:2, 2])
+    y = p.predict(x[:2, :3], velocity=v[:2])
     assert y.shape == (2, 4, 3, 16, 16)
     with pytest.raises(AllogridError, match="velocity"):
         p.predict(x[:2, :3])

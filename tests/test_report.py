@@ -17,6 +17,7 @@ from allogrid.metrics.lpips import LPIPS, LPIPS_FORMAT
 
 ROOT = Path(__file__).resolve().parents[1]
 N, T, SIZE = 4, 35, 32
+FRAMES_IN = 10  # params.yaml's sequence.frames_in
 
 
 def write_sequences(root: Path, frame: str, seed: int) -> None:
@@ -39,12 +40,13 @@ def write_sequences(root: Path, frame: str, seed: int) -> None:
     # the filter's velocity on the agent: 1/3 px per frame to the right = 1/3 * 0.5 m / 0.1 s
     velocity = np.zeros((N, T, 2, SIZE, SIZE), np.float16)
     velocity[:, :, 0] = (frames[:, :, 1] > 0) * (0.5 / 3 / 0.1)
-    np.save(d / f"test_velocity_{SIZE}.npy", velocity)
+    np.save(d / f"test_last_input_velocity_{SIZE}.npy", velocity[:, FRAMES_IN - 1])
     np.save(d / f"test_{SIZE}.npy", frames)
     np.save(d / f"test_mask_{SIZE}.npy", mask)
     np.save(d / "test_ego_pose.npy", pose)
     windows = [{"scene": f"scene-{i // 2:04d}", "start_frame": 35 * (i % 2)} for i in range(N)]
     (d / "meta.json").write_text(json.dumps({"frame": frame, "size_m": SIZE * 0.5, "dt_s": 0.1,
+                                             "velocity": {"frame": FRAMES_IN - 1},
                                              "test": {"count": N, "windows": windows}}))
 
 

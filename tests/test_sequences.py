@@ -58,15 +58,41 @@ def test_split_windows_masks_and_sizes(tmp_path):
     assert test20.shape == (2, T, 3, 20, 20) and mask20.shape == (2, T, 20, 20)
     assert not test20.transpose(0, 1, 3, 4, 2)[~mask20].any(), "nothing may survive outside the mask"
 
-    # the velocities beside the images: native size unchanged, test set masked like the frames
-    np.testing.assert_array_equal(np.load(out / "train_velocity_40.npy"), a["velocity"])
-    np.testing.assert_array_equal(np.load(out / "test_velocity_40.npy"),
-                                  b["velocity"][rows] * b["common"][rows][:, :, None])
-    vel20 = np.load(out / "test_velocity_20.npy")
-    assert vel20.dtype == np.float16 and vel20.shape == (2, T, 2, 20, 20)
-    assert not vel20.transpose(0, 1, 3, 4, 2)[~mask20].any()
+    # the last input frame's velocity (frames_in = 3: frame 2), nothing of the other frames:
+    # native size unchanged, test set masked like the frames
+    np.testing.assert_array_equal(np.load(out / "train_last_input_velocity_40.npy"), a["velocity"][:, 2])
+    np.testing.assert_array_equal(np.load(out / "test_last_input_velocity_40.npy"),
+                                  b["velocity"][rows, 2] * b["common"][rows, 2][:, None])
+    vel20 = np.load(out / "test_last_input_velocity_20.npy")
+    assert vel20.dtype == np.float16 and vel20.shape == (2, 2, 20, 20)
+    assert not vel20.transpose(0, 2, 3, 1)[~mask20[:, 2]].any()
+    # what no later stage reads is not written
+    assert sorted(f.name for f in out.glob("*velocity*")) == [f"{split}_last_input_velocity_{size}.npy"
+                                                              for split in ("test", "train") for size in (20, 40)]
+    assert not (out / "train_ego_pose.npy").exists()
+    # the files are the bytes split_bytes counts (what the free-space check asks for)
+    from allogrid.sequences import split_bytes
+    written = {split: sum(f.stat().st_size for f in out.glob(f"{split}_*.npy")) for split in ("train", "test")}
+    assert written == {"train": split_bytes(3, T, 3, [20, 40], masked=False),
+                       "test": split_bytes(2, T, 3, [20, 40], masked=True)}
     saved = json.loads((out / "meta.json").read_text())
     assert saved["size_m"] == 60.0 and saved["dt_s"] == 0.1 and saved["velocity"]["unit"] == "m/s"
+    assert saved["velocity"]["frame"] == 2
+
+
+def test_no_room_for_the_split_is_refused_before_writing(tmp_path, monkeypatch):
+    from allogrid import atomic
+
+    grids = tmp_path / "grids"
+    grids.mkdir()
+    write_grid_file(grids / "s-train.npz", [20, 23, 26])
+    write_grid_file(grids / "s-test.npz", [20, 27], seed=1)
+    monkeypatch.setattr(atomic, "free_bytes", lambda path: 10_000)
+    out = tmp_path / "seq"
+    with pytest.raises(AllogridError, match=r"not enough space to write the allo sequences .* GB needed "
+                                            r"\(train 0\.\d+ GB, test 0\.\d+ GB\), 0\.00 GB free"):
+        build_sequences([grids / "s-train.npz"], [grids / "s-test.npz"], "allo", [20, 40], T, 5, out)
+    assert not out.exists() and list(tmp_path.iterdir()) == [grids]
 
 
 def test_per_scene_cap_and_missing_file(tmp_path):

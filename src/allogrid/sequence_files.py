@@ -20,31 +20,41 @@ def velocity_pixels_per_frame(velocity_mps: np.ndarray, size_m: float, dt_s: flo
     return np.asarray(velocity_mps, dtype=np.float32) * np.float32(dt_s * size / size_m)
 
 
+def velocity_name(split: str, size: int) -> str:
+    """The file of a split's last-input-frame velocity at ``size`` px."""
+    return f"{split}_last_input_velocity_{size}.npy"
+
+
 def load_last_input_velocity(frame_dir: Path, split: str, size: int, frames_in: int, frames_shape, *,
                              frame: str | None = None) -> np.ndarray:
     """The filter's velocity at the last input frame of every ``split`` window, (N, 2, size, size)
     float32 pixels per frame (v_col, v_row), checked against the windows' ``frames_shape``
-    (N, T, 3, size, size): what the ``extrapolation`` baseline and the networks with
+    (N, T, 3, size, size) and against ``frames_in`` (the folder's meta names the frame it
+    kept): what the ``extrapolation`` baseline and the networks with
     ``residual_base: extrapolation`` read. ``frame``: the frame kind ("allo" or "ego") the
     folder's meta.json must describe, which the commands pass (``--sequences`` may name a
     folder of any name); without it, the folder's name (resources/sequences/<frame>)."""
     from allogrid.npy import open_npy
 
     frame_dir = Path(frame_dir)
-    path, meta_path = frame_dir / f"{split}_velocity_{size}.npy", frame_dir / "meta.json"
+    path, meta_path = frame_dir / velocity_name(split, size), frame_dir / "meta.json"
     if not path.is_file():
-        raise AllogridError(f"missing {path}: the sequences stage writes it from grid files of format 2 "
-                            "(rerun `allogrid grids` and `allogrid sequences` if yours predate it)")
+        raise AllogridError(f"missing {path}: the sequences stage writes it (a folder of an older `allogrid sequences` "
+                            "kept the velocity of every frame as <split>_velocity_<size>.npy: rerun `allogrid sequences`)")
     meta = read_meta(frame_dir, frame_dir.name if frame is None else frame)
     if "size_m" not in meta or "dt_s" not in meta:
         raise AllogridError(f"{meta_path}: needs the views' size_m and dt_s to turn {path.name} into pixels per frame "
                             "(written by `allogrid sequences`)")
-    velocity = open_npy(path, f"float16 (N, T, 2, {size}, {size}), written by `allogrid sequences`")
-    want = (frames_shape[0], frames_shape[1], 2, size, size)
+    kept = meta.get("velocity", {}).get("frame") if isinstance(meta.get("velocity"), dict) else None
+    if kept != frames_in - 1:
+        raise AllogridError(f"{meta_path}: velocity.frame is {kept!r}, expected {frames_in - 1} (the last of "
+                            f"frames_in = {frames_in} input frames): rerun `allogrid sequences` with these parameters")
+    velocity = open_npy(path, f"float16 (N, 2, {size}, {size}), written by `allogrid sequences`")
+    want = (frames_shape[0], 2, size, size)
     if velocity.dtype != np.float16 or velocity.shape != want:
         raise AllogridError(f"{path}: expected float16 {want} (beside {split}_{size}.npy), "
                             f"got {velocity.dtype} {velocity.shape}")
-    out = velocity_pixels_per_frame(velocity[:, frames_in - 1], meta["size_m"], meta["dt_s"], size)
+    out = velocity_pixels_per_frame(velocity, meta["size_m"], meta["dt_s"], size)
     if not np.isfinite(out).all():
         bad = np.flatnonzero(~np.isfinite(out).all(axis=(1, 2, 3)))[:5].tolist()
         raise AllogridError(f"{path}: velocities of windows {bad} are not finite (expected m/s from the grid filter)")

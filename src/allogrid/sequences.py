@@ -6,18 +6,24 @@ input size a network asks for, and prepares the test set as the paper does (Sect
 outside the common region of each frame both grids are blacked out, inputs and targets
 alike, so allo- and ego-centric predictions are scored on the same part of the scene.
 
-Outputs (one folder per frame kind, see docs/architecture.md):
+Outputs (one folder per frame kind, see docs/file-formats.md), only what a later stage reads:
 
 - ``train_<size>.npy``  uint8 (N, T, 3, size, size), all windows of the training scenes
 - ``test_<size>.npy``   uint8 (N, T, 3, size, size), the disjoint test windows, masked
 - ``test_mask_<size>.npy`` bool (N, T, size, size), the common region at that size
-- ``train_velocity_<size>.npy``, ``test_velocity_<size>.npy`` float16 (N, T, 2, size, size):
-  the filter's per-cell velocity (v_col, v_row) [m/s] in the view's image axes, resized
-  with the images (magnitudes stay m/s: a pixel's displacement per frame is
-  ``v * dt_s / (size_m / size)``) and, in the test set, zero outside the common region
+- ``train_last_input_velocity_<size>.npy``, ``test_last_input_velocity_<size>.npy``
+  float16 (N, 2, size, size): the filter's per-cell velocity (v_col, v_row) [m/s] at each
+  window's last input frame (the only frame the extrapolation baseline and the hybrid heads
+  read), in the view's image axes, resized with the images (magnitudes stay m/s: a pixel's
+  displacement per frame is ``v * dt_s / (size_m / size)``) and, in the test set, zero
+  outside the common region
 - ``test_ego_pose.npy`` float64 (N, T, 3), ego x, y [m] and yaw [rad] in the global frame
-- ``meta.json``         which scene and window every row came from, sizes, counts, the
-  views' side ``size_m`` and ``dt_s`` (to turn the velocities into pixels per frame)
+- ``meta.json``         which scene and window every row came from, sizes, counts (against
+  the paper's, and the scenes left without a window), the views' side ``size_m`` and
+  ``dt_s`` (to turn the velocities into pixels per frame)
+
+Before writing, the output's file system is checked for room for the whole folder
+(``split_bytes``).
 
 What reads these folders (training, evaluation, the report) is in allogrid.sequence_files.
 """
@@ -35,6 +41,8 @@ import numpy as np
 from allogrid.atomic import atomic_path
 from allogrid.errors import AllogridError
 from allogrid.grids import storage
+from allogrid.progress import progress
+from allogrid.sequence_files import velocity_name
 from allogrid.values import is_count
 
 log = logging.getLogger(__name__)
@@ -238,39 +246,78 @@ def _load_windows(refs: Sequence[WindowRef], frame: str, with_mask: bool):
         yield path, x[rows], v[rows], (mask[rows] if with_mask else None), pose[rows]
 
 
-def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out_dir: Path, split: str, masked: bool) -> dict:
-    """Write ``<split>_<size>.npy`` (and masks and poses when ``masked``) into ``out_dir``.
+def split_bytes(n: int, t: int, c: int, sizes: Sequence[int], masked: bool) -> int:
+    """The bytes ``build_split`` writes for ``n`` windows of ``t`` frames of ``c`` channels:
+    per size the uint8 frames and the float16 velocity of the last input frame (2
+    channels); with ``masked`` (the test split) also a bool mask per frame and the float64
+    poses. 128 bytes of ``.npy`` header per file."""
+    per_window = sum(t * c * s * s + 2 * 2 * s * s + (t * s * s if masked else 0) for s in sizes)
+    per_window += t * 3 * 8 if masked else 0
+    files = len(sizes) * (3 if masked else 2) + (1 if masked else 0)
+    return n * per_window + 128 * files
 
+
+def check_free_space(out_dir: Path, frame: str, needed: dict[str, int]) -> None:
+    """Refuse, before anything is written, a sequences folder its file system has no room for."""
+    from allogrid.atomic import existing_folder, free_bytes
+
+    folder = existing_folder(Path(out_dir).parent)
+    free, total = free_bytes(folder), sum(needed.values())
+    log.info("%s: writing about %.2f GB (%s) into %s, %.2f GB free", frame, total / 1e9,
+             ", ".join(f"{split} {n / 1e9:.2f} GB" for split, n in needed.items()), out_dir, free / 1e9)
+    if free < total:
+        raise AllogridError(f"not enough space to write the {frame} sequences to {out_dir}: about {total / 1e9:.2f} GB "
+                            f"needed ({', '.join(f'{split} {n / 1e9:.2f} GB' for split, n in needed.items())}), "
+                            f"{free / 1e9:.2f} GB free on the file system of {folder} (free some space, or put "
+                            "resources/ on a larger file system, and rerun)")
+
+
+def window_shape(refs: Sequence[WindowRef], frame: str) -> tuple[int, int]:
+    """Frames and channels of the windows (the first file's; ``check_made_alike`` makes them alike)."""
+    with _open_grid_file(refs[0].path) as grid:
+        _, t, c, _, _ = grid[frame].shape
+    return int(t), int(c)
+
+
+def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out_dir: Path, split: str, masked: bool,
+                frames_in: int) -> dict:
+    """Write ``<split>_<size>.npy`` and ``<split>_last_input_velocity_<size>.npy`` (and, when
+    ``masked``, masks and poses) into ``out_dir``.
+
+    Of the velocity only the last input frame's is kept (frame ``frames_in - 1``): it is
+    all that the extrapolation baseline and the networks with an extrapolation base read.
     Arrays are written through memory maps one scene at a time, so a split larger than
     memory (the paper's 4,250 training windows at 192 px are 16 GB) streams to disk.
     ``out_dir`` is the temporary folder of an atomic write, so no file here needs its own.
     """
     if not refs:
         raise AllogridError(f"no {split} windows found: check the {split} scenes and the sequence.* lengths")
-    _, t, c, _, _ = _open_grid_file(refs[0].path)[frame].shape
+    t, c = window_shape(refs, frame)
     n = len(refs)
+    last = frames_in - 1
 
     def memmap(name, dtype, shape):
         return np.lib.format.open_memmap(out_dir / name, mode="w+", dtype=dtype, shape=shape)
 
     frames_out = {s: memmap(f"{split}_{s}.npy", np.uint8, (n, t, c, s, s)) for s in sizes}
     masks_out = {s: memmap(f"{split}_mask_{s}.npy", bool, (n, t, s, s)) for s in sizes} if masked else {}
-    velocity_out = {s: memmap(f"{split}_velocity_{s}.npy", np.float16, (n, t, 2, s, s)) for s in sizes}
+    velocity_out = {s: memmap(velocity_name(split, s), np.float16, (n, 2, s, s)) for s in sizes}
     poses = np.zeros((n, t, 3), dtype=np.float64)
     row = 0
-    for _path, x, v, mask, pose in _load_windows(refs, frame, with_mask=masked):
+    for _path, x, v, mask, pose in progress(_load_windows(refs, frame, with_mask=masked), total=n_files(refs),
+                                            desc=f"sequences {frame} {split}", unit="scene"):
         k = x.shape[0]
         if masked:
             x = x * mask[:, :, None]
             v = v * mask[:, :, None]
         for s in sizes:
             xs = resize_frames(x, s)
-            vs = resize_velocity(v, x, s)
+            vs = resize_velocity(v[:, last : last + 1], x[:, last : last + 1], s)[:, 0]
             if masked:
                 ms = resize_masks(mask, s)
                 # re-applied at the target size so nothing outside the region survives resampling
                 xs = xs * ms[:, :, None]
-                vs = vs * ms[:, :, None]
+                vs = vs * ms[:, last, None]
                 masks_out[s][row : row + k] = ms
             frames_out[s][row : row + k] = xs
             velocity_out[s][row : row + k] = vs
@@ -278,12 +325,28 @@ def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out
         row += k
     for arr in [*frames_out.values(), *masks_out.values(), *velocity_out.values()]:
         arr.flush()
-    np.save(out_dir / f"{split}_ego_pose.npy", poses)
+    if masked:
+        np.save(out_dir / f"{split}_ego_pose.npy", poses)
     return {
         "count": n,
         "frames": int(t),
         "windows": [{"scene": r.scene, "start_frame": r.start_frame} for r in refs],
     }
+
+
+def n_files(refs: Sequence[WindowRef]) -> int:
+    return len({ref.path for ref in refs})
+
+
+def _no_windows(split: str, paths: Sequence[Path], window_len: int) -> None:
+    names = [str(p) for p in paths]
+    if not names:
+        raise AllogridError(f"no {split} windows found: the {split} split has no scene (check the scene split)")
+    raise AllogridError(
+        f"no {split} windows found: {', '.join(names[:3])}{f' and {len(names) - 3} more' if len(names) > 3 else ''} "
+        f"hold{'s' if len(names) == 1 else ''} no window (an empty window axis; expected at least one "
+        f"window of sequence.frames_in + frames_out = {window_len} frames): a scene too short for one "
+        "sequence, its windows dropped at gaps in its sweep chain, or a grid file cut after `allogrid grids`")
 
 
 def build_sequences(
@@ -306,21 +369,20 @@ def build_sequences(
     out_dir = Path(out_dir)
     # before the output folder exists: a mismatch is found in seconds and leaves nothing
     made_with = check_made_alike([Path(p) for p in [*train_paths, *test_paths]], window_len, expect)
+    train_refs, train_counts = list_windows([Path(p) for p in train_paths], window_len, disjoint_only=False,
+                                            per_scene=None, split="train")
+    test_refs, test_counts = list_windows([Path(p) for p in test_paths], window_len, disjoint_only=True,
+                                          per_scene=test_per_scene, split="test")
+    for split, refs, paths in (("train", train_refs, train_paths), ("test", test_refs, test_paths)):
+        if not refs:
+            _no_windows(split, paths, window_len)
+    t, c = window_shape(test_refs, frame)
+    check_free_space(out_dir, frame, {"train": split_bytes(len(train_refs), t, c, sizes, masked=False),
+                                      "test": split_bytes(len(test_refs), t, c, sizes, masked=True)})
+    frames_in = int(made_with["frames_in"])
     with atomic_path(out_dir, directory=True) as tmp_dir:
-        train_refs, train_counts = list_windows([Path(p) for p in train_paths], window_len, disjoint_only=False,
-                                                per_scene=None, split="train")
-        test_refs, test_counts = list_windows([Path(p) for p in test_paths], window_len, disjoint_only=True,
-                                              per_scene=test_per_scene, split="test")
-        for split, refs, paths in (("train", train_refs, train_paths), ("test", test_refs, test_paths)):
-            if paths and not refs:
-                names = [str(p) for p in paths]
-                raise AllogridError(
-                    f"no {split} windows found: {', '.join(names[:3])}{f' and {len(names) - 3} more' if len(names) > 3 else ''} "
-                    f"hold{'s' if len(names) == 1 else ''} no window (an empty window axis; expected at least one "
-                    f"window of sequence.frames_in + frames_out = {window_len} frames): a scene too short for one "
-                    "sequence, or a grid file cut after `allogrid grids`")
-        train = build_split(train_refs, frame, sizes, tmp_dir, "train", masked=False)
-        test = build_split(test_refs, frame, sizes, tmp_dir, "test", masked=True)
+        train = build_split(train_refs, frame, sizes, tmp_dir, "train", masked=False, frames_in=frames_in)
+        test = build_split(test_refs, frame, sizes, tmp_dir, "test", masked=True, frames_in=frames_in)
         meta = {
             "frame": frame,
             "sizes": sizes,
@@ -328,6 +390,7 @@ def build_sequences(
             # the views' side and frame period turn the velocities into pixels per frame
             **view_geometry(test_refs[0].path),
             "velocity": {"channels": ["v_col", "v_row"], "dtype": "float16", "unit": "m/s",
+                         "frame": frames_in - 1, "shape": "(N, 2, size, size): the last input frame's",
                          "axes": "image axes: v_col along increasing column (right), v_row along increasing "
                                  "row (down); over the ground; 0 where the filter has no estimate"},
             "train": {**train, **train_counts},

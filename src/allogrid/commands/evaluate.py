@@ -2,7 +2,7 @@
 
 Reads ``<data>/<frame>/test_<size>.npy``, ``test_mask_<size>.npy`` and ``test_ego_pose.npy``
 (the sequences stage; for baselines that move cells along the filter's velocity also
-``test_velocity_<size>.npy`` and ``meta.json``), predicts every test sequence with ``allogrid.models.predict``, and
+``test_last_input_velocity_<size>.npy`` and ``meta.json``), predicts every test sequence with ``allogrid.models.predict``, and
 writes MSE, SSIM, LPIPS and the beyond-paper measures per predicted frame, their averages
 over the horizon and 95% bootstrap intervals (``--out``, JSON), the per-frame values
 (``--per-frame``, CSV) and the predictions of the qualitative sequences

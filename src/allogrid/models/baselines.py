@@ -9,7 +9,7 @@
 * ``extrapolation``: the grid filter's own prediction (the way a CMCDOT-style grid is
   projected forward for collision-risk estimation). The dynamic channel of the last frame
   moves cell by cell along the filter's velocity estimate of that frame (the sequences
-  stage's ``test_velocity_<size>.npy``), each agent on its own at constant velocity; static
+  stage's ``test_last_input_velocity_<size>.npy``), each agent on its own at constant velocity; static
   and unknown are held, as persistence holds them. Velocities are over the ground, so in
   the ego-centric frame the ego's own motion is not modelled (as persistence does not).
 * ``extrapolation_spread``: the same projection, each step's moved mass blurred by a

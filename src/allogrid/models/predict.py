@@ -75,7 +75,7 @@ class Predictor:
             return ()
         if velocity is None:
             raise AllogridError(f"{self.name}: needs the filter's velocity of the last input frame "
-                                "(test_velocity_<size>.npy of the sequences stage)")
+                                "(test_last_input_velocity_<size>.npy of the sequences stage)")
         v = torch.from_numpy(np.ascontiguousarray(velocity)) if isinstance(velocity, np.ndarray) else velocity
         want = (x.shape[0], 2, *x.shape[-2:])
         if tuple(v.shape) != want:

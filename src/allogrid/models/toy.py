@@ -92,9 +92,11 @@ def tiny_params(params: dict, size: int = 16, frames_in: int = 3, frames_out: in
     return p
 
 
-def write_toy_sequences(folder, n: int, frames: int, size: int, *, seed: int = 0, box_px: int = 3) -> None:
+def write_toy_sequences(folder, n: int, frames: int, size: int, *, seed: int = 0, box_px: int = 3,
+                        frames_in: int = 3) -> None:
     """A sequences-stage folder of moving-box training windows: ``train_<size>.npy``,
-    ``train_velocity_<size>.npy`` (float16 m/s) and the ``meta.json`` keys the readers check.
+    ``train_last_input_velocity_<size>.npy`` (float16 m/s at frame ``frames_in - 1``; the
+    default is ``tiny_params``') and the ``meta.json`` keys the readers check.
 
     The views are ``size`` metres wide and one second a frame, so a velocity in m/s is also
     one in pixels per frame. ``folder``'s name is the frame kind (``.../allo``).
@@ -102,9 +104,12 @@ def write_toy_sequences(folder, n: int, frames: int, size: int, *, seed: int = 0
     import json
     from pathlib import Path
 
+    from allogrid.sequence_files import velocity_name
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     x, v = moving_boxes(n, frames, size, box_px=box_px, seed=seed, with_velocity=True)
     np.save(folder / f"train_{size}.npy", x)
-    np.save(folder / f"train_velocity_{size}.npy", v.astype(np.float16))
-    (folder / "meta.json").write_text(json.dumps({"frame": folder.name, "size_m": float(size), "dt_s": 1.0}))
+    np.save(folder / velocity_name("train", size), v[:, frames_in - 1].astype(np.float16))
+    (folder / "meta.json").write_text(json.dumps({"frame": folder.name, "size_m": float(size), "dt_s": 1.0,
+                                                  "velocity": {"frame": frames_in - 1}}))

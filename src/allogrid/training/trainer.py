@@ -265,10 +265,10 @@ def set_up(job: Job) -> Session:
     method.rank, method.world = world.rank, world.size
     velocity, velocity_sha = None, None
     if model.needs_velocity:
-        from allogrid.sequence_files import load_last_input_velocity
+        from allogrid.sequence_files import load_last_input_velocity, velocity_name
 
         velocity = load_last_input_velocity(job.sequences_dir, "train", size, fin, arr.shape, frame=job.frame)
-        velocity_sha = file_sha256(job.sequences_dir / f"train_velocity_{size}.npy")
+        velocity_sha = file_sha256(job.sequences_dir / velocity_name("train", size))
     config = {
         "net": job.net, "frame": job.frame, "frames_in": fin, "frames_out": fout, "input_size": size,
         "lr": keys["lr"], "batch_size": global_batch, "epochs": keys["epochs"], "keep": keys["keep"],
