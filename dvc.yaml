@@ -90,7 +90,7 @@ stages:
       cmd: allogrid sequences --params params.yaml --frame ${item} --grids-dir resources/grids --out resources/sequences/${item}
       deps:
         - resources/grids
-        - src/allogrid/sequences.py
+        - src/allogrid/sequences
       params:
         - sequence
         # the set of every models.<net>.input_size (allogrid.workflow.DERIVED)

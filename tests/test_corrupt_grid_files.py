@@ -266,7 +266,7 @@ def test_sequences_record_of_negative_size_is_refused_by_evaluate(run, tmp_path)
 @pytest.mark.parametrize("key, value", [("dt_s", 0), ("dt_s", float("nan")), ("size_m", "60"), ("size_m", False)],
                          ids=["zero-dt", "nan-dt", "string-size", "bool-size"])
 def test_sequences_record_geometry_is_checked_by_its_reader(run, tmp_path, key, value):
-    from allogrid.sequence_files import read_meta
+    from allogrid.sequences.files import read_meta
 
     folder = tmp_path / "allo"
     shutil.copytree(run / "seq" / "allo", folder)
@@ -342,7 +342,7 @@ def test_velocity_is_read_from_a_sequences_folder_of_any_name(run, tmp_path):
 
 
 def test_the_frame_kind_is_still_checked_for_the_velocity(run, tmp_path):
-    from allogrid.sequence_files import load_last_input_velocity
+    from allogrid.sequences.files import load_last_input_velocity
 
     folder = tmp_path / "allo_v2"
     shutil.copytree(run / "seq" / "allo", folder)

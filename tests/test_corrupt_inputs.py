@@ -156,7 +156,7 @@ def test_grid_file_cut_in_half_is_named_by_sequences(run, tmp_path):
 
 def test_grid_file_with_a_damaged_member_is_named(run, tmp_path):
     """The zip directory intact, one array's bytes flipped: found when that array is read."""
-    from allogrid.sequences import build_sequences
+    from allogrid.sequences.build import build_sequences
 
     grids = tmp_path / "grids"
     grids.mkdir()
@@ -483,7 +483,7 @@ def test_grid_files_of_different_parameters_are_not_combined(run, tmp_path):
 
 
 def test_grid_files_must_match_the_run_and_their_names(run, tmp_path):
-    from allogrid.sequences import build_sequences
+    from allogrid.sequences.build import build_sequences
 
     params = yaml.safe_load((run / "params.yaml").read_text())
     seq = params["sequence"]
@@ -621,7 +621,7 @@ def test_a_test_set_of_another_run_is_refused(run, tmp_path):
     meta["frame"] = "ego"
     (data / "allo" / "meta.json").write_text(json.dumps(meta))
     with pytest.raises(AllogridError, match="describes 'ego' sequences, expected 'allo'"):
-        from allogrid.sequence_files import read_meta
+        from allogrid.sequences.files import read_meta
 
         read_meta(data / "allo", "allo")
 

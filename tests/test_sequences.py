@@ -7,7 +7,8 @@ import pytest
 
 from allogrid.errors import AllogridError
 from allogrid.grids.storage import FORMAT_VERSION
-from allogrid.sequences import build_sequences, resize_frames, resize_masks, resize_velocity
+from allogrid.sequences.build import build_sequences
+from allogrid.sequences.resize import resize_frames, resize_masks, resize_velocity
 
 T = 7  # frames per window in these tests
 
@@ -71,7 +72,7 @@ def test_split_windows_masks_and_sizes(tmp_path):
                                                               for split in ("test", "train") for size in (20, 40)]
     assert not (out / "train_ego_pose.npy").exists()
     # the files are the bytes split_bytes counts (what the free-space check asks for)
-    from allogrid.sequences import split_bytes
+    from allogrid.sequences.build import split_bytes
     written = {split: sum(f.stat().st_size for f in out.glob(f"{split}_*.npy")) for split in ("train", "test")}
     assert written == {"train": split_bytes(3, T, 3, [20, 40], masked=False),
                        "test": split_bytes(2, T, 3, [20, 40], masked=True)}

@@ -1,4 +1,4 @@
-# Train/test sets per frame kind, resized to every network input size (allogrid.sequences).
+# Train/test sets per frame kind, resized to every network input size (the package allogrid.sequences).
 
 
 rule sequences:

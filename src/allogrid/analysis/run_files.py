@@ -25,7 +25,7 @@ class SequencesFolder:
 
     @classmethod
     def open(cls, sequences_dir: str | Path, frame: str) -> SequencesFolder:
-        from allogrid.sequence_files import read_meta
+        from allogrid.sequences.files import read_meta
 
         path = Path(sequences_dir) / frame
         meta = read_meta(path, frame)
@@ -61,7 +61,7 @@ class SequencesFolder:
         return np.ones(shape[:2] + shape[3:], bool)
 
     def velocity(self, split: str, size: int) -> np.ndarray:
-        from allogrid.sequence_files import load_last_input_velocity
+        from allogrid.sequences.files import load_last_input_velocity
 
         return load_last_input_velocity(self.path, split, size, self.frames_in, self.windows(split, size).shape,
                                         frame=self.frame)

@@ -132,7 +132,7 @@ def checked_test_set(args, frame_dir: Path, seq: dict, size: int):
     """The test frames, masks and ego poses at ``size``, refused unless its folder's
     ``meta.json`` describes them and this run made them."""
     from allogrid.errors import AllogridError
-    from allogrid.sequence_files import check_meta_fits_run, read_meta
+    from allogrid.sequences.files import check_meta_fits_run, read_meta
 
     frames, masks, pose = load_test_set(frame_dir, size)
     # arrays of one sequences run: a test set copied in from another would be scored under
@@ -184,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.models import registry
     from allogrid.params import load
     from allogrid.report.selection import qualitative_indices
-    from allogrid.sequence_files import load_last_input_velocity
+    from allogrid.sequences.files import load_last_input_velocity
     from allogrid.writable import check_outputs
 
     params = load(args.params)

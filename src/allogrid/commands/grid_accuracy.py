@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.commands.grids import accuracy_path
     from allogrid.grids.accuracy import summary
     from allogrid.jsonfile import read_json
-    from allogrid.sequences import scene_of
+    from allogrid.sequences.windows import scene_of
     from allogrid.writable import check_outputs
 
     check_outputs(files=[args.out])

@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.report.horizons import markdown as horizons_markdown
     from allogrid.report.provenance import describe
     from allogrid.report.results import load_entries, load_predictions
-    from allogrid.sequence_files import read_meta
+    from allogrid.sequences.files import read_meta
     from allogrid.writable import check_outputs
 
     params = load(args.params)

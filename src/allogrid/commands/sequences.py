@@ -2,7 +2,7 @@
 
 Reads the `sequence` and `models` sections (input sizes) and the scene split; writes
 train/test arrays at every network input size, the test set blacked out outside the
-common region (see allogrid.sequences).
+common region (see the package allogrid.sequences).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ def run(args) -> int:
     from allogrid import params as P
     from allogrid.params import input_sizes
     from allogrid.scenes import scene_names
-    from allogrid.sequences import build_sequences
+    from allogrid.sequences.build import build_sequences
     from allogrid.writable import check_outputs
 
     params = P.load(args.params)

@@ -104,7 +104,7 @@ def write_toy_sequences(folder, n: int, frames: int, size: int, *, seed: int = 0
     import json
     from pathlib import Path
 
-    from allogrid.sequence_files import velocity_name
+    from allogrid.sequences.files import velocity_name
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -209,7 +209,7 @@ def training_windows(job: Job, size: int) -> tuple[Path, np.ndarray]:
     # the windows' record says which frame kind they are: an ego model trained on allo
     # grids (a folder passed by mistake) would otherwise be trained and scored silently
     # (training reads no sequence.dt_s: the velocities are converted with the folder's own)
-    from allogrid.sequence_files import check_meta_fits_run, read_meta
+    from allogrid.sequences.files import check_meta_fits_run, read_meta
 
     meta = read_meta(job.sequences_dir, job.frame)
     check_meta_fits_run(meta, job.sequences_dir, seq, "train", arr.shape[1], "the params file", check_dt=False)
@@ -265,7 +265,7 @@ def set_up(job: Job) -> Session:
     method.rank, method.world = world.rank, world.size
     velocity, velocity_sha = None, None
     if model.needs_velocity:
-        from allogrid.sequence_files import load_last_input_velocity, velocity_name
+        from allogrid.sequences.files import load_last_input_velocity, velocity_name
 
         velocity = load_last_input_velocity(job.sequences_dir, "train", size, fin, arr.shape, frame=job.frame)
         velocity_sha = file_sha256(job.sequences_dir / velocity_name("train", size))

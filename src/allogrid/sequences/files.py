@@ -1,7 +1,7 @@
 """Reading a sequences folder (``resources/sequences/<frame>/``), as training, evaluation and
 the report do: its ``meta.json`` checked to describe the frame kind and this run's
 horizon, and the filter's velocity at each window's last input frame in pixels per frame.
-The folder is written by ``allogrid sequences`` (allogrid.sequences).
+The folder is written by ``allogrid sequences`` (``allogrid.sequences.build``).
 """
 
 from __future__ import annotations
