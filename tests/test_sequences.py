@@ -13,7 +13,7 @@ from allogrid.sequences.resize import resize_frames, resize_masks, resize_veloci
 T = 7  # frames per window in these tests
 
 
-def write_grid_file(path, starts, h=40, seed=0):
+def write_grid_file(path, starts, h=40, seed=0, **meta):
     rng = np.random.default_rng(seed)
     s = len(starts)
     # at most 85 a channel: the three probabilities of a pixel sum to at most 255
@@ -29,7 +29,7 @@ def write_grid_file(path, starts, h=40, seed=0):
         ego_velocity=velocity, allo_velocity=velocity,
         window_start=np.asarray(starts, dtype=np.int32), ego_pose=pose,
         meta=np.array(json.dumps({"format_version": FORMAT_VERSION, "scene": path.name.removesuffix(".npz"),
-                                  "size_m": 60.0, "dt_s": 0.1, "frames_in": 3, "frames_out": T - 3})),
+                                  "size_m": 60.0, "dt_s": 0.1, "frames_in": 3, "frames_out": T - 3, **meta})),
     )
     return dict(ego=ego, allo=allo, common=common, pose=pose, velocity=velocity)
 
@@ -135,3 +135,19 @@ def test_resize_velocity_keeps_m_per_s_of_the_dynamic_mass():
     v[..., 0, 2:4, 1] = 13.0
     weighted = resize_velocity(v, frames, 2)[0, 0, 0, 0, 0]
     assert weighted == pytest.approx((2 * 20 * 13.0 + 2 * 200 * 3.0) / (2 * 20 + 2 * 200), abs=0.01)
+
+
+def test_test_windows_after_a_gap_start_their_own_disjoint_run(tmp_path):
+    """After a gap in the sweep chain the grids stage starts windows on a stride of their own:
+    the test set keeps them too (not only those a multiple of T after the scene's first)."""
+    grids = tmp_path / "grids"
+    grids.mkdir()
+    write_grid_file(grids / "s-train.npz", [20, 23])
+    write_grid_file(grids / "s-test.npz", [20, 27, 42, 45, 49], seed=1,
+                    frame_gaps=[{"after_frame": 38, "step_s": 1.1}], windows_dropped={"at_gap": 1, "at_scene_end": 0})
+    meta = build_sequences([grids / "s-train.npz"], [grids / "s-test.npz"], "allo", [40], T, 5, tmp_path / "seq")
+    assert [w["start_frame"] for w in meta["test"]["windows"]] == [20, 27, 42, 49]
+    assert meta["test"]["grid_windows_dropped"] == {"at_gap": 1, "at_scene_end": 0}
+    write_grid_file(grids / "s-bad.npz", [20], frame_gaps=[{"after": 3}])
+    with pytest.raises(AllogridError, match="frame_gaps"):
+        build_sequences([grids / "s-train.npz"], [grids / "s-bad.npz"], "allo", [40], T, 5, tmp_path / "seq2")

@@ -89,9 +89,8 @@ def list_windows(paths: Sequence[Path], window_len: int, disjoint_only: bool, pe
                  split: str = "") -> tuple[list[WindowRef], dict]:
     """The windows to take from each file, and the split's window counts (``window_counts``).
 
-    For the test set only windows that do not overlap are kept (starts a multiple of the
-    window length after the first, as the paper's five 3.5 s sequences per scene), at most
-    ``per_scene`` of them; the training set takes every window the grids stage rendered.
+    For the test set only windows that do not overlap are kept (``disjoint``: as the paper's
+    five 3.5 s sequences per scene), at most ``per_scene`` of them; the training set takes every window the grids stage rendered.
     A scene left without a window (too short, or its windows dropped at gaps in its sweep
     chain) is logged and named in the counts, never left out silently.
     """
@@ -102,6 +101,7 @@ def list_windows(paths: Sequence[Path], window_len: int, disjoint_only: bool, pe
         with open_grid_file(path) as grid:
             starts = storage.check_window_start(path, np.asarray(grid["window_start"]))
             grid_dropped = grid.meta.get("windows_dropped") if isinstance(grid.meta, dict) else None
+            gaps_after = gap_frames(path, grid.meta)
         for why in dropped:
             count = grid_dropped.get(why) if isinstance(grid_dropped, dict) else None
             dropped[why] += count if is_count(count) else 0
@@ -112,12 +112,31 @@ def list_windows(paths: Sequence[Path], window_len: int, disjoint_only: bool, pe
             continue
         keep = np.ones(starts.size, dtype=bool)
         if disjoint_only:
-            keep = (starts - starts[0]) % window_len == 0
+            keep = disjoint(starts, gaps_after, window_len)
         idx = np.flatnonzero(keep)
         if per_scene is not None:
             idx = idx[:per_scene]
         refs.extend(WindowRef(scene_of(path), path, int(i), int(starts[i])) for i in idx)
     return refs, window_counts(split, len(refs), len(paths), empty, dropped)
+
+
+def gap_frames(path: Path, meta: dict) -> np.ndarray:
+    """The frames after which the grid file's scene has a gap in its sweep chain (meta
+    ``frame_gaps``; none in a file without the key)."""
+    gaps = meta.get("frame_gaps", []) if isinstance(meta, dict) else []
+    if not (isinstance(gaps, list) and all(isinstance(g, dict) and is_count(g.get("after_frame")) for g in gaps)):
+        raise AllogridError(f"{path}: meta frame_gaps is {str(gaps)[:80]!r}, expected a list of "
+                            "{after_frame, step_s} records (written by `allogrid grids`)")
+    return np.sort(np.array([g["after_frame"] for g in gaps], dtype=np.int64))
+
+
+def disjoint(starts: np.ndarray, gaps_after: np.ndarray, window_len: int) -> np.ndarray:
+    """Which windows to keep so that none overlaps another: starts a whole number of window
+    lengths after the first start of their run of frames (the runs split at the gaps, after
+    which the window starts begin again on their own stride)."""
+    run = np.searchsorted(gaps_after, starts, side="left")  # the gaps before each start
+    _, first, which = np.unique(run, return_index=True, return_inverse=True)
+    return (starts - starts[first][which]) % window_len == 0
 
 
 def window_counts(split: str, windows: int, scenes: int, empty: list[str], dropped: dict) -> dict:
