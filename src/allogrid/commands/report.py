@@ -75,8 +75,8 @@ def _check_sequences(metas: dict, entries) -> None:
 def run(args: argparse.Namespace) -> int:
     from allogrid.atomic import atomic_path, write_text_atomic
     from allogrid.params import load
-    from allogrid.report import dvc_outputs, figures, findings, paired, plots, relative, table
-    from allogrid.report.horizons import markdown as horizons_markdown
+    from allogrid.progress import progress
+    from allogrid.report import dvc_outputs, figures, findings, paired, relative, table
     from allogrid.report.provenance import describe
     from allogrid.report.results import load_entries, load_predictions
     from allogrid.sequences.files import read_meta
@@ -91,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
     # "read and check everything before writing anything": every input is read and refused
     # if corrupt or of another run here, and every text is composed, so that a bad file
     # leaves nothing behind (not the plots of this run beside the figures of the last)
+    # read, compare, plots, a figure set per frame
+    steps = progress(total=3 + len(frames), desc="report", unit="step")
     entries = load_entries(args.metrics, params)
     done = [e for e in entries if e.result is not None]
     n_seq = sorted({e.result["n_sequences"] for e in done})
@@ -116,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
             z = load_predictions(args.predictions, e, e.result or of_frame)
             if z is not None and len(z["indices"]):
                 predictions[frame][e.net] = z
+    steps.update()
 
     # the paired allo - ego comparison needs both test sets to hold the same windows in order
     same_windows = windows.get("allo") is not None and windows.get("allo") == windows.get("ego")
@@ -128,24 +131,36 @@ def run(args: argparse.Namespace) -> int:
              "table.csv": table.csv_text(entries, vs_base), "table.tex": table.latex(entries, info, horizon_s, vs_base),
              "metrics.json": dvc_outputs.metrics_json(entries, vs_base)}
     horizon_csvs = {e.key: dvc_outputs.horizon_csv_model(e) for e in done}
+    steps.update()
 
     # both folders are drawn in full before either replaces the last run's, and the tables
     # are written last, once nothing but a rename is left to fail
     with atomic_path(out / "plots", directory=True) as plots_tmp, \
             atomic_path(out / "figures", directory=True) as figures_tmp:
-        plots.horizon_grid(entries, plots.PAPER_PANELS, plots_tmp / "fig3.png", rp["plot_step_s"], rp["dpi"],
-                           f"Fig. 3: metrics per horizon ({info['dataset']}, profile {info['profile']})")
-        plots.horizon_grid(entries, plots.BEYOND_PANELS, plots_tmp / "beyond.png", None, rp["dpi"],
-                           "Beyond the paper: dynamic occupancy kept and static structure kept")
-        plots.table_vs_paper(entries, plots_tmp / "table1.png", rp["dpi"])
-        (plots_tmp / "horizon.csv").write_text(dvc_outputs.horizon_csv_all(entries))
-        (plots_tmp / "horizons.md").write_text(horizons_markdown(entries, info, rp["plot_step_s"]))
-        (plots_tmp / "horizon").mkdir()
-        for key, text in horizon_csvs.items():
-            (plots_tmp / "horizon" / f"{key}.csv").write_text(text)
+        _plots(entries, info, rp, horizon_csvs, plots_tmp)
+        steps.update()
         for frame in frames:
             figures.qualitative(frame, predictions[frame], rp["figure_horizons_s"], figures_tmp, rp["gif_fps"],
                                 rp["dpi"], windows.get(frame))
+            steps.update()
         for name, text in texts.items():
             write_text_atomic(out / name, text)
+    steps.close()
     return 0
+
+
+def _plots(entries, info: dict, rp: dict, horizon_csvs: dict[str, str], plots_tmp: Path) -> None:
+    """Fig. 3, the beyond-paper panels, Table I against the paper and the horizon tables."""
+    from allogrid.report import dvc_outputs, plots
+    from allogrid.report.horizons import markdown as horizons_markdown
+
+    plots.horizon_grid(entries, plots.PAPER_PANELS, plots_tmp / "fig3.png", rp["plot_step_s"], rp["dpi"],
+                       f"Fig. 3: metrics per horizon ({info['dataset']}, profile {info['profile']})")
+    plots.horizon_grid(entries, plots.BEYOND_PANELS, plots_tmp / "beyond.png", None, rp["dpi"],
+                       "Beyond the paper: dynamic occupancy kept and static structure kept")
+    plots.table_vs_paper(entries, plots_tmp / "table1.png", rp["dpi"])
+    (plots_tmp / "horizon.csv").write_text(dvc_outputs.horizon_csv_all(entries))
+    (plots_tmp / "horizons.md").write_text(horizons_markdown(entries, info, rp["plot_step_s"]))
+    (plots_tmp / "horizon").mkdir()
+    for key, text in horizon_csvs.items():
+        (plots_tmp / "horizon" / f"{key}.csv").write_text(text)

@@ -18,6 +18,7 @@ from allogrid.data import scene_record, tables
 from allogrid.data import splits as splits_mod
 from allogrid.errors import AllogridError
 from allogrid.jsonfile import read_json
+from allogrid.progress import progress
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +48,7 @@ def write_all(dataset: dict[str, Any], planned: dict[str, list[str]], folder: Pa
                 raise AllogridError(
                     f"{len(missing)} {split} scene(s) the run plans with are not in {root}: "
                     f"{missing[:5]}{' ...' if len(missing) > 5 else ''}")
-            for name in planned[split]:
+            for name in progress(planned[split], desc=f"data {version} {split}", unit="scene"):
                 digests[name] = scene_record.write(folder / f"{name}.json", version_tables.record(name))
         log.info("%s: %d scene records written", version, sum(len(planned[s]) for s in splits))
         del version_tables

@@ -428,7 +428,7 @@ def run(job: Job) -> dict[str, Any]:
              run_.config["input_size"], run_.epochs, run_.steps_per_epoch, run_.global_batch, run_.device,
              " bf16" if run_.use_amp else "", " channels-last" if run_.channels_last else "", world.size)
     bar = progress(total=run_.total_steps, initial=state["step"], desc=f"{job.net}_{job.frame}", unit="step",
-                   disable=None if world.is_main else True)
+                   disable=not world.is_main)
     started = time.perf_counter() - state["elapsed_s"]
     while state["epoch"] < run_.epochs:
         epoch = state["epoch"]
