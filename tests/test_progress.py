@@ -97,3 +97,13 @@ def test_a_terminal_gets_tqdms_bar_and_the_switch_silences_both(monkeypatch):
         list(progress(range(3), file=file, mininterval=0))
         list(progress(range(3), file=file, mininterval=0, disable=False))
         assert file.getvalue() == ""
+
+
+def test_a_total_that_was_an_estimate_ends_at_100():
+    """The grids stage's frame count is known before it runs, but a total that came out low
+    must not end a log on tqdm's "?" for an unknown total."""
+    log = io.StringIO()
+    bar = progress(total=2, file=log, desc="grids", mininterval=0, miniters=1)
+    bar.update(3)
+    bar.close()
+    assert log.getvalue().splitlines()[-1].startswith("grids: 100% (3/3")

@@ -56,6 +56,8 @@ class LineProgress(std_tqdm):
 
     def _line(self) -> None:
         self._last_n = self.n
+        if self.total and self.n > self.total:  # a total that was an estimate: tqdm would print "?"
+            self.total = self.n
         self.fp.write(self.format_meter(**self.format_dict) + "\n")
         self.fp.flush()
 

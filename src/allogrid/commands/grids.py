@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         static_lookup = static_map.lookup
         boxes_at = scene.boxes
 
-    n_hint = scene.n_sweeps // max(1, round(20 * wcfg.dt_s))
+    n_hint = scene.n_frames(rate_hz=1.0 / wcfg.dt_s)
     n_windows = len(wcfg.starts(n_hint))
     storage.check_free_space(args.out, storage.expected_bytes(n_windows, wcfg.frames, cfg.view_cells))
 

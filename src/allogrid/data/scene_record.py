@@ -211,6 +211,10 @@ class IndexedScene:
     def n_sweeps(self) -> int:
         return len(self.record["sweeps"]["token"])
 
+    def n_frames(self, rate_hz: float = 10.0) -> int:
+        """How many frames ``frames(rate_hz)`` yields (without reading a lidar file)."""
+        return len(frame_clock.frame_sweeps(self.record["sweeps"]["timestamp_us"], 1.0 / rate_hz))
+
     def frames(self, rate_hz: float = 10.0) -> Iterator[Frame]:
         """The scene's sweeps at ``rate_hz``: for each tick of a clock starting at the first
         sweep, the sweep nearest in time if it is within half a sweep period of the tick
