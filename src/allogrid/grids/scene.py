@@ -7,11 +7,11 @@ rendered once; its allo view once per window it belongs to (windows overlap when
 stride is shorter than T, and each window has its own anchor). Each view comes with the
 filter's per-cell velocity in that view's image axes (``allogrid.grids.velocity``).
 
-A gap in the sweep chain (a tick of the ``dt_s`` clock without a frame, or a frame more than
-``frame_clock.TOLERANCE_S`` off its tick) ends every window open across it, unmade; the filter predicts
-over the real elapsed time there, and the next window starts ``warmup_s`` after the gap,
-on the stride counted from there. The gaps and the windows dropped are in
-``SceneResult.extra`` (the grid file's meta, the log).
+A gap in the sweep chain (a tick of the ``dt_s`` clock without a frame, or a frame more
+than ``frame_clock.TOLERANCE_S`` off its tick) ends every window open across it, unmade;
+the filter predicts over the real elapsed time there, and the next window starts
+``warmup_s`` after the gap, on the stride counted from there. The gaps and the windows
+dropped are in ``SceneResult.extra`` (the grid file's meta, the log).
 """
 
 from __future__ import annotations

@@ -21,9 +21,9 @@ FRAME_KINDS = ("allo", "ego")
 # the grid meta fields this stage reads (the rest of the grid contract: storage.check_view)
 META_NEEDS = ("scene", "frames_in", "frames_out", "size_m", "dt_s")
 
-# the paper's windows (Section V-A): 850 trainval scenes x 5 for training, 150 test scenes x 5
+# the paper's windows (Section V-A): 4,250 for training and 750 for testing, five 3.5 s
+# sequences of each of the 850 trainval and 150 test scenes
 PAPER_WINDOWS = {"train": 4250, "test": 750}
-
 
 
 @dataclass(frozen=True)
