@@ -7,12 +7,13 @@ import pytest
 
 from allogrid.errors import AllogridError
 from allogrid.grids.storage import FORMAT_VERSION
-from allogrid.sequences import build_sequences, resize_frames, resize_masks, resize_velocity
+from allogrid.sequences.build import build_sequences
+from allogrid.sequences.resize import resize_frames, resize_masks, resize_velocity
 
 T = 7  # frames per window in these tests
 
 
-def write_grid_file(path, starts, h=40, seed=0):
+def write_grid_file(path, starts, h=40, seed=0, **meta):
     rng = np.random.default_rng(seed)
     s = len(starts)
     # at most 85 a channel: the three probabilities of a pixel sum to at most 255
@@ -28,7 +29,7 @@ def write_grid_file(path, starts, h=40, seed=0):
         ego_velocity=velocity, allo_velocity=velocity,
         window_start=np.asarray(starts, dtype=np.int32), ego_pose=pose,
         meta=np.array(json.dumps({"format_version": FORMAT_VERSION, "scene": path.name.removesuffix(".npz"),
-                                  "size_m": 60.0, "dt_s": 0.1, "frames_in": 3, "frames_out": T - 3})),
+                                  "size_m": 60.0, "dt_s": 0.1, "frames_in": 3, "frames_out": T - 3, **meta})),
     )
     return dict(ego=ego, allo=allo, common=common, pose=pose, velocity=velocity)
 
@@ -58,15 +59,41 @@ def test_split_windows_masks_and_sizes(tmp_path):
     assert test20.shape == (2, T, 3, 20, 20) and mask20.shape == (2, T, 20, 20)
     assert not test20.transpose(0, 1, 3, 4, 2)[~mask20].any(), "nothing may survive outside the mask"
 
-    # the velocities beside the images: native size unchanged, test set masked like the frames
-    np.testing.assert_array_equal(np.load(out / "train_velocity_40.npy"), a["velocity"])
-    np.testing.assert_array_equal(np.load(out / "test_velocity_40.npy"),
-                                  b["velocity"][rows] * b["common"][rows][:, :, None])
-    vel20 = np.load(out / "test_velocity_20.npy")
-    assert vel20.dtype == np.float16 and vel20.shape == (2, T, 2, 20, 20)
-    assert not vel20.transpose(0, 1, 3, 4, 2)[~mask20].any()
+    # the last input frame's velocity (frames_in = 3: frame 2), nothing of the other frames:
+    # native size unchanged, test set masked like the frames
+    np.testing.assert_array_equal(np.load(out / "train_last_input_velocity_40.npy"), a["velocity"][:, 2])
+    np.testing.assert_array_equal(np.load(out / "test_last_input_velocity_40.npy"),
+                                  b["velocity"][rows, 2] * b["common"][rows, 2][:, None])
+    vel20 = np.load(out / "test_last_input_velocity_20.npy")
+    assert vel20.dtype == np.float16 and vel20.shape == (2, 2, 20, 20)
+    assert not vel20.transpose(0, 2, 3, 1)[~mask20[:, 2]].any()
+    # what no later stage reads is not written
+    assert sorted(f.name for f in out.glob("*velocity*")) == [f"{split}_last_input_velocity_{size}.npy"
+                                                              for split in ("test", "train") for size in (20, 40)]
+    assert not (out / "train_ego_pose.npy").exists()
+    # the files are the bytes split_bytes counts (what the free-space check asks for)
+    from allogrid.sequences.build import split_bytes
+    written = {split: sum(f.stat().st_size for f in out.glob(f"{split}_*.npy")) for split in ("train", "test")}
+    assert written == {"train": split_bytes(3, T, 3, [20, 40], masked=False),
+                       "test": split_bytes(2, T, 3, [20, 40], masked=True)}
     saved = json.loads((out / "meta.json").read_text())
     assert saved["size_m"] == 60.0 and saved["dt_s"] == 0.1 and saved["velocity"]["unit"] == "m/s"
+    assert saved["velocity"]["frame"] == 2
+
+
+def test_no_room_for_the_split_is_refused_before_writing(tmp_path, monkeypatch):
+    from allogrid import atomic
+
+    grids = tmp_path / "grids"
+    grids.mkdir()
+    write_grid_file(grids / "s-train.npz", [20, 23, 26])
+    write_grid_file(grids / "s-test.npz", [20, 27], seed=1)
+    monkeypatch.setattr(atomic, "free_bytes", lambda path: 10_000)
+    out = tmp_path / "seq"
+    with pytest.raises(AllogridError, match=r"not enough space to write the allo sequences .* GB needed "
+                                            r"\(train 0\.\d+ GB, test 0\.\d+ GB\), 0\.00 GB free"):
+        build_sequences([grids / "s-train.npz"], [grids / "s-test.npz"], "allo", [20, 40], T, 5, out)
+    assert not out.exists() and list(tmp_path.iterdir()) == [grids]
 
 
 def test_per_scene_cap_and_missing_file(tmp_path):
@@ -108,3 +135,19 @@ def test_resize_velocity_keeps_m_per_s_of_the_dynamic_mass():
     v[..., 0, 2:4, 1] = 13.0
     weighted = resize_velocity(v, frames, 2)[0, 0, 0, 0, 0]
     assert weighted == pytest.approx((2 * 20 * 13.0 + 2 * 200 * 3.0) / (2 * 20 + 2 * 200), abs=0.01)
+
+
+def test_test_windows_after_a_gap_start_their_own_disjoint_run(tmp_path):
+    """After a gap in the sweep chain the grids stage starts windows on a stride of their own:
+    the test set keeps them too (not only those a multiple of T after the scene's first)."""
+    grids = tmp_path / "grids"
+    grids.mkdir()
+    write_grid_file(grids / "s-train.npz", [20, 23])
+    write_grid_file(grids / "s-test.npz", [20, 27, 42, 45, 49], seed=1,
+                    frame_gaps=[{"after_frame": 38, "step_s": 1.1}], windows_dropped={"at_gap": 1, "at_scene_end": 0})
+    meta = build_sequences([grids / "s-train.npz"], [grids / "s-test.npz"], "allo", [40], T, 5, tmp_path / "seq")
+    assert [w["start_frame"] for w in meta["test"]["windows"]] == [20, 27, 42, 49]
+    assert meta["test"]["grid_windows_dropped"] == {"at_gap": 1, "at_scene_end": 0}
+    write_grid_file(grids / "s-bad.npz", [20], frame_gaps=[{"after": 3}])
+    with pytest.raises(AllogridError, match="frame_gaps"):
+        build_sequences([grids / "s-train.npz"], [grids / "s-bad.npz"], "allo", [40], T, 5, tmp_path / "seq2")

@@ -80,8 +80,9 @@ def from_grid_file(path: Path, frame: str, size: int, expect: dict[str, tuple[st
                    choice: Sequence[int] | None, needs_velocity: bool) -> Windows:
     """Windows ``choice`` of a grid file's ``frame`` view, prepared as the test set is."""
     from allogrid.grids import storage
-    from allogrid.sequence_files import velocity_pixels_per_frame
-    from allogrid.sequences import WindowRef, build_split, view_geometry
+    from allogrid.sequences.build import build_split
+    from allogrid.sequences.files import velocity_name, velocity_pixels_per_frame
+    from allogrid.sequences.windows import WindowRef, view_geometry
 
     path = Path(path)
     with storage.GridFile(path, required=(frame, f"{frame}_velocity", f"common_{frame}", "window_start",
@@ -92,13 +93,13 @@ def from_grid_file(path: Path, frame: str, size: int, expect: dict[str, tuple[st
     rows = chosen_rows(choice, starts.size, path, "windows")
     refs = [WindowRef(meta["scene"], path, int(i), int(starts[i])) for i in rows]
     with tempfile.TemporaryDirectory(prefix="allogrid-predict-") as tmp:
-        build_split(refs, frame, [size], Path(tmp), "test", masked=True)
+        build_split(refs, frame, [size], Path(tmp), "test", masked=True, frames_in=expect["frames_in"][1])
         frames = np.load(Path(tmp) / f"test_{size}.npy")
         masks = np.load(Path(tmp) / f"test_mask_{size}.npy")
         velocity = None
         if needs_velocity:
             geometry = view_geometry(path)
-            mps = np.load(Path(tmp) / f"test_velocity_{size}.npy")[:, expect["frames_in"][1] - 1]
+            mps = np.load(Path(tmp) / velocity_name("test", size))
             velocity = velocity_pixels_per_frame(mps, geometry["size_m"], geometry["dt_s"], size)
     return Windows(frames, masks, velocity, rows, [meta["scene"]] * len(rows),
                    starts[rows].astype(np.int64), masked=True)
@@ -109,7 +110,7 @@ def from_sequences(folder: Path, frame: str, split: str, size: int, expect: dict
     """Windows ``choice`` of a sequences folder's ``split``: the test windows as the
     evaluation reads them (masked), the training windows as the training does."""
     from allogrid.commands.evaluate import load_test_set
-    from allogrid.sequence_files import check_meta_fits_run, load_last_input_velocity, read_meta
+    from allogrid.sequences.files import check_meta_fits_run, load_last_input_velocity, read_meta
     from allogrid.training.trainer import load_windows
 
     folder = Path(folder)

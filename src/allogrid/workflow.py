@@ -108,7 +108,7 @@ STAGE_CODE = {
     "grids": ["src/allogrid/grids"],
     "grids_figure": ["src/allogrid/grids"],
     "grid_accuracy": ["src/allogrid/grids"],
-    "sequences": ["src/allogrid/sequences.py"],
+    "sequences": ["src/allogrid/sequences"],
     "train": ["src/allogrid/models/base.py", "src/allogrid/models/baselines.py", "src/allogrid/models/convlstm.py",
               "src/allogrid/models/predict.py", "src/allogrid/models/registry.py", "src/allogrid/training"],
     "evaluate": ["src/allogrid/metrics"],

@@ -2,7 +2,7 @@
 
 Reads ``<data>/<frame>/test_<size>.npy``, ``test_mask_<size>.npy`` and ``test_ego_pose.npy``
 (the sequences stage; for baselines that move cells along the filter's velocity also
-``test_velocity_<size>.npy`` and ``meta.json``), predicts every test sequence with ``allogrid.models.predict``, and
+``test_last_input_velocity_<size>.npy`` and ``meta.json``), predicts every test sequence with ``allogrid.models.predict``, and
 writes MSE, SSIM, LPIPS and the beyond-paper measures per predicted frame, their averages
 over the horizon and 95% bootstrap intervals (``--out``, JSON), the per-frame values
 (``--per-frame``, CSV) and the predictions of the qualitative sequences
@@ -144,7 +144,7 @@ def checked_test_set(args, frame_dir: Path, seq: dict, size: int):
     """The test frames, masks and ego poses at ``size``, refused unless its folder's
     ``meta.json`` describes them and this run made them."""
     from allogrid.errors import AllogridError
-    from allogrid.sequence_files import check_meta_fits_run, read_meta
+    from allogrid.sequences.files import check_meta_fits_run, read_meta
 
     frames, masks, pose = load_test_set(frame_dir, size)
     # arrays of one sequences run: a test set copied in from another would be scored under
@@ -194,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.models import registry
     from allogrid.params import load
     from allogrid.report.selection import qualitative_indices
-    from allogrid.sequence_files import load_last_input_velocity
+    from allogrid.sequences.files import load_last_input_velocity
     from allogrid.writable import check_outputs
 
     params = load(args.params)

@@ -55,7 +55,7 @@ def model_identity(path: Path) -> tuple[str, str]:
     from allogrid import torch_files
     from allogrid.errors import AllogridError
     from allogrid.models import registry
-    from allogrid.sequences import FRAME_KINDS
+    from allogrid.sequences.windows import FRAME_KINDS
 
     if not path.is_file():
         raise AllogridError(f"no trained model at {path} (expected a model.pt written by `allogrid train`, "

@@ -18,6 +18,7 @@ from allogrid.data import scene_record, tables
 from allogrid.data import splits as splits_mod
 from allogrid.errors import AllogridError
 from allogrid.jsonfile import read_json
+from allogrid.progress import progress
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +48,7 @@ def write_all(dataset: dict[str, Any], planned: dict[str, list[str]], folder: Pa
             allowed = present & set(synth_splits[split]) if synth_splits is not None else present
             names = [name for name in planned[split] if name in allowed] if by_location else planned[split]
             _refuse_missing(root, split, [name for name in names if name not in allowed])
-            for name in names:
+            for name in progress(names, desc=f"data {version} {split}", unit="scene"):
                 digests[name] = scene_record.write(folder / f"{name}.json", version_tables.record(name))
         log.info("%s: %d scene records written", version, len(digests) - before)
         del version_tables

@@ -209,7 +209,7 @@ def training_windows(job: Job, size: int) -> tuple[Path, np.ndarray]:
     # the windows' record says which frame kind they are: an ego model trained on allo
     # grids (a folder passed by mistake) would otherwise be trained and scored silently
     # (training reads no sequence.dt_s: the velocities are converted with the folder's own)
-    from allogrid.sequence_files import check_meta_fits_run, read_meta
+    from allogrid.sequences.files import check_meta_fits_run, read_meta
 
     meta = read_meta(job.sequences_dir, job.frame)
     check_meta_fits_run(meta, job.sequences_dir, seq, "train", arr.shape[1], "the params file", check_dt=False)
@@ -265,10 +265,10 @@ def set_up(job: Job) -> Session:
     method.rank, method.world = world.rank, world.size
     velocity, velocity_sha = None, None
     if model.needs_velocity:
-        from allogrid.sequence_files import load_last_input_velocity
+        from allogrid.sequences.files import load_last_input_velocity, velocity_name
 
         velocity = load_last_input_velocity(job.sequences_dir, "train", size, fin, arr.shape, frame=job.frame)
-        velocity_sha = file_sha256(job.sequences_dir / f"train_velocity_{size}.npy")
+        velocity_sha = file_sha256(job.sequences_dir / velocity_name("train", size))
     config = {
         "net": job.net, "frame": job.frame, "frames_in": fin, "frames_out": fout, "input_size": size,
         "lr": keys["lr"], "batch_size": global_batch, "epochs": keys["epochs"], "keep": keys["keep"],
@@ -428,7 +428,7 @@ def run(job: Job) -> dict[str, Any]:
              run_.config["input_size"], run_.epochs, run_.steps_per_epoch, run_.global_batch, run_.device,
              " bf16" if run_.use_amp else "", " channels-last" if run_.channels_last else "", world.size)
     bar = progress(total=run_.total_steps, initial=state["step"], desc=f"{job.net}_{job.frame}", unit="step",
-                   disable=None if world.is_main else True)
+                   disable=not world.is_main)
     started = time.perf_counter() - state["elapsed_s"]
     while state["epoch"] < run_.epochs:
         epoch = state["epoch"]
