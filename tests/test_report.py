@@ -120,6 +120,27 @@ def test_table_has_every_row_and_na_for_missing_models(run_dir):
     assert r"\begin{tabular}" in tex and "LMC-Memory" in tex
 
 
+def test_moving_part_scores_in_the_table_the_csv_and_the_dvc_metrics(run_dir):
+    """The dynamic MSE, recall and precision are Table I columns; their comparisons with the base
+    are in table.csv and metrics.json, and the filter's extrapolation recalls more of the agent."""
+    md = (run_dir / "results" / "table.md").read_text().split("**Allo − ego, paired")[0]
+    assert "| dyn. MSE (↓) | dyn. recall (↑) | dyn. precision (↑) |" in md
+    with open(run_dir / "results" / "table.csv") as f:
+        rows = {(r["net"], r["frame"]): r for r in csv.DictReader(f)}
+    extra, pers = rows["extrapolation", "allo"], rows["persistence", "allo"]
+    assert float(extra["dyn_recall"]) > float(pers["dyn_recall"])
+    assert float(extra["dyn_recall_lo"]) <= float(extra["dyn_recall"]) <= float(extra["dyn_recall_hi"])
+    # against persistence on the same windows: recall as a difference, the dynamic MSE as a ratio
+    assert float(extra["dyn_recall_minus_base"]) == pytest.approx(float(extra["dyn_recall"]) - float(pers["dyn_recall"]),
+                                                                  abs=1e-5)
+    assert float(extra["dyn_mse_vs_base"]) < 1 and pers["dyn_mse_vs_base"] == "n/a"
+    summary = json.loads((run_dir / "results" / "metrics.json").read_text())
+    assert {"dyn_mse", "dyn_recall", "dyn_precision", "dyn_mse_vs_base", "dyn_recall_minus_base_lo",
+            "dyn_precision_minus_base_hi"} <= set(summary["extrapolation_ego"])
+    with open(run_dir / "results" / "plots" / "horizon" / "cv_allo.csv") as f:
+        assert {"dyn_mse", "dyn_recall", "dyn_precision"} <= set(next(csv.DictReader(f)))
+
+
 def test_spread_baseline_records_its_spread_and_the_table_names_it(run_dir):
     """The spread baseline takes its sigma from evaluate.extrapolation_spread_px, records it
     with its scores, predicts other frames than the sharp extrapolation, and Table I says what it is."""

@@ -121,19 +121,20 @@ def run(args: argparse.Namespace) -> int:
     same_windows = windows.get("allo") is not None and windows.get("allo") == windows.get("ego")
     diffs, left_out = paired.allo_minus_ego(entries) if same_windows else ([], [])
     vs_base = relative.all_vs_base(entries)
+    moving_vs = relative.all_moving_vs_base(entries)
     found = findings.markdown(entries, vs_base, same_windows)
     texts = {"table.md": "\n".join(filter(None, [table.markdown(entries, info, horizon_s, vs_base), found,
                                                  paired.markdown(diffs, left_out)])),
              "findings.md": found or "No trained network was evaluated: nothing to compare.\n",
-             "table.csv": table.csv_text(entries, vs_base), "table.tex": table.latex(entries, info, horizon_s, vs_base),
-             "metrics.json": dvc_outputs.metrics_json(entries, vs_base)}
+             "table.csv": table.csv_text(entries, vs_base, moving_vs), "table.tex": table.latex(entries, info, horizon_s, vs_base),
+             "metrics.json": dvc_outputs.metrics_json(entries, vs_base, moving_vs)}
     horizon_csvs = {e.key: dvc_outputs.horizon_csv_model(e) for e in done}
 
     # both folders are drawn in full before either replaces the last run's, and the tables
     # are written last, once nothing but a rename is left to fail
     with atomic_path(out / "plots", directory=True) as plots_tmp, \
             atomic_path(out / "figures", directory=True) as figures_tmp:
-        plots.horizon_grid(entries, plots.PAPER_PANELS, plots_tmp / "fig3.png", rp["plot_step_s"], rp["dpi"],
+        plots.horizon_grid(entries, plots.FIG3_PANELS, plots_tmp / "fig3.png", rp["plot_step_s"], rp["dpi"],
                            f"Fig. 3: metrics per horizon ({info['dataset']}, profile {info['profile']})")
         plots.horizon_grid(entries, plots.BEYOND_PANELS, plots_tmp / "beyond.png", None, rp["dpi"],
                            "Beyond the paper: dynamic occupancy kept and static structure kept")

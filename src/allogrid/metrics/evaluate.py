@@ -23,6 +23,7 @@ from allogrid.errors import AllogridError
 from allogrid.metrics.bootstrap import bootstrap_ratio, ratio
 from allogrid.metrics.lpips import LPIPS, lpips_distance
 from allogrid.metrics.masking import apply_mask, zero_unknown
+from allogrid.metrics.moving import moving_terms
 from allogrid.metrics.mse import mse
 from allogrid.metrics.names import METRICS
 from allogrid.metrics.occupancy import dynamic_survival_terms, static_counts
@@ -64,6 +65,7 @@ def score_batch(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, lp
     tp, fp, fn = static_counts(pred, target, mask, static_threshold)
     out["static_recall"] = (tp, tp + fn)
     out["static_iou"] = (tp, tp + fp + fn)
+    out.update(moving_terms(pred, target, mask))
     return out
 
 

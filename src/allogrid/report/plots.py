@@ -1,5 +1,6 @@
 """Fig. 3 (each metric per network at every 0.5 s horizon, allo blue, ego orange, with 95%
-bands) and the same layout for the beyond-paper measures, over all predicted frames."""
+bands; below the paper's three, the dynamic recall of ``allogrid.metrics.moving``) and the same
+layout for the beyond-paper measures, over all predicted frames."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ from allogrid.report.results import Entry
 
 COLORS = {"allo": "tab:blue", "ego": "tab:orange"}
 PAPER_PANELS = (("mse", "MSE x10^-2", 100.0), ("ssim", "SSIM", 1.0), ("lpips", "LPIPS", 1.0))
+# Fig. 3 as drawn: the paper's panels and, beyond them, the recall of the moving part
+FIG3_PANELS = PAPER_PANELS + (("dyn_recall", "dynamic recall", 1.0),)
 BEYOND_PANELS = (("dyn_survival", "surviving dynamic occupancy", 1.0),
                  ("static_recall", "static recall", 1.0), ("static_iou", "static IoU", 1.0))
 

@@ -3,7 +3,9 @@
 Values are averages over the whole predicted horizon (2.5 s by default) with 95% bootstrap
 intervals over test sequences; MSE is shown x 10^-2 as in the paper. Beyond the paper: each
 row's MSE relative to its base's on the same test windows (``relative.mse_vs_base``, a paired
-interval), surviving dynamic occupancy and static-structure IoU over the horizon.
+interval), surviving dynamic occupancy and static-structure IoU over the horizon, and the
+scores of the moving part alone (``allogrid.metrics.moving``): the dynamic MSE, recall and
+precision, whose paired comparisons with the base go to ``table.csv`` (and ``metrics.json``).
 """
 
 from __future__ import annotations
@@ -11,8 +13,9 @@ from __future__ import annotations
 import csv
 import io
 
+from allogrid.report.dvc_outputs import VS_SUFFIX
 from allogrid.report.paper import FRAME_NAMES, TABLE_I, display_name
-from allogrid.report.relative import Relative
+from allogrid.report.relative import MOVING_VS_BASE, Relative
 from allogrid.report.results import Entry
 
 NA = "n/a"
@@ -33,6 +36,9 @@ COLUMNS = (
     ("lpips", "LPIPS (↓)", 1.0, 2),
     ("dyn_survival", "dyn. survival (→1)", 1.0, None),
     ("static_iou", "static IoU (↑)", 1.0, None),
+    ("dyn_mse", "dyn. MSE (↓)", 1.0, None),
+    ("dyn_recall", "dyn. recall (↑)", 1.0, None),
+    ("dyn_precision", "dyn. precision (↑)", 1.0, None),
 )
 
 
@@ -122,7 +128,11 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
     lines += [f"{VS_TITLE}: the row's MSE relative to its base's on the same test windows [95% paired bootstrap "
               "interval over test sequences]; the base is persistence for original outputs, a residual head on the "
               "frame fed and the other baselines, the spread extrapolation for a hybrid row. Below 1 with the "
-              "interval excluding 1: a gain over the base the test windows support.", ""]
+              "interval excluding 1: a gain over the base the test windows support.", "",
+              "dyn. MSE, recall, precision: the moving part alone (not in the paper; docs/evaluation.md): the MSE of "
+              "P(dynamic) over the cells dynamic (P >= 0.5) in the truth or the prediction, and the share of the "
+              "truth's dynamic cells with a predicted one within one cell, and of the predicted ones with a true one "
+              "within one cell; their paired comparisons with the base are in table.csv.", ""]
     baseline_spreads = sorted({e.result.get("net_config", {}).get("spread_px") for e in entries
                                if e.net == "extrapolation_spread" and e.result} - {None})
     if baseline_spreads:
@@ -132,7 +142,11 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
     return "\n".join(lines)
 
 
-def csv_text(entries: list[Entry], vs_base: dict[str, Relative | None]) -> str:
+def csv_text(entries: list[Entry], vs_base: dict[str, Relative | None],
+             moving_vs: dict[str, dict[str, Relative | None]] | None = None) -> str:
+    """Every column of Table I with its interval and spread; ``moving_vs``
+    (``relative.all_moving_vs_base``) adds each moving-part score against the base."""
+    moving_vs = moving_vs or {}
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     head = ["frame", "net", "name", "baseline", "head", "residual", "residual_base", "hold_static",
@@ -142,6 +156,9 @@ def csv_text(entries: list[Entry], vs_base: dict[str, Relative | None]) -> str:
         head += [name, f"{name}_lo", f"{name}_hi", f"{name}_seed_sd"] + ([f"{name}_paper"] if paper is not None else [])
         if metric == "mse":
             head += ["base", "mse_vs_base", "mse_vs_base_lo", "mse_vs_base_hi"]
+        if metric in moving_vs:
+            vs = metric + VS_SUFFIX[MOVING_VS_BASE[metric]]
+            head += [vs, f"{vs}_lo", f"{vs}_hi"]
     w.writerow(head)
     for e in entries:
         row = [e.frame, e.net, display_name(e.net), int(e.baseline), e.head or NA, int(e.residual),
@@ -155,6 +172,9 @@ def csv_text(entries: list[Entry], vs_base: dict[str, Relative | None]) -> str:
             if metric == "mse":
                 rel = vs_base.get(e.key)
                 row += [NA] * 4 if rel is None else [rel.base, *(f"{v:.6g}" for v in (rel.value, rel.lo, rel.hi))]
+            if metric in moving_vs:
+                rel = moving_vs[metric].get(e.key)
+                row += [NA] * 3 if rel is None else [f"{v:.6g}" for v in (rel.value, rel.lo, rel.hi)]
         w.writerow(row)
     return buf.getvalue()
 
@@ -168,7 +188,9 @@ def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None,
     n_cols = 2 + sum(2 if p is not None else 1 for *_, p in COLUMNS)
     titles = [r"\textbf{Network}"]
     tex_titles = {"mse": r"MSE $\times10^{-2}\downarrow$", "ssim": r"SSIM $\uparrow$", "lpips": r"LPIPS $\downarrow$",
-                  "dyn_survival": r"dyn.\ surv.", "static_iou": r"static IoU $\uparrow$"}
+                  "dyn_survival": r"dyn.\ surv.", "static_iou": r"static IoU $\uparrow$",
+                  "dyn_mse": r"dyn.\ MSE $\downarrow$", "dyn_recall": r"dyn.\ rec.\ $\uparrow$",
+                  "dyn_precision": r"dyn.\ prec.\ $\uparrow$"}
     for metric, _, _, paper in COLUMNS:
         titles.append(tex_titles[metric])
         if paper is not None:
