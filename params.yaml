@@ -213,10 +213,11 @@ train:
   warmup_frac: 0.05        # linear LR warm-up over this fraction of the steps
 
 evaluate:
-  baselines: [persistence, cv, extrapolation, extrapolation_spread]  # registered baselines (allogrid.models):
-                                 # last frame held; one global shift; each cell moved along the filter's
-                                 # velocity; the same blurred with the horizon (a hybrid head's base).
-                                 # A change reruns only those baselines and the report
+  baselines: [persistence, cv, extrapolation, extrapolation_spread, ego_persistence]  # registered baselines
+                                 # (allogrid.models): last frame held; one global shift; each cell moved along
+                                 # the filter's velocity; the same blurred with the horizon (a hybrid head's
+                                 # base); the last frame moved to the future ego poses (an oracle; on the allo
+                                 # grid persistence). A change reruns only those baselines and the report
   bootstrap_samples: 1000  # percentile CIs: 1000 replicates keep the 2.5/97.5% bounds stable to ~0.5% of their width
   seed: 0                  # of the bootstrap resampling
   batch_size: 8            # sequences per batch (x 25 frames through LPIPS); fits 2 CPU cores and any GPU. Declared:

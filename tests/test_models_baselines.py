@@ -137,3 +137,90 @@ def test_predictor_rejects_wrong_shape():
     p = load_predictor("persistence", "allo", input_size=16)
     with pytest.raises(AllogridError, match="trained at"):
         p.predict(np.zeros((1, 10, 3, 8, 8), np.uint8))
+
+
+def _static_world_seen_from(poses: np.ndarray, size: int, size_m: float) -> np.ndarray:
+    """(T, 3, size, size) ego views of a still world (walls and blocks fixed in the global
+    frame) from each ego pose (T, 3), as the grid filter would draw them: static where a
+    block is, free elsewhere; rendered by the view geometry of the grid stage."""
+    from allogrid.grids.view_geometry import ego_spec, pixel_world_xy
+
+    spec = ego_spec(size_m, size_m / size)
+    out = np.zeros((len(poses), 3, size, size), np.float32)
+    for t, pose in enumerate(poses):
+        xy = pixel_world_xy(spec, pose)
+        block = (np.floor(xy[..., 0] / 3) + np.floor(xy[..., 1] / 2)) % 3 == 0  # a checkerboard of 3 x 2 m blocks
+        wall = np.abs(xy[..., 1] - 4.5) < 1.0
+        out[t, 2] = block | wall
+    return out
+
+
+def test_ego_motion_oracle_predicts_a_still_world_from_a_moving_ego_where_persistence_does_not():
+    from allogrid.models.baselines import ego_motion_px
+
+    size, size_m, frames_out = 32, 32.0, 6  # 1 m cells
+    # the ego drives 1 m a frame along a heading of 30 degrees and turns 90 degrees over the
+    # horizon, starting kilometres from the origin (as nuScenes' global frame does)
+    yaw = np.radians(30) + np.linspace(0, np.pi / 2, frames_out + 1)
+    heading = np.stack([np.cos(yaw), np.sin(yaw)], 1)
+    steps = np.concatenate([[[0.0, 0.0]], np.cumsum(heading[:-1], 0)])  # each step along the last heading
+    poses = np.concatenate([steps + [1500.0, -800.0], yaw[:, None]], axis=1)
+    frames = _static_world_seen_from(poses, size, size_m)
+    last, future = torch.from_numpy(frames[None, :1]), torch.from_numpy(frames[1:])
+    motion = ego_motion_px(poses[None], size_m, size)
+    assert motion.shape == (1, frames_out, 3) and motion.dtype == np.float32
+    # one 1 m step straight ahead at first: a pixel up, no sideways offset, and 90 / 6 degrees of turn
+    assert motion[0, 0, 1] == pytest.approx(-1.0) and motion[0, 0, 0] == pytest.approx(0.0, abs=1e-5)
+    assert motion[0, 0, 2] == pytest.approx(np.pi / 12)
+    oracle = load_predictor("ego_persistence", "ego", frames_in=1, frames_out=frames_out)
+    assert oracle.needs_poses and not oracle.needs_velocity
+    pred = oracle.predict(last, ego_motion=motion)[0]
+    persistence = load_predictor("persistence", "ego", frames_in=1, frames_out=frames_out).predict(last)[0]
+    seen = pred[:, 0] == 0  # cells the last frame showed (the rest came into view: unknown)
+    assert torch.equal(pred[:, 0][~seen], torch.ones_like(pred[:, 0][~seen]))
+    assert (pred[:, 1:][~seen[:, None].expand(-1, 2, -1, -1)] == 0).all()
+    assert seen.float().mean() > 0.6
+    # where the last frame saw, the oracle draws the world as the later ego sees it, up to the
+    # nearest-cell resampling: a cell may be wrong only where the truth changes within one cell
+    # (a block's edge, or the image's, beyond which the truth is not drawn); persistence draws
+    # the world where it was
+    truth = future[:, 2]
+    near_edge = (torch.nn.functional.max_pool2d(truth[:, None], 3, 1, 1)
+                 != -torch.nn.functional.max_pool2d(-truth[:, None], 3, 1, 1))[:, 0]
+    near_edge[:, [0, -1]] = near_edge[:, :, [0, -1]] = True
+    oracle_wrong = (pred[:, 2] != truth) & seen
+    assert not (oracle_wrong & ~near_edge).any()
+    persistence_wrong = (persistence[:, 2] != truth) & seen
+    assert int((persistence_wrong & ~near_edge).sum()) > 100
+
+
+def test_ego_motion_oracle_is_exact_for_whole_cell_moves_and_persistence_when_still():
+    from allogrid.models.baselines import ego_motion_px
+
+    size, size_m = 24, 24.0
+    # 2 m ahead, then 3 m to the left, then a quarter turn on the spot: every cell lands on a cell
+    poses = np.array([[[10.0, 20.0, np.pi / 2], [10.0, 22.0, np.pi / 2], [7.0, 22.0, np.pi / 2],
+                       [7.0, 22.0, np.pi]]])
+    frames = _static_world_seen_from(poses[0], size, size_m)
+    motion = ego_motion_px(poses, size_m, size)
+    pred = load_predictor("ego_persistence", "ego", frames_in=1, frames_out=3).predict(
+        torch.from_numpy(frames[None, :1]), ego_motion=motion)[0]
+    seen = pred[:, 0] == 0
+    assert torch.equal(pred[:, 2][seen], torch.from_numpy(frames[1:, 2])[seen])
+    # the first step shows 2 new rows at the top, the second 3 new columns at the left
+    assert int((~seen[0]).sum()) == 2 * size and bool((~seen[0])[:2].all())
+    assert bool((~seen[1])[:, :3].all())
+    # the allo view does not move: zero motion is persistence, value for value
+    x = moving_boxes(2, 12, 24, seed=1)
+    still = load_predictor("ego_persistence", "allo", frames_in=10, frames_out=5).predict(
+        x[:, :10], ego_motion=np.zeros((2, 5, 3), np.float32))
+    assert torch.equal(still, load_predictor("persistence", "allo", frames_in=10, frames_out=5).predict(x[:, :10]))
+
+
+def test_ego_motion_oracle_needs_the_poses():
+    oracle = load_predictor("ego_persistence", "ego", frames_in=2, frames_out=3)
+    x = moving_boxes(1, 2, 16, seed=0)
+    with pytest.raises(AllogridError, match="future ego poses"):
+        oracle.predict(x)
+    with pytest.raises(AllogridError, match=r"ego_motion must be \(B, frames_out, 3\)"):
+        oracle.predict(x, ego_motion=np.zeros((1, 2, 3), np.float32))

@@ -23,6 +23,8 @@ def test_output_shape(name):
     x = _frames(n=2, t=3, size=16)
     # baselines that read the filter's velocity take it as a second input, pixels per frame
     extra = (torch.full((2, 2, 16, 16), 0.5),) if getattr(net, "needs_velocity", False) else ()
+    # the oracle of the ego's motion takes each future ego pose in the last input's view
+    extra += (torch.full((2, 4, 3), 0.5),) if getattr(net, "needs_poses", False) else ()
     y = net(x, *extra)
     assert y.shape == (2, 4, 3, 16, 16)
     assert torch.isfinite(y).all()

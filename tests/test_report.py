@@ -111,7 +111,7 @@ def test_table_has_every_row_and_na_for_missing_models(run_dir):
     assert "| 0.882 |" in md  # the paper's allo PredRNN MSE stands beside ours
     with open(run_dir / "results" / "table.csv") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 2 * 7  # 3 networks + 4 baselines per frame
+    assert len(rows) == 2 * 8  # 3 networks + 5 baselines per frame
     lmc = next(r for r in rows if r["net"] == "lmc" and r["frame"] == "ego")
     assert lmc["mse_x100"] == "n/a" and float(lmc["mse_x100_paper"]) == 1.302
     pers = next(r for r in rows if r["net"] == "persistence" and r["frame"] == "allo")
@@ -141,6 +141,35 @@ def test_moving_part_scores_in_the_table_the_csv_and_the_dvc_metrics(run_dir):
         assert {"dyn_mse", "dyn_recall", "dyn_precision"} <= set(next(csv.DictReader(f)))
 
 
+def test_ego_motion_oracle_is_persistence_on_the_allo_grid_and_named_an_oracle(run_dir):
+    scores = {net: json.loads((run_dir / "metrics" / f"{net}_allo.json").read_text())["metrics"]
+              for net in ("persistence", "ego_persistence")}
+    assert scores["ego_persistence"] == scores["persistence"]
+    ego = {net: json.loads((run_dir / "metrics" / f"{net}_ego.json").read_text())["metrics"]["mse"]["per_sequence"]
+           for net in ("persistence", "ego_persistence")}
+    # the test windows' ego stands still but in sequence 2, which turns: only there do they differ
+    differs = [a != b for a, b in zip(ego["persistence"]["num"], ego["ego_persistence"]["num"], strict=True)]
+    assert differs == [False, False, True, False]
+    md, paired = (run_dir / "results" / "table.md").read_text().split("**Allo − ego, paired")
+    assert md.count("| Ego-motion persistence (oracle) (baseline) |") == 2
+    # how much of each allo - ego gap the ego's own motion accounts for, in the findings and under the pairs
+    assert "the oracle of the ego's own motion" in md and "Persistence " in md.split("the oracle of the ego's")[1]
+    # here allo and ego hold the same pictures, so persistence has no gap to share out
+    assert "Persistence (baseline) | +0.000 [+0.000, +0.000]" in paired
+    assert "the ego's own motion accounts for" not in paired
+
+
+def test_the_oracle_share_of_persistences_gap():
+    from allogrid.report.paired import Difference, oracle_share
+
+    diffs = [Difference("persistence", True, "mse", -0.4, -0.5, -0.3, -1),
+             Difference("ego_persistence", True, "mse", -0.1, -0.15, -0.05, -1)]
+    line = oracle_share(diffs)[1]
+    assert "gap (-0.400 ×10⁻²), the ego's own motion accounts for -0.300 (75 %)" in line
+    assert "Ego-motion persistence (oracle), given the future ego poses, is -0.100" in line
+    assert oracle_share(diffs[:1]) == []
+
+
 def test_spread_baseline_records_its_spread_and_the_table_names_it(run_dir):
     """The spread baseline takes its sigma from evaluate.extrapolation_spread_px, records it
     with its scores, predicts other frames than the sharp extrapolation, and Table I says what it is."""
@@ -162,8 +191,8 @@ def test_spread_baseline_records_its_spread_and_the_table_names_it(run_dir):
 
 def test_dvc_files(run_dir):
     summary = json.loads((run_dir / "results" / "metrics.json").read_text())
-    assert set(summary) == {f"{net}_{frame}" for net in ("persistence", "cv", "extrapolation", "extrapolation_spread")
-                            for frame in ("allo", "ego")}
+    assert set(summary) == {f"{net}_{frame}" for net in ("persistence", "cv", "extrapolation", "extrapolation_spread",
+                                                         "ego_persistence") for frame in ("allo", "ego")}
     assert {"mse_x100", "ssim", "lpips", "dyn_survival", "static_iou"} <= set(summary["cv_ego"])
     # each model against its base on the same windows, for `dvc metrics diff`; persistence has none
     assert summary["cv_ego"]["mse_vs_base_lo"] <= summary["cv_ego"]["mse_vs_base"] <= summary["cv_ego"]["mse_vs_base_hi"]
@@ -171,7 +200,7 @@ def test_dvc_files(run_dir):
     with open(run_dir / "results" / "plots" / "horizon.csv") as f:
         rows = list(csv.DictReader(f))
     assert rows[0].keys() >= {"horizon_s", "model", "frame", "mse", "ssim", "lpips"}
-    assert len(rows) == 8 * 25
+    assert len(rows) == 10 * 25
     assert (run_dir / "results" / "plots" / "horizon" / "cv_allo.csv").is_file()
 
 
@@ -488,3 +517,21 @@ def test_every_head_but_the_original_has_its_mark_and_the_report_needs_no_torch(
     modules = ["allogrid.commands.report"] + [f"allogrid.report.{p.stem}" for p in Path(table_module.__file__).parent.glob("*.py")]
     code = f"import sys, {', '.join(modules)}; sys.exit('torch' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_findings_set_each_gap_beside_the_oracle_of_the_egos_motion():
+    from allogrid.report.findings import oracle_gaps
+    from allogrid.report.results import Entry
+
+    rows = [Entry("persistence", "allo", True, (_result(1.0),)), Entry("persistence", "ego", True, (_result(2.0),)),
+            Entry("ego_persistence", "allo", True, (_result(1.0),)),
+            Entry("ego_persistence", "ego", True, (_result(1.5),)),
+            Entry("predrnn", "allo", False, (_result(0.8, RESIDUAL),)),
+            Entry("predrnn", "ego", False, (_result(1.6, RESIDUAL),)),
+            Entry("cv", "allo", True, (_result(1.0),)), Entry("cv", "ego", True, (_result(2.0),))]
+    text = oracle_gaps(rows)
+    assert text.startswith("Allo − ego MSE ×10⁻² beside that of the oracle of the ego's own motion")
+    # persistence's and PredRNN's gaps, each against the oracle's; not the other baselines'
+    assert "Persistence " in text and "PredRNN " in text and "Constant velocity" not in text
+    assert text.count("against Ego-motion persistence (oracle)'s") == 2
+    assert oracle_gaps([r for r in rows if r.net != "ego_persistence"]) is None

@@ -2,7 +2,8 @@
 
 Reads ``<data>/<frame>/test_<size>.npy``, ``test_mask_<size>.npy`` and ``test_ego_pose.npy``
 (the sequences stage; for baselines that move cells along the filter's velocity also
-``test_velocity_<size>.npy`` and ``meta.json``), predicts every test sequence with ``allogrid.models.predict``, and
+``test_velocity_<size>.npy`` and ``meta.json``; the ego poses also feed the oracle of the ego's
+own motion, ``ego_persistence``), predicts every test sequence with ``allogrid.models.predict``, and
 writes MSE, SSIM, LPIPS and the beyond-paper measures per predicted frame, their averages
 over the horizon and 95% bootstrap intervals (``--out``, JSON), the per-frame values
 (``--per-frame``, CSV) and the predictions of the qualitative sequences
@@ -158,6 +159,25 @@ def checked_test_set(args, frame_dir: Path, seq: dict, size: int):
     return frames, masks, pose
 
 
+def window_ego_motion(frame_dir: Path, frame: str, pose, frames_in: int, frames_out: int, size: int):
+    """For a predictor given the future ego poses: each window's poses after its last input
+    frame in that frame's view (``baselines.ego_motion_px``), (N, frames_out, 3). The allo
+    view of a window is fixed in the world, so there the view does not move: zeros."""
+    import numpy as np
+
+    from allogrid.errors import AllogridError
+    from allogrid.models.baselines import ego_motion_px
+    from allogrid.sequence_files import read_meta
+
+    if frame == "allo":
+        return np.zeros((len(pose), frames_out, 3), np.float32)
+    size_m = read_meta(frame_dir, frame).get("size_m")
+    if not (isinstance(size_m, int | float) and not isinstance(size_m, bool) and size_m > 0):
+        raise AllogridError(f"{frame_dir / 'meta.json'}: size_m is {size_m!r}, expected the view's side in metres "
+                            "(written by `allogrid sequences`)")
+    return ego_motion_px(pose[:, frames_in - 1:frames_in + frames_out], float(size_m), size)
+
+
 def write_outputs(args, summary: dict, terms, frames, masks, pose, keep: list[int], size: int) -> None:
     """The per-frame CSV, the qualitative predictions and, last, the metrics JSON."""
     import numpy as np
@@ -221,17 +241,20 @@ def run(args: argparse.Namespace) -> int:
     keep = qualitative_indices(len(frames), ev["qualitative_sequences"], pose)
     velocity = (load_last_input_velocity(frame_dir, "test", size, frames_in, frames.shape, frame=args.frame)
                 if predictor.needs_velocity else None)
+    ego_motion = (window_ego_motion(frame_dir, args.frame, pose, frames_in, frames_out, size)
+                  if predictor.needs_poses else None)
     lpips_net = load_lpips(args.lpips, device, source_sha256=ev["lpips_sha256"])
     fix_arithmetic(ev["seed"])
 
-    def predict(x, velocity=None):
-        return predictor.predict(x, batch_size=ev["batch_size"], velocity=velocity)
+    def predict(x, velocity=None, ego_motion=None):
+        return predictor.predict(x, batch_size=ev["batch_size"], velocity=velocity, ego_motion=ego_motion)
 
     log.info("%s/%s: %d test sequences at %d px on %s", args.net, args.frame, len(frames), size, device)
     t0 = time.perf_counter()
     terms = evaluate_sequences(predict, frames, masks, frames_in, frames_out, lpips_net=lpips_net,
                                batch_size=ev["batch_size"], device=device, mse_over=ev["mse_over"],
-                               static_threshold=ev["static_threshold"], keep=keep, velocity=velocity)
+                               static_threshold=ev["static_threshold"], keep=keep, velocity=velocity,
+                               ego_motion=ego_motion)
     elapsed = time.perf_counter() - t0
     # timings go to the log, not into the metrics file: they change on every run and would
     # be noise in `dvc metrics diff`

@@ -3,7 +3,8 @@
 The predictor is any callable from (B, frames_in, 3, H, W) float in [0, 1] to
 (B, frames_out, 3, H, W); the command wraps ``allogrid.models.predict``. Given ``velocity``
 (the filter's, at the last input frame), it is called with the batch's velocity as a
-second argument. Per sequence and
+second argument; given ``ego_motion`` (the future ego poses in the last input's view, for the
+oracle of the ego's own motion), with the batch's as the keyword ``ego_motion``. Per sequence and
 predicted frame each metric is kept as a numerator and a denominator (see
 ``bootstrap.py``), so that the per-horizon values, the 2.5 s averages of Table I and their
 bootstrap intervals all come from one array per metric.
@@ -73,12 +74,14 @@ def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarra
                        frames_out: int, *, lpips_net: LPIPS | None, batch_size: int = 8,
                        device: str | torch.device = "cpu", mse_over: str = "mask",
                        static_threshold: float = 0.5, keep: Sequence[int] = (),
-                       velocity: np.ndarray | None = None) -> Terms:
+                       velocity: np.ndarray | None = None, ego_motion: np.ndarray | None = None) -> Terms:
     """Score ``predict`` on test sequences ``frames_u8`` (N, T, 3, H, W) uint8 and ``masks`` (N, T, H, W).
 
     ``keep``: sequence indices whose (masked) predictions are returned, for the figures.
     ``velocity``: (N, 2, H, W) pixels per frame at the last input frame, for predictors that
     read the filter's velocity (``predict(inputs, velocity)``).
+    ``ego_motion``: (N, frames_out, 3), for predictors given the future ego poses
+    (``predict(inputs, ego_motion=...)``).
     """
     n, t = frames_u8.shape[:2]
     if t < frames_in + frames_out:
@@ -88,6 +91,8 @@ def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarra
         raise AllogridError(f"test masks {masks.shape} do not match the test frames {frames_u8.shape}")
     if velocity is not None and velocity.shape != (n, 2, *frames_u8.shape[-2:]):
         raise AllogridError(f"test velocities {velocity.shape} do not match the test frames {frames_u8.shape}")
+    if ego_motion is not None and ego_motion.shape != (n, frames_out, 3):
+        raise AllogridError(f"test ego motions {ego_motion.shape} do not match (N, frames_out, 3) = {(n, frames_out, 3)}")
     device = torch.device(device)
     if lpips_net is not None:
         lpips_net = lpips_net.to(device)
@@ -104,7 +109,9 @@ def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarra
         mask = torch.from_numpy(np.array(masks[start:stop, target_slice])).to(device)
         with torch.inference_mode():
             extra = () if velocity is None else (torch.from_numpy(np.array(velocity[start:stop], np.float32)).to(device),)
-            pred = predict(inputs, *extra).to(device).float().clamp(0.0, 1.0)
+            poses = {} if ego_motion is None else {"ego_motion": torch.from_numpy(
+                np.array(ego_motion[start:stop], np.float32)).to(device)}
+            pred = predict(inputs, *extra, **poses).to(device).float().clamp(0.0, 1.0)
             if pred.shape != target.shape:
                 raise AllogridError(f"the predictor returned {tuple(pred.shape)}, expected {tuple(target.shape)} "
                                     "(was it trained with other sequence.frames_out?)")

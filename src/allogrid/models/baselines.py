@@ -19,14 +19,24 @@
   head adds its change to on the allo grid (``base_spread_px``), so Table I shows what the
   networks add to it.
 
+* ``ego_persistence``: an oracle, given the future ego poses. On the ego grid the last input
+  frame is moved to each future ego pose (the world held still, seen from where the ego will
+  be), the cells coming into view unknown (R = 1, G = B = 0). It is how much of persistence's
+  ego-grid error is the ego's own motion alone. On the allo grid the frame does not move, and
+  it is persistence, value for value.
+
 Baselines that read the velocity set ``needs_velocity``; ``forward`` then takes it as a
 second argument, (B, 2, H, W) pixels per frame (v_col, v_row) at the last input frame.
+Baselines that read the ego motion set ``needs_poses``; ``forward`` then takes
+``ego_motion``, (B, frames_out, 3): each future ego pose in the last input frame's view
+(:func:`ego_motion_px`).
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -36,6 +46,7 @@ from allogrid.models.registry import register_model
 
 class _Baseline(nn.Module):
     needs_velocity = False
+    needs_poses = False
 
     def __init__(self, frames_in: int, frames_out: int):
         super().__init__()
@@ -204,6 +215,64 @@ class SpreadExtrapolation(FilterExtrapolation):
 
     def forward(self, inputs: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
         return filter_extrapolation(inputs[:, -1], velocity, self.frames_out, self.spread_px)
+
+
+def ego_motion_px(poses: np.ndarray, size_m: float, size: int) -> np.ndarray:
+    """Each pose after the first of (N, 1 + K, 3) global ego poses (x, y [m], yaw [rad, CCW])
+    in the ego view of the first, (N, K, 3) float32: (d_col, d_row) pixels along the view's
+    image axes (columns to the right, rows backwards: the ego view has the ego at its centre,
+    heading up, ``size_m`` wide in ``size`` pixels) and the change of heading d_yaw [rad].
+
+    float64 until the differences are taken: global positions are kilometres from the origin.
+    """
+    poses = np.asarray(poses, np.float64)
+    x0, y0, yaw0 = (poses[:, :1, i] for i in range(3))
+    dx, dy = poses[:, 1:, 0] - x0, poses[:, 1:, 1] - y0
+    c, s = np.cos(yaw0), np.sin(yaw0)
+    forward, left = c * dx + s * dy, -s * dx + c * dy
+    px_per_m = size / size_m
+    return np.stack([-left * px_per_m, -forward * px_per_m, poses[:, 1:, 2] - yaw0], axis=-1).astype(np.float32)
+
+
+def warp_to_poses(last: torch.Tensor, ego_motion: torch.Tensor) -> torch.Tensor:
+    """(B, C, H, W) frames seen from (B, K, 3) later ego poses (:func:`ego_motion_px`): (B, K, C, H, W).
+
+    Backward sampling with an affine per step: the cell at u (image coordinates about the
+    centre) of the view at the later pose is the cell at d + M(d_yaw) u of the last one, where
+    d is the later pose's offset and M the rotation in image axes (row down, so a CCW turn of
+    the ego turns the scene clockwise in the image). Nearest sampling: each cell keeps a
+    state that was observed (bilinear would blend a static wall with the free cell beside it
+    into a hedge no grid holds, and smooth the error away). Cells from outside the last frame
+    have no state: R = 1, G = B = 0. A step whose motion is exactly zero is the last frame itself.
+    """
+    b, c, h, w = last.shape
+    k = ego_motion.shape[1]
+    d_col, d_row, d_yaw = ego_motion.reshape(b * k, 3).to(torch.float32).unbind(-1)
+    cos, sin = torch.cos(d_yaw), torch.sin(d_yaw)
+    # normalised coordinates, align_corners=False: the frame spans [-1, 1], a pixel is 2 / size
+    theta = torch.stack([torch.stack([cos, sin, 2 * d_col / w], -1),
+                         torch.stack([-sin, cos, 2 * d_row / h], -1)], dim=1)
+    grid = F.affine_grid(theta, [b * k, c + 1, h, w], align_corners=False)
+    source = torch.cat([last, torch.ones_like(last[:, :1])], dim=1).float()
+    source = source[:, None].expand(-1, k, -1, -1, -1).reshape(b * k, c + 1, h, w)
+    warped = F.grid_sample(source, grid, mode="nearest", padding_mode="zeros", align_corners=False)
+    seen = warped[:, -1:] > 0.5
+    unknown = torch.zeros_like(warped[:, :c])
+    unknown[:, 0] = 1.0
+    out = torch.where(seen, warped[:, :c], unknown).reshape(b, k, c, h, w).to(last.dtype)
+    still = (ego_motion == 0).all(dim=-1)[:, :, None, None, None]
+    return torch.where(still, last[:, None], out)
+
+
+@register_model("ego_persistence", trainable=False)
+class EgoMotionPersistence(_Baseline):
+    needs_poses = True
+
+    def forward(self, inputs: torch.Tensor, ego_motion: torch.Tensor) -> torch.Tensor:
+        if ego_motion.shape != (inputs.shape[0], self.frames_out, 3):
+            raise ValueError(f"ego_motion must be (B, frames_out, 3) = {(inputs.shape[0], self.frames_out, 3)}, "
+                             f"got {tuple(ego_motion.shape)}")
+        return warp_to_poses(inputs[:, -1], ego_motion)
 
 
 # A baseline's options come from the evaluate section (`models` holds the networks' blocks,

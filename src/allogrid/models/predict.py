@@ -7,7 +7,9 @@
 stage) or float in [0, 1]; predictions are float32 CPU tensors in [0, 1]. Baselines need no
 checkpoint; their ``input_size`` is ``None`` (any size) unless one is passed. A predictor whose
 module ``needs_velocity`` (the ``extrapolation`` baseline) also takes ``velocity``: the filter's
-velocity at the last input frame, (B, 2, H, W) pixels per frame (v_col, v_row).
+velocity at the last input frame, (B, 2, H, W) pixels per frame (v_col, v_row). One whose
+module ``needs_poses`` (the ``ego_persistence`` oracle) takes ``ego_motion``: each future ego
+pose in the last input frame's view, (B, frames_out, 3) (``baselines.ego_motion_px``).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ class Predictor:
         self.device = device
         self.net_config: dict[str, Any] = {}
         self.needs_velocity = bool(getattr(module, "needs_velocity", False))
+        self.needs_poses = bool(getattr(module, "needs_poses", False))
 
     def _as_float(self, inputs) -> torch.Tensor:
         x = torch.from_numpy(np.ascontiguousarray(inputs)) if isinstance(inputs, np.ndarray) else inputs
@@ -56,11 +59,11 @@ class Predictor:
         return x[:, -self.frames_in:]
 
     @torch.inference_mode()
-    def predict(self, inputs, batch_size: int = 8, velocity=None) -> torch.Tensor:
+    def predict(self, inputs, batch_size: int = 8, velocity=None, ego_motion=None) -> torch.Tensor:
         x = self._as_float(inputs)
         if x.shape[1] < self.frames_in:
             raise AllogridError(f"{self.name}: needs {self.frames_in} input frames, got {x.shape[1]}")
-        extra = self._velocity(velocity, x)
+        extra = self._velocity(velocity, x) + self._ego_motion(ego_motion, x)
         outs = []
         for start in range(0, x.shape[0], batch_size):
             batch = slice(start, start + batch_size)
@@ -81,6 +84,19 @@ class Predictor:
         if tuple(v.shape) != want:
             raise AllogridError(f"{self.name}: velocity must be (B, 2, H, W) = {want}, got {tuple(v.shape)}")
         return (v.to(self.device).float(),)
+
+    def _ego_motion(self, ego_motion, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The module's extra input: the future ego poses in the last input's view, or nothing."""
+        if not self.needs_poses:
+            return ()
+        if ego_motion is None:
+            raise AllogridError(f"{self.name}: needs the future ego poses of each window (test_ego_pose.npy of "
+                                "the sequences stage): it is an oracle of the ego's own motion")
+        m = torch.from_numpy(np.ascontiguousarray(ego_motion)) if isinstance(ego_motion, np.ndarray) else ego_motion
+        want = (x.shape[0], self.frames_out, 3)
+        if tuple(m.shape) != want:
+            raise AllogridError(f"{self.name}: ego_motion must be (B, frames_out, 3) = {want}, got {tuple(m.shape)}")
+        return (m.to(self.device).float(),)
 
 
 def model_dir(net: str, frame: str, models_dir: str | Path = "results/models") -> Path:

@@ -4,7 +4,10 @@ What beats what is a statement about intervals, so it is computed, not typed: fo
 which networks have an MSE below each baseline's with the paired 95 % interval of the ratio
 excluding 1 (``relative.relative_mse``); each model against its own base; and, for each
 network whose allo and ego models are one configuration, how its allo - ego gap compares
-with its base's on the same windows (a paired contrast of the four scorings).
+with its base's on the same windows (a paired contrast of the four scorings); and each model's
+allo - ego gap beside that of the oracle of the ego's own motion (``ego_persistence``: the last
+frame moved to the future ego poses; on the allo grid persistence), so that what of a gap is
+the ego's motion alone is read off.
 """
 
 from __future__ import annotations
@@ -114,6 +117,37 @@ def gaps(entries: list[Entry]) -> str | None:
             "adds to the one its base already has.")
 
 
+ORACLE = "ego_persistence"
+
+
+def oracle_gaps(entries: list[Entry]) -> str | None:
+    """Persistence's and each comparable network's allo - ego MSE gap beside the oracle's
+    (``ORACLE``), paired over the same windows: the oracle holds the world still and moves it
+    with the ego alone, so its gap is what remains of persistence's once the ego's own motion
+    is known, and a network's gap beyond it is not explained by the ego's motion."""
+    by_key = {(e.net, e.frame): e for e in entries if e.result is not None}
+    oracle_allo, oracle_ego = by_key.get((ORACLE, "allo")), by_key.get((ORACLE, "ego"))
+    if oracle_allo is None or oracle_ego is None:
+        return None
+    parts = []
+    for (net, frame), allo in by_key.items():
+        ego = by_key.get((net, "ego"))
+        # persistence (what the oracle adds the ego's motion to) and the networks read as one system
+        compared = net == "persistence" or (not allo.baseline and config_difference(allo, ego or allo) is None)
+        if frame != "allo" or ego is None or not compared:
+            continue
+        text = _gap_of(allo, ego, oracle_allo, oracle_ego)
+        if text:
+            parts.append(text)
+    if not parts:
+        return None
+    return (f"Allo − ego MSE ×10⁻² beside that of the oracle of the ego's own motion ({display_name(ORACLE)}: the "
+            "last input frame moved to the future ego poses, which no predictor has; on the allo grid it is "
+            "persistence), paired over the same windows: " + "; ".join(parts) + ". The oracle's gap is what is "
+            "left of the allo grid's advantage once the ego's motion is known; a difference whose interval excludes "
+            "0 is a part of the gap that the ego's own motion does not explain.")
+
+
 def markdown(entries: list[Entry], vs_base: dict[str, Relative | None], paired_windows: bool) -> str:
     """The findings paragraph; ``paired_windows``: both frames' test sets hold the same windows."""
     frames = list(dict.fromkeys(e.frame for e in entries))
@@ -121,6 +155,7 @@ def markdown(entries: list[Entry], vs_base: dict[str, Relative | None], paired_w
     sentences.append(against_own_base(entries, vs_base))
     if paired_windows:
         sentences.append(gaps(entries))
+        sentences.append(oracle_gaps(entries))
     body = [s for s in sentences if s]
     if not body:
         return ""

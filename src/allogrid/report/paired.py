@@ -108,6 +108,22 @@ def markdown(diffs: list[Difference], left_out: list[str] = ()) -> str:
     if networks:
         won = sum(d.allo_better and d.excludes_zero for d in networks)
         lines += ["", f"Networks: allo better with an interval excluding 0 in {won} of {len(networks)} comparisons."]
+    lines += oracle_share(diffs)
     if left_out:
         lines += ["", *left_out]
     return "\n".join(lines) + "\n"
+
+
+def oracle_share(diffs: list[Difference]) -> list[str]:
+    """The line saying how much of persistence's allo - ego MSE gap the ego's own motion accounts
+    for: the oracle (``ego_persistence``) is persistence on the allo grid and persistence moved
+    with the ego on the ego grid, so the two gaps differ by the ego's motion alone."""
+    mse = {d.net: d for d in diffs if d.metric == "mse"}
+    persistence, oracle = mse.get("persistence"), mse.get("ego_persistence")
+    if persistence is None or oracle is None or persistence.value == 0:
+        return []
+    share = (persistence.value - oracle.value) / persistence.value
+    return ["", f"Of persistence's allo − ego MSE gap ({persistence.value:+.3f} ×10⁻²), the ego's own motion accounts "
+            f"for {persistence.value - oracle.value:+.3f} ({100 * share:.0f} %): the gap of "
+            f"{display_name('ego_persistence')}, given the future ego poses, is {oracle.value:+.3f} "
+            "(the intervals of each network's gap against the oracle's are in the findings)."]

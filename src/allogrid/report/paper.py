@@ -20,6 +20,8 @@ DISPLAY = {
     "cv": "Constant velocity",
     "extrapolation": "Filter extrapolation",
     "extrapolation_spread": "Filter extrapolation, spread",
+    # given the future ego poses, which no predictor has: an oracle, and named so
+    "ego_persistence": "Ego-motion persistence (oracle)",
 }
 
 FRAME_NAMES = {"allo": "Allo-centric grid", "ego": "Ego-centric grid"}
