@@ -78,10 +78,11 @@ lint: $(STAMP)
 readme: readme-figures
 	$(BIN)/allogrid readme --table results/table.md --readme README.md --horizons results/plots/horizons.md --results-page docs/results.md
 
-# The figures README.md and docs/results.md show, copied from the last default run's results/.
+# The figures README.md and docs/results.md show, copied from the last default run's results/
+# (the animation: the ego grid's test window where the ego turns most, truth beside every model).
 readme-figures:
 	mkdir -p docs/figures
-	cp results/plots/fig3.png results/figures/fig4_allo_0.png docs/figures/
+	cp results/plots/fig3.png results/figures/fig4_allo_0.png results/figures/anim_ego_0.gif docs/figures/
 	cp $$(ls results/grids/fig2_*.png | head -1) docs/figures/fig2.png
 
 # The packages benchmarks/gpu_check.sh needs beyond a CUDA image's PyTorch, NumPy and PyYAML

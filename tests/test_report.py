@@ -214,6 +214,17 @@ def test_plots_and_figures(run_dir):
 
     with Image.open(run_dir / "results" / "figures" / "anim_ego_0.gif") as gif:
         assert gif.n_frames == T
+        # the truth beside every baseline of the frame (128 px tiles, 2 px apart)
+        n_models = 1 + len(yaml.safe_load((run_dir / "params.yaml").read_text())["evaluate"]["baselines"])
+        assert gif.size[0] == 128 * n_models + 2 * (n_models - 1)
+        gif.seek(0)
+        first = np.asarray(gif.convert("RGB"))
+        gif.seek(T - 1)
+        last = np.asarray(gif.convert("RGB"))
+    # the common region (its last two columns are outside) is outlined on the predicted frames only
+    yellow = (255, 255, 0)
+    assert not (first == yellow).all(-1).any()
+    assert (last[:, :128] == yellow).all(-1).sum() > 100 and (last[:, -128:] == yellow).all(-1).sum() > 100
 
 
 def test_horizons_page_holds_fig3s_points_as_the_csv_has_them(run_dir):

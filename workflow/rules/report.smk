@@ -18,10 +18,12 @@ rule report:
             patterns=["{name}.png"],
             category="Fig. 3 and beyond",
         ),
+        # Fig. 4's panels and the animations: truth beside every model and baseline of the
+        # frame kind, the common region outlined
         figures=report(
             directory("results/figures"),
-            patterns=["{name}.png"],
-            category="Fig. 4",
+            patterns=["{name}.png", "{name}.gif"],
+            category="Fig. 4 and animations",
         ),
     log:
         "logs/report.log",

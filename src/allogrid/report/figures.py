@@ -4,8 +4,9 @@ Panel: one row for the target (its first column is the last input frame, X_t) an
 row per model, columns at the horizons of ``report.figure_horizons_s`` (paper: 0.5, 1.5,
 2.5 s). Frames are shown as stored: RGB = P(unknown), P(dynamic), P(static), masked to
 the common region, row 0 ahead, so the ego heads up.
-Animation: target and every model side by side; the ten input frames first (the same in
-every tile), then the 25 predicted ones.
+Animation: the truth and every model and baseline of the frame kind side by side; the ten
+input frames first (the same in every tile), then the 25 predicted ones, each predicted frame
+with the common region it is scored on outlined.
 """
 
 from __future__ import annotations
@@ -94,30 +95,43 @@ def _tile(img_chw: np.ndarray, side: int, region: np.ndarray | None = None):
     return Image.fromarray(pixels)
 
 
+def _label(draw, text: str, width: int) -> str:
+    """``text`` cut to fit ``width`` pixels of ``draw``'s font, with an ellipsis where cut."""
+    if draw.textlength(text) <= width:
+        return text
+    while text and draw.textlength(text + "…") > width:
+        text = text[:-1]
+    return text + "…"
+
+
 def animation(position: int, target: dict, models: dict[str, dict], path: Path, fps: float, min_side: int = 128,
               region: np.ndarray | None = None) -> None:
-    """A GIF of target and predictions side by side; tiles are scaled to a common size.
+    """A GIF of the truth and predictions side by side; tiles are scaled to a common size, each
+    labelled with its name (cut to the tile) above the time.
 
-    ``region``: the window's common region, (inputs + outputs, H, W) bool, outlined on every
-    tile (`allogrid predict`; the report's animations have none)."""
+    ``region``: the window's common region, (frames, H, W) bool, outlined on every tile of
+    the last ``frames`` frames: all of them (inputs + outputs, as `allogrid predict` has) or the
+    predicted ones only (the report's: the evaluation keeps the scored frames' region)."""
     from PIL import Image, ImageDraw
 
-    sources = [("target", target["targets"])] + [(display_name(n), z["predictions"]) for n, z in models.items()]
+    sources = [("truth", target["targets"])] + [(display_name(n), z["predictions"]) for n, z in models.items()]
     side = max(min_side, max(s[1].shape[-1] for s in sources))
     inputs = target["inputs"][position]
-    label_h = 14
+    label_h = 26
     frames = []
     n_in, n_out = inputs.shape[0], target["targets"].shape[1]
+    first_outlined = n_in + n_out - (0 if region is None else len(region))
     dt_s = float(target["dt_s"])
     for t in range(n_in + n_out):
         canvas = Image.new("RGB", (side * len(sources) + 2 * (len(sources) - 1), side + label_h), (255, 255, 255))
         draw = ImageDraw.Draw(canvas)
+        outline = region[t - first_outlined] if region is not None and t >= first_outlined else None
         for i, (name, arr) in enumerate(sources):
             img = inputs[t] if t < n_in else arr[position, t - n_in]
             x = i * (side + 2)
-            canvas.paste(_tile(img, side, None if region is None else region[t]), (x, label_h))
-            stamp = f"input {(t - n_in + 1) * dt_s:+.1f}s" if t < n_in else f"{name} +{(t - n_in + 1) * dt_s:.1f}s"
-            draw.text((x + 2, 1), stamp, fill=(0, 0, 0))
+            canvas.paste(_tile(img, side, outline), (x, label_h))
+            draw.text((x + 2, 1), _label(draw, "input" if t < n_in else name, side - 4), fill=(0, 0, 0))
+            draw.text((x + 2, 13), f"{(t - n_in + 1) * dt_s:+.1f} s", fill=(0, 0, 0))
         frames.append(canvas.convert("P", palette=Image.ADAPTIVE))
     path.parent.mkdir(parents=True, exist_ok=True)
     frames[0].save(path, format="GIF", save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
@@ -152,6 +166,7 @@ def qualitative(frame: str, by_model: dict[str, dict], horizons_s, out_dir: Path
             where = f" ({windows[seq].get('scene', '?')}, from frame {windows[seq].get('start_frame', '?')})"
         panel(frame, position, first, same, horizons_s, p, dpi, where)
         g = out_dir / f"anim_{frame}_{position}.gif"
-        animation(position, first, same, g, fps)
+        # the region each predicted frame is scored on (the evaluation keeps it with the targets)
+        animation(position, first, same, g, fps, region=first["masks"][position])
         written += [p, g]
     return written
