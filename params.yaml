@@ -189,8 +189,8 @@ models:
     dynamic_weight: 20.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/ablations.md)
 
 train:
-  nets: [prednet, predrnn, lmc]   # which networks run, a set: Table I lists them in the paper's order (DVC: `make scenes` after a change)
-  frames: [allo, ego]            # DVC: `make scenes` after a change (as after an input_size or module change)
+  nets: [prednet, predrnn, lmc]   # which networks run, a set: Table I lists them in the paper's order
+  frames: [allo, ego]            # the frame kinds each network is trained and scored on
   epochs: 4                # paper: 30; 4 keeps the study within 25 min on 2 cores without AMX, at the cost
                            # docs/ablations.md measures ("The change of the default head, measured")
   seed: 0
