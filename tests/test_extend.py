@@ -71,7 +71,7 @@ def test_editing_one_network_file_retrains_that_network_only(project):
     text, stat = source.read_text(), source.stat()
     source.write_text(text + "\n# an edit\n")
     try:
-        assert [s for s in dvc_changed(project) if "tinynet" not in s and s != "report"] == [
+        assert [s for s in dvc_changed(project) if "tinynet" not in s and s not in ("report", "scenes")] == [
             "train@predrnn-allo", "train@predrnn-ego"]
         planned = [job for job in snakemake_planned(project) if job not in NEW_JOBS]
         assert planned == ["evaluate:net=predrnn, frame=allo", "evaluate:net=predrnn, frame=ego",

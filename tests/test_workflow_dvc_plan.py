@@ -43,10 +43,10 @@ def as_snakemake_job(stage: str) -> str:
     return f"{rule}:{key}={model}, frame={frame}"
 
 
-def planned_by_snakemake(project, tmp_path, name: str) -> list[str]:
+def planned_by_snakemake(project, tmp_path, name: str, *targets: str) -> list[str]:
     twin = tmp_path / name
     shutil.copytree(project, twin, symlinks=True)
-    return snakemake_planned(twin)
+    return snakemake_planned(twin, *targets)
 
 
 def repro_twice(project, *cmd: str) -> tuple[str, list[str]]:
@@ -68,20 +68,20 @@ def project(tmp_path_factory):
 
 
 def test_one_more_test_scene(project, tmp_path):
+    """Up to the allo sequences (the whole DAG after it is the same rerun of every training,
+    evaluation and the report, in minutes): the same grids and sequences in both tools."""
     set_param(project, "synth.scenes_test", get_param(project, "synth.scenes_test") + 1)
-    expected = planned_by_snakemake(project, tmp_path, "snakemake")
-    refusal, ran = repro_twice(project, "dvc", "repro")
+    expected = planned_by_snakemake(project, tmp_path, "snakemake", "resources/sequences/allo")
+    refusal, ran = repro_twice(project, "dvc", "repro", "sequences@allo")
     assert "synth.scenes_test" in refusal and "1 added" in refusal and "run the same command again" in refusal
-    ran = sorted(as_snakemake_job(s) for s in ran)
-    # the stages the change reaches: the same jobs in both tools (grids of every scene, as the
-    # dataset manifest changed, both sequences, every training and evaluation, the report)
-    reached = ("data", "grids:", "sequences:", "train:", "evaluate:", "evaluate_baseline:", "report", "scenes")
-    assert [j for j in ran if j.startswith(reached)] == [j for j in expected if j.startswith(reached)]
-    assert "grids:scene=synth-test-0001" in ran
-    # Fig. 2 and the accuracy: DVC reruns them only if their inputs' bytes changed, Snakemake
-    # by time stamp; what DVC ran is a part of what Snakemake plans
-    assert set(ran) <= set(expected)
-    assert_both_tools_done(project)
+    # the data (its manifest lists the new scene), the grids of every scene (they read the
+    # manifest), the allo sequences; and DVC's check of its lists, which in Snakemake no
+    # job waits for
+    scenes = get_param(project, "synth.scenes_train") + get_param(project, "synth.scenes_test")
+    assert sorted(as_snakemake_job(s) for s in ran) == sorted(expected + ["scenes"])
+    assert len([j for j in expected if j.startswith("grids:")]) == scenes
+    assert "grids:scene=synth-test-0001" in expected and "sequences:frame=allo" in expected
+    assert snakemake_planned(project, "resources/sequences/allo") == []
 
 
 @pytest.mark.parametrize("key, change", [

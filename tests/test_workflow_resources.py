@@ -58,7 +58,7 @@ def test_the_rules_that_download_run_where_snakemake_runs():
         "    print(' '.join(sorted(wf._localrules)))\n"
     )
     out = subprocess.run(["python", "-c", script], cwd=ROOT, capture_output=True, text=True, check=True).stdout
-    assert out.split() == ["data", "lpips_weights"]
+    assert out.split() == ["data", "lpips_weights", "scenes"]  # and the second-long check of DVC's lists
     slurm = yaml.safe_load((ROOT / "workflow" / "profiles" / "slurm" / "config.yaml").read_text())
     for key in ("set-resources", "set-threads"):
         assert not set(slurm.get(key, {})) & {"data", "lpips_weights"}, key

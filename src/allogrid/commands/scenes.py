@@ -40,9 +40,11 @@ def run(args) -> int:
     if args.sync and not args.out:
         raise AllogridError("--sync needs --out: the stamp file the stage writes when the vars file is in step")
     check_outputs(files=[args.write, args.sync, args.out])
+    # every network's module resolved (a missing one named) whatever the command is asked
+    text = dvc_vars.render(params)
     if args.check:
         current = args.check.read_text() if args.check.is_file() else ""
-        if current != dvc_vars.render(params):
+        if current != text:
             raise AllogridError(
                 f"{args.check} does not list the scenes and networks of {args.params}: run `allogrid scenes --write {args.check}`"
             )
@@ -58,7 +60,7 @@ def run(args) -> int:
         write_text_atomic(args.out, IN_STEP)
         return 0
     if args.write:
-        write_text_atomic(args.write, dvc_vars.render(params))
+        write_text_atomic(args.write, text)
         return 0
     sys.stdout.write("\n".join(scene_names(params, args.split)) + "\n")
     return 0

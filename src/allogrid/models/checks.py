@@ -37,10 +37,17 @@ def _toy_frames(n: int, t: int, size: int):
 
 
 def _velocity(net, n: int, size: int):
-    """The filter's velocity at the last input frame, where the network reads it."""
+    """The extra inputs a network reads after its frames: the filter's velocity at the last
+    input frame (``needs_velocity``), or the ego's motion to each predicted frame
+    (``needs_poses``: a small turn and drive, in the pixels and radians the evaluation gives)."""
     import torch
 
-    return (torch.full((n, 2, size, size), 0.5),) if getattr(net, "needs_velocity", False) else ()
+    if getattr(net, "needs_velocity", False):
+        return (torch.full((n, 2, size, size), 0.5),)
+    if getattr(net, "needs_poses", False):
+        steps = torch.arange(1, net.frames_out + 1, dtype=torch.float32)[None, :, None]
+        return (steps * torch.tensor([0.5, 0.25, 0.01]).expand(n, 1, 3),)
+    return ()
 
 
 def check_constructor(name: str, cls: type) -> str:
