@@ -226,8 +226,9 @@ def project_params(work: Path, args, n_train: int, n_test: int) -> dict:
     split is by location (the trainval tables' scenes all train, the test tables' all test),
     which at 1000 is the official split; training is capped at --train-steps steps (one epoch
     of that many batches, no validation pass), the report at --eval-net."""
-    params = paper_params(root=str(work / "resources" / "nuscenes"), split="location",
-                          test_locations=["singapore-onenorth"])
+    full = (n_train, n_test) == (850, 150)
+    params = paper_params(root=str(work / "resources" / "nuscenes"), split="official" if full else "location",
+                          test_locations=[] if full else ["singapore-onenorth"])
     if args.grid_resolution is not None:
         params["grids"]["resolution_m"] = args.grid_resolution
     if args.grid_particles is not None:
@@ -389,6 +390,8 @@ def main() -> None:
                         help="frame kinds evaluated (the sequences of both are always made)")
     parser.add_argument("--models-from", type=Path, default=None,
                         help="a kept rehearsal's folder whose trained models are copied in place of training")
+    parser.add_argument("--plan-only", action="store_true",
+                        help="only the plan (snakemake -n, dvc status) of the project with nothing made yet")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a parameter of the project changed (YAML value), e.g. models.prednet.input_size=32")
     parser.add_argument("--lpips-sdist", type=Path, default=None,
@@ -416,9 +419,16 @@ def rehearse(args, work: Path, n_train: int, n_test: int) -> None:
     print(f"REHEARSAL of the paper profile (not results): {args.scenes} scenes = {n_train} train + {n_test} test, "
           f"{args.train_steps} training steps; machine: {os.cpu_count()} cores, {cpu_name()}, "
           f"load average {os.getloadavg()[0]:.1f}", flush=True)
-    templates = make_grid_cache(args.cache, args.grid_sources, args.grid_resolution, args.grid_particles)
     params = project_params(work, args, n_train, n_test)
     make_project(work, params)
+    if args.plan_only and params["dataset"]["split"] == "official":  # the plan of a fresh run: nothing made yet
+        commit_project(work)
+        for label, argv in plan_commands():
+            print(row(label, run_plan(work, label, argv), None), flush=True)
+        return
+    if args.plan_only:
+        raise SystemExit("--plan-only: at 1000 scenes only (below, the split by location reads the tables)")
+    templates = make_grid_cache(args.cache, args.grid_sources, args.grid_resolution, args.grid_particles)
     make_dataroot(work, templates[0].parent / "synth", n_train, n_test, args.data_scenes)
     commit_project(work)
     train, test = scene_names(params, "train"), scene_names(params, "test")

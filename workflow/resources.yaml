@@ -8,10 +8,12 @@
 # release-run-2026-12-21b, on an idle 2-core AMD EPYC without AMX). The paper's data and
 # grids figures are measured: `python benchmarks/bench_dataroot.py` (allogrid data on tables
 # of v1.0-trainval's and v1.0-test's size) and one 20 s scene through `allogrid grids` with
-# profiles/paper.yaml's grids section under /usr/bin/time. Headroom: about 1.5x the memory
-# peak (at least 1 GB) and 2x the time (at least 10 minutes). The paper's training and
-# evaluation figures are not measured here (they need a GPU and the full dataset): those rows
-# say what they come from.
+# profiles/paper.yaml's grids section under /usr/bin/time. The paper's stages after the grids
+# come from the rehearsal `python benchmarks/rehearse_paper.py --scenes N` (docs/performance.md,
+# "The paper profile at full count, rehearsed": 10, 20 and 40 scenes on a loaded machine C,
+# CPU seconds, grown to 1000 scenes from the measured growth). Headroom: about 1.5x the memory
+# peak (at least 1 GB) and 2x the time (at least 10 minutes). No GPU was measured: the
+# training's time is an estimate from FLOPs, its memory the CPU's at the paper size.
 default: &default
   scenes: {mem_mb: 1000, runtime: 10}         # the vars-file check: params.yaml alone, under 2 s
   data: {mem_mb: 1000, runtime: 10}           # 214 MB, 49 s for 16 synthetic scenes on 2 workers
@@ -28,13 +30,13 @@ micro: *default
 paper: &paper
   scenes: {mem_mb: 1000, runtime: 10}         # 1,000 scene names from the devkit's split lists
   data: {mem_mb: 12000, runtime: 60}          # 7.43 GB, 136 s idle (730 s at load 12) for 850 + 150 scenes
-  lpips_weights: {mem_mb: 1000, runtime: 10}
+  lpips_weights: {mem_mb: 1000, runtime: 10}  # 0.32 GB, 4 s of CPU
   grids: {mem_mb: 4500, runtime: 60}          # 2.90 GB, 1,345 s a 20 s scene at 0.1 m with 1e6 particles on one loaded CPU thread
   grid_accuracy: {mem_mb: 2000, runtime: 10}  # reads 150 small records
-  grids_figure: {mem_mb: 4000, runtime: 20}   # one 0.1 m grid file (not measured)
-  sequences: {mem_mb: 16000, runtime: 240}    # not measured: its train and test arrays (27 GB at 160 and 192 px) are memory-mapped files, written window by window
-  train: {mem_mb: 64000, runtime: 1440}       # not measured (no GPU here): on the CPU one PredNet step of batch 4 at 160 px passed 8.5 GB
-  evaluate: {mem_mb: 32000, runtime: 120}     # not measured: 750 test windows, the network and LPIPS
-  evaluate_baseline: {mem_mb: 32000, runtime: 120}
-  report: {mem_mb: 8000, runtime: 60}         # not measured
+  grids_figure: {mem_mb: 4000, runtime: 20}   # one 0.1 m grid file (not measured; a file is 90-98 MB)
+  sequences: {mem_mb: 9000, runtime: 420}     # 3.41 / 4.19 / 5.49 GB, 144 / 244 / 519 s CPU at 10 / 20 / 40 scenes: 12.5 s a scene, 12,500 s at 1000; the peak grows with the arrays it writes (memory-mapped pages, reclaimable)
+  train: {mem_mb: 31000, runtime: 360}        # CPU at the paper size, one step: PredNet 10.04 GB (batch 4), PredRNN 5.78 GB, LMC-Memory 10.1 GB (batch 2: about 20 GB at 4); GPU time an estimate: LMC-Memory 1.0e18 FLOP (7.97 TFLOP x 4,250 x 30) at 100 TFLOP/s = 2.8 h
+  evaluate: {mem_mb: 4000, runtime: 360}      # PredRNN on the CPU: over 216 s CPU and 1.0-1.5 GB sampled for 15 windows (stopped): over 14 s a window, 3 h for 750; a GPU is faster
+  evaluate_baseline: {mem_mb: 3600, runtime: 60}  # 2.20-2.36 GB, 22-25 s CPU at 10 windows, 2.15 GB, 34 s at 15: flat memory, about 2.1 s a window, 1,600 s for 750
+  report: {mem_mb: 1000, runtime: 10}         # 0.24 GB, 9 s of CPU at 10 scenes
 paper-smoke: *paper
