@@ -16,9 +16,10 @@ after the grids through the ``allogrid`` command line, each in a fresh process:
   (the arrays' compressed bytes are copied unchanged; scene names are of equal length, so
   only the meta's bytes and its CRC change). Its windows are real 0.1 m grids, of another
   scene than the name says;
-- ``sequences`` for both frame kinds (sizes 160 and 192), each network's ``train`` at the
-  paper size for ``--train-steps`` optimiser steps (``train.max_steps``), ``evaluate`` of
-  every test window for every baseline and for ``--eval-net`` on both frames, and ``report``;
+- ``sequences`` for both frame kinds (sizes 160 and 192), each network's ``train`` (allo) at
+  the paper size for ``--train-steps`` optimiser steps (``train.max_train_sequences`` = that
+  many batches, one epoch, no validation pass), ``evaluate`` of every test window for every
+  baseline on both frames and for ``--eval-net`` on allo, and ``report``;
 - the plan of the whole project: ``snakemake -n`` and ``dvc status``.
 
 For every stage it prints wall time, CPU time, peak resident memory of the child (from
@@ -250,16 +251,15 @@ def project_params(work: Path, args, n_train: int, n_test: int) -> dict:
     return params
 
 
-def make_dataroot(work: Path, cache_synth: Path, n_train: int, n_test: int, table_scenes: int | None) -> None:
+def make_dataroot(work: Path, cache_synth: Path, n_train: int, n_test: int) -> None:
     """v1.0-trainval and v1.0-test tables of nuScenes' shape (official names; metadata-only
-    scenes) of ``n_train`` / ``n_test`` scenes, or of ``table_scenes`` in all."""
+    scenes but the first of each) of ``n_train`` / ``n_test`` scenes."""
     from allogrid.data.synth.full_size import write_version
 
     out = work / "resources" / "nuscenes"
-    t_train, t_test = (n_train, n_test) if table_scenes is None else split_counts(table_scenes)
-    write_version(cache_synth, SYNTH_VERSION, out, "v1.0-trainval", real_scenes=1, scenes=t_train,
+    write_version(cache_synth, SYNTH_VERSION, out, "v1.0-trainval", real_scenes=1, scenes=n_train,
                   locations=["boston-seaport"])
-    write_version(cache_synth, SYNTH_VERSION, out, "v1.0-test", real_scenes=1, scenes=t_test, copy_from=1,
+    write_version(cache_synth, SYNTH_VERSION, out, "v1.0-test", real_scenes=1, scenes=n_test, copy_from=1,
                   locations=["singapore-onenorth"])
 
 
@@ -380,8 +380,6 @@ def main() -> None:
                         help="grids.resolution_m in place of the paper's 0.1 (a quicker rehearsal: the test suite)")
     parser.add_argument("--grid-particles", type=int, default=None,
                         help="grids.filter.particles in place of the paper's 1e6 (the test suite)")
-    parser.add_argument("--data-scenes", type=int, default=None,
-                        help="write and read tables of this many scenes (e.g. 1000) for the data stage")
     parser.add_argument("--nets", nargs="+", default=["prednet", "predrnn", "lmc"], help="networks trained")
     parser.add_argument("--eval-net", default="prednet", help="the network evaluated and reported")
     parser.add_argument("--baselines-only", action="store_true",
@@ -429,7 +427,7 @@ def rehearse(args, work: Path, n_train: int, n_test: int) -> None:
     if args.plan_only:
         raise SystemExit("--plan-only: at 1000 scenes only (below, the split by location reads the tables)")
     templates = make_grid_cache(args.cache, args.grid_sources, args.grid_resolution, args.grid_particles)
-    make_dataroot(work, templates[0].parent / "synth", n_train, n_test, args.data_scenes)
+    make_dataroot(work, templates[0].parent / "synth", n_train, n_test)
     commit_project(work)
     train, test = scene_names(params, "train"), scene_names(params, "test")
     assert len(train) == n_train and len(test) == n_test, (len(train), len(test))
