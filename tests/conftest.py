@@ -33,6 +33,7 @@ FILE_ORDER = [
     "test_workflow_dvc_plan.py",
     "test_workflow_interrupt.py",
     "test_extend.py",
+    "test_rehearsal.py",
     "test_analyses.py",
     "test_corrupt_inputs.py",
     "test_scene_records.py",
