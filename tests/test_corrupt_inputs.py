@@ -29,7 +29,7 @@ from allogrid.errors import AllogridError
 from allogrid.grids import storage
 from allogrid.metrics.lpips import LPIPS, LPIPS_FORMAT
 from allogrid.models.toy import tiny_params as tiny_models
-from synth_fixtures import make_tiny_dataroot
+from synth_fixtures import make_tiny_dataroot, save_lpips, trained_allo_run  # noqa: F401 (save_lpips: for the other files)
 
 REPO = Path(__file__).resolve().parents[1]
 ALLOGRID = Path(sys.executable).with_name("allogrid")  # the console script a user types
@@ -48,24 +48,8 @@ def run(tmp_path_factory):
     params["grids"]["filter"]["particles"] = 5000
     params["train"]["nets"] = ["predrnn"]
     params["evaluate"].update(device="cpu", bootstrap_samples=20)
-    (root / "params.yaml").write_text(yaml.safe_dump(params))
-    p = str(root / "params.yaml")
-    for scene in (TRAIN, TEST):
-        assert cli.main(["grids", "--params", p, "--scene", scene, "--out", str(root / "grids" / f"{scene}.npz"),
-                         "--device", "cpu"]) == 0
-    assert cli.main(["sequences", "--params", p, "--frame", "allo", "--grids-dir", str(root / "grids"),
-                     "--out", str(root / "seq" / "allo")]) == 0
-    assert cli.main(["train", "--params", p, "--net", "predrnn", "--frame", "allo", "--data", str(root / "seq"),
-                     "--out", str(root / "models" / "predrnn_allo"), "--device", "cpu"]) == 0
-    torch.manual_seed(0)
-    save_lpips(LPIPS().state_dict(), root / "lpips.pt", params["evaluate"]["lpips_sha256"])
+    trained_allo_run(root, params, (TRAIN, TEST))
     return root
-
-
-def save_lpips(state: dict, path: Path, source_sha256: str) -> None:
-    """Weights in the form `allogrid lpips-weights` writes (untrained: the tests need their
-    shapes, not the published values)."""
-    torch.save({"state_dict": state, "format": LPIPS_FORMAT, "source": "tests", "source_sha256": source_sha256}, path)
 
 
 def allogrid(*args, drop_dac: bool = False) -> subprocess.CompletedProcess:

@@ -12,15 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 import yaml
 from PIL import Image
 
-from allogrid import cli
 from allogrid.grids import storage
-from allogrid.metrics.lpips import LPIPS, LPIPS_FORMAT
 from allogrid.models.toy import tiny_params as tiny_models
-from synth_fixtures import make_tiny_dataroot
+from synth_fixtures import make_tiny_dataroot, trained_allo_run
 
 ALLOGRID = Path(sys.executable).with_name("allogrid")
 TRAIN, TEST = "synth-train-0000", "synth-test-0000"
@@ -36,18 +33,7 @@ def run(tmp_path_factory):
     params["grids"]["resolution_m"] = 1.0
     params["grids"]["filter"]["particles"] = 5000
     params["evaluate"].update(device="cpu", bootstrap_samples=20, qualitative_sequences=3)
-    (root / "params.yaml").write_text(yaml.safe_dump(params))
-    p = str(root / "params.yaml")
-    for scene in (TRAIN, TEST):
-        assert cli.main(["grids", "--params", p, "--scene", scene, "--out", str(root / "grids" / f"{scene}.npz"),
-                         "--device", "cpu"]) == 0
-    assert cli.main(["sequences", "--params", p, "--frame", "allo", "--grids-dir", str(root / "grids"),
-                     "--out", str(root / "seq" / "allo")]) == 0
-    assert cli.main(["train", "--params", p, "--net", "predrnn", "--frame", "allo", "--data", str(root / "seq"),
-                     "--out", str(root / "models" / "predrnn_allo"), "--device", "cpu"]) == 0
-    torch.manual_seed(0)
-    torch.save({"state_dict": LPIPS().state_dict(), "format": LPIPS_FORMAT, "source": "tests",
-                "source_sha256": params["evaluate"]["lpips_sha256"]}, root / "lpips.pt")
+    p = trained_allo_run(root, params, (TRAIN, TEST))
     assert allogrid("evaluate", "--params", p, "--net", "predrnn", "--frame", "allo", "--data", root / "seq",
                     "--models", root / "models", "--lpips", root / "lpips.pt", "--out", root / "m.json",
                     "--per-frame", root / "m.csv", "--predictions", root / "evaluated.npz").returncode == 0

@@ -293,23 +293,22 @@ def record_in_dvc(workdir: str = ".", dvc: str = "dvc") -> bool:
 # Snakemake when it ends, so that after a plain `dvc repro` Snakemake has nothing to do
 # either. `snakemake --touch TARGET` records the job that makes TARGET (and any job before
 # it that Snakemake would rerun) as done, with this run's parameters, without running it.
-# The commands DVC's stages run, and the output that names their Snakemake job:
-SNAKEMAKE_TARGET = {
-    "scenes": "out", "data": "out", "lpips-weights": "out", "grids": "out", "grids-figure": "out",
-    "grid-accuracy": "out", "sequences": "out", "evaluate": "out",
-    "train": "out/model.pt", "report": "out/table.md",
-}
+# The commands DVC's stages run; each one's --out names its Snakemake job, or, where --out
+# is a folder, the file in it named here does.
+STAGE_COMMANDS = frozenset({"scenes", "data", "lpips-weights", "grids", "grids-figure", "grid-accuracy",
+                            "sequences", "train", "evaluate", "report"})
+FILE_IN_OUT_FOLDER = {"train": "model.pt", "report": "table.md"}
 
 
 def snakemake_target(command: str, args) -> str | None:
     """The output that names this command's Snakemake job, or None for commands no stage runs."""
     import os
 
-    spec = SNAKEMAKE_TARGET.get(command)
     out = getattr(args, "out", None)
-    if spec is None or out is None:
+    if command not in STAGE_COMMANDS or out is None:
         return None
-    return os.path.join(str(out), spec.split("/", 1)[1]) if "/" in spec else str(out)
+    name = FILE_IN_OUT_FOLDER.get(command)
+    return os.path.join(str(out), name) if name else str(out)
 
 
 def record_in_snakemake(target: str, workdir: str = ".", snakemake: str = "snakemake") -> bool:
