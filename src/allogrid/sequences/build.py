@@ -3,6 +3,7 @@ system has room for it: the train and test arrays at every input size (see the p
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 from collections.abc import Sequence
@@ -15,6 +16,7 @@ from allogrid.errors import AllogridError
 from allogrid.grids import storage
 from allogrid.progress import progress
 from allogrid.sequences.files import velocity_name
+from allogrid.sequences.npy_stream import NpyRowWriter
 from allogrid.sequences.resize import resize_frames, resize_masks, resize_velocity
 from allogrid.sequences.windows import (
     FRAME_KINDS,
@@ -91,8 +93,9 @@ def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out
 
     Of the velocity only the last input frame's is kept (frame ``frames_in - 1``): it is
     all that the extrapolation baseline and the networks with an extrapolation base read.
-    Arrays are written through memory maps one scene at a time, so a split larger than
-    memory (the paper's 4,250 training windows at 192 px are 16 GB) streams to disk.
+    Arrays are written one scene at a time with plain writes (``npy_stream``), so a split
+    larger than memory (the paper's 4,250 training windows at 192 px are 16 GB) streams to
+    disk and the stage's resident memory stays at one scene's windows.
     ``out_dir`` is the temporary folder of an atomic write, so no file here needs its own.
     """
     if not refs:
@@ -100,36 +103,34 @@ def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out
     t, c = window_shape(refs, frame)
     n = len(refs)
     last = frames_in - 1
-
-    def memmap(name, dtype, shape):
-        return np.lib.format.open_memmap(out_dir / name, mode="w+", dtype=dtype, shape=shape)
-
-    frames_out = {s: memmap(f"{split}_{s}.npy", np.uint8, (n, t, c, s, s)) for s in sizes}
-    masks_out = {s: memmap(f"{split}_mask_{s}.npy", bool, (n, t, s, s)) for s in sizes} if masked else {}
-    velocity_out = {s: memmap(velocity_name(split, s), np.float16, (n, 2, s, s)) for s in sizes}
     poses = np.zeros((n, t, 3), dtype=np.float64)
     row = 0
-    for _path, x, v, mask, pose in progress(_load_windows(refs, frame, with_mask=masked), total=n_files(refs),
-                                            desc=f"sequences {frame} {split}", unit="scene"):
-        k = x.shape[0]
-        if masked:
-            x = x * mask[:, :, None]
-            v = v * mask[:, :, None]
-        for s in sizes:
-            xs = resize_frames(x, s)
-            vs = resize_velocity(v[:, last : last + 1], x[:, last : last + 1], s)[:, 0]
+    with contextlib.ExitStack() as files:
+        def writer(name, dtype, shape):
+            return files.enter_context(NpyRowWriter(out_dir / name, dtype, shape))
+
+        frames_out = {s: writer(f"{split}_{s}.npy", np.uint8, (n, t, c, s, s)) for s in sizes}
+        masks_out = {s: writer(f"{split}_mask_{s}.npy", bool, (n, t, s, s)) for s in sizes} if masked else {}
+        velocity_out = {s: writer(velocity_name(split, s), np.float16, (n, 2, s, s)) for s in sizes}
+        for _path, x, v, mask, pose in progress(_load_windows(refs, frame, with_mask=masked), total=n_files(refs),
+                                                desc=f"sequences {frame} {split}", unit="scene"):
+            k = x.shape[0]
             if masked:
-                ms = resize_masks(mask, s)
-                # re-applied at the target size so nothing outside the region survives resampling
-                xs = xs * ms[:, :, None]
-                vs = vs * ms[:, last, None]
-                masks_out[s][row : row + k] = ms
-            frames_out[s][row : row + k] = xs
-            velocity_out[s][row : row + k] = vs
-        poses[row : row + k] = pose
-        row += k
-    for arr in [*frames_out.values(), *masks_out.values(), *velocity_out.values()]:
-        arr.flush()
+                x = x * mask[:, :, None]
+                v = v * mask[:, :, None]
+            for s in sizes:
+                xs = resize_frames(x, s)
+                vs = resize_velocity(v[:, last : last + 1], x[:, last : last + 1], s)[:, 0]
+                if masked:
+                    ms = resize_masks(mask, s)
+                    # re-applied at the target size so nothing outside the region survives resampling
+                    xs = xs * ms[:, :, None]
+                    vs = vs * ms[:, last, None]
+                    masks_out[s].write(ms)
+                frames_out[s].write(xs)
+                velocity_out[s].write(vs)
+            poses[row : row + k] = pose
+            row += k
     if masked:
         np.save(out_dir / f"{split}_ego_pose.npy", poses)
     return {
