@@ -15,7 +15,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).parents[1]
-PAGES = ["README.md", "CHANGELOG.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").glob("*.md"))]
+PAGES = ["README.md", "CHANGELOG.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").glob("*.md")),
+         # the comments of the files a user edits or reads beside the docs say where figures come from
+         "params.yaml", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "params").glob("*.yaml")),
+         *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "workflow").glob("*.yaml"))]
 # a word of 7 to 40 hex digits with a letter and a digit in it: what an abbreviated commit looks
 # like; one that runs into "…" is an excerpt of a checksum (sha256 `a286e44c…fc693b`), not a commit
 HEXWORD = re.compile(r"(?<![\w…])(?=[0-9a-f]*[a-f])(?=[0-9a-f]*[0-9])[0-9a-f]{7,40}(?![\w…])")

@@ -4,8 +4,8 @@
 #
 # How they were measured: every rule writes logs/benchmark/<rule>/<job>.tsv (Snakemake's
 # `benchmark:`; max_rss is the peak memory in MB, s the wall time). The default's figures are
-# the largest job of each rule in the release run (`make reproduce` in a fresh clone, tag
-# release-run-2026-12-21b, on an idle 2-core AMD EPYC without AMX). The paper's data and
+# the largest job of each rule in the release run (`make reproduce` in a fresh clone of
+# commit 73f0e9e33846, on an idle 2-core AMD EPYC without AMX). The paper's data and
 # grids figures are measured: `python benchmarks/bench_dataroot.py` (allogrid data on tables
 # of v1.0-trainval's and v1.0-test's size) and one 20 s scene through `allogrid grids` with
 # params/paper.yaml's grids section under /usr/bin/time. The paper's stages after the grids
