@@ -108,5 +108,5 @@ def test_evaluation_writes_the_moving_scores_per_horizon_with_intervals():
     assert out["dyn_recall"]["ci95"] == [pytest.approx(0.375), pytest.approx(0.375)]  # the same in every window
     assert out["dyn_mse"]["per_horizon"][0] == pytest.approx(4 / 6)  # union of 6 cells, 4 of them wrong
     header, rows = per_frame_table(terms, 0.1)
-    assert header[-3:] == ["dyn_mse", "dyn_recall", "dyn_precision"]
-    assert rows[:4, -2].tolist() == [1.0, 0.5, 0.0, 0.0]
+    assert header[-5:-2] == ["dyn_mse", "dyn_recall", "dyn_precision"]
+    assert rows[:4, header.index("dyn_recall")].tolist() == [1.0, 0.5, 0.0, 0.0]

@@ -2,7 +2,8 @@
 
 Reads ``<data>/<frame>/test_<size>.npy``, ``test_mask_<size>.npy`` and ``test_ego_pose.npy``
 (the sequences stage; for baselines that move cells along the filter's velocity also
-``test_last_input_velocity_<size>.npy`` and ``meta.json``; the ego poses also feed the oracle of the ego's
+``test_last_input_velocity_<size>.npy`` and ``meta.json``, and for the velocity end-point error
+of those ``test_future_velocity_<size>.npy``; the ego poses also feed the oracle of the ego's
 own motion, ``ego_persistence``), predicts every test sequence with ``allogrid.models.predict``, and
 writes MSE, SSIM, LPIPS and the beyond-paper measures per predicted frame, their averages
 over the horizon and 95% bootstrap intervals (``--out``, JSON), the per-frame values
@@ -178,6 +179,34 @@ def window_ego_motion(frame_dir: Path, frame: str, pose, frames_in: int, frames_
     return ego_motion_px(pose[:, frames_in - 1:frames_in + frames_out], float(size_m), size)
 
 
+def velocity_reference(frame_dir: Path, frame: str, predictor, frames, frames_in: int, size: int):
+    """For a predictor of a velocity field: (``predict_velocity`` in m/s, the future frames'
+    velocity); otherwise, or when the folder keeps the future velocity at another size than
+    the predictor's (``evaluate.baseline_input_size`` set below the largest), (None, None): its
+    end-point error is then null, with a warning."""
+    import torch
+
+    from allogrid.sequences.files import future_velocity_record, open_future_velocity, read_meta
+
+    if not predictor.predicts_velocity:
+        return None, None
+    meta = read_meta(frame_dir, frame)
+    kept = future_velocity_record(meta, frame_dir / "meta.json")
+    if kept["size"] != size:
+        log.warning("%s/%s: the velocity end-point error is not scored: %s keeps the future velocity at %d px "
+                    "(the largest input size), the baseline runs at %d px (evaluate.baseline_input_size)",
+                    predictor.name, frame, frame_dir, kept["size"], size)
+        return None, None
+    reference = open_future_velocity(frame_dir, size, frames_in, frames.shape, frame=frame)
+    mps_per_px = float(meta["size_m"]) / (float(meta["dt_s"]) * size)
+
+    def predict_velocity(x, velocity):
+        field, covered = predictor.predict_velocity(x, velocity)
+        return field * torch.tensor(mps_per_px, dtype=torch.float32), covered
+
+    return predict_velocity, reference
+
+
 def write_outputs(args, summary: dict, terms, frames, masks, pose, keep: list[int], size: int) -> None:
     """The per-frame CSV, the qualitative predictions and, last, the metrics JSON."""
     import numpy as np
@@ -243,6 +272,7 @@ def run(args: argparse.Namespace) -> int:
                 if predictor.needs_velocity else None)
     ego_motion = (window_ego_motion(frame_dir, args.frame, pose, frames_in, frames_out, size)
                   if predictor.needs_poses else None)
+    predict_velocity, future_velocity = velocity_reference(frame_dir, args.frame, predictor, frames, frames_in, size)
     lpips_net = load_lpips(args.lpips, device, source_sha256=ev["lpips_sha256"])
     fix_arithmetic(ev["seed"])
 
@@ -254,7 +284,8 @@ def run(args: argparse.Namespace) -> int:
     terms = evaluate_sequences(predict, frames, masks, frames_in, frames_out, lpips_net=lpips_net,
                                batch_size=ev["batch_size"], device=device, mse_over=ev["mse_over"],
                                static_threshold=ev["static_threshold"], keep=keep, velocity=velocity,
-                               ego_motion=ego_motion)
+                               ego_motion=ego_motion, predict_velocity=predict_velocity,
+                               future_velocity=future_velocity)
     elapsed = time.perf_counter() - t0
     # timings go to the log, not into the metrics file: they change on every run and would
     # be noise in `dvc metrics diff`

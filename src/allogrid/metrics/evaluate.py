@@ -4,7 +4,10 @@ The predictor is any callable from (B, frames_in, 3, H, W) float in [0, 1] to
 (B, frames_out, 3, H, W); the command wraps ``allogrid.models.predict``. Given ``velocity``
 (the filter's, at the last input frame), it is called with the batch's velocity as a
 second argument; given ``ego_motion`` (the future ego poses in the last input's view, for the
-oracle of the ego's own motion), with the batch's as the keyword ``ego_motion``. Per sequence and
+oracle of the ego's own motion), with the batch's as the keyword ``ego_motion``. Given
+``predict_velocity`` and ``future_velocity`` (for the models that predict a velocity field,
+and the filter's velocity at the future frames), the velocity end-point error is scored too
+(``velocity_error.py``); without, its terms are 0 / 0 (null). Per sequence and
 predicted frame each metric is kept as a numerator and a denominator (see
 ``bootstrap.py``), so that the per-horizon values, the 2.5 s averages of Table I and their
 bootstrap intervals all come from one array per metric.
@@ -29,11 +32,14 @@ from allogrid.metrics.mse import mse
 from allogrid.metrics.names import METRICS
 from allogrid.metrics.occupancy import dynamic_survival_terms, static_counts
 from allogrid.metrics.ssim import ssim
+from allogrid.metrics.velocity_error import velocity_error_terms
 from allogrid.progress import progress
 
 log = logging.getLogger(__name__)
 
 Predict = Callable[[torch.Tensor], torch.Tensor]
+# (inputs, velocity) -> the predicted velocity (B, frames_out, 2, H, W) in m/s and where it has one (B, frames_out, H, W)
+PredictVelocity = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
 @dataclass
@@ -70,11 +76,31 @@ def score_batch(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, lp
     return out
 
 
+def velocity_batch_terms(predict_velocity: PredictVelocity, inputs: torch.Tensor, velocity: torch.Tensor,
+                         reference: np.ndarray, target: torch.Tensor, mask: torch.Tensor,
+                         start: int) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+    """The end-point error terms of one batch, ``reference`` its rows of the future velocity
+    (m/s, float16 as stored), refused if not finite (rows from ``start``)."""
+    ref = torch.from_numpy(np.array(reference, np.float32)).to(target.device)
+    bad = ~torch.isfinite(ref).flatten(1).all(dim=1)
+    if bad.any():
+        rows = (torch.nonzero(bad).flatten()[:5] + start).tolist()
+        raise AllogridError(f"the filter's future velocities of test sequences {rows} are not finite "
+                            "(test_future_velocity_<size>.npy: expected m/s from the grid filter)")
+    pred_velocity, covered = predict_velocity(inputs, velocity)
+    if pred_velocity.shape != ref.shape or covered.shape != ref.shape[:2] + ref.shape[3:]:
+        raise AllogridError(f"the predictor's velocity is {tuple(pred_velocity.shape)} (where it has one: "
+                            f"{tuple(covered.shape)}), expected {tuple(ref.shape)}")
+    return velocity_error_terms(pred_velocity.to(target.device).float(), covered.to(target.device), ref, target, mask)
+
+
 def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarray, frames_in: int,
                        frames_out: int, *, lpips_net: LPIPS | None, batch_size: int = 8,
                        device: str | torch.device = "cpu", mse_over: str = "mask",
                        static_threshold: float = 0.5, keep: Sequence[int] = (),
-                       velocity: np.ndarray | None = None, ego_motion: np.ndarray | None = None) -> Terms:
+                       velocity: np.ndarray | None = None, ego_motion: np.ndarray | None = None,
+                       predict_velocity: PredictVelocity | None = None,
+                       future_velocity: np.ndarray | None = None) -> Terms:
     """Score ``predict`` on test sequences ``frames_u8`` (N, T, 3, H, W) uint8 and ``masks`` (N, T, H, W).
 
     ``keep``: sequence indices whose (masked) predictions are returned, for the figures.
@@ -82,6 +108,8 @@ def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarra
     read the filter's velocity (``predict(inputs, velocity)``).
     ``ego_motion``: (N, frames_out, 3), for predictors given the future ego poses
     (``predict(inputs, ego_motion=...)``).
+    ``predict_velocity``, ``future_velocity``: for a predictor of a velocity field,
+    ``predict_velocity(inputs, velocity)`` and the reference (N, frames_out, 2, H, W) m/s.
     """
     n, t = frames_u8.shape[:2]
     if t < frames_in + frames_out:
@@ -93,6 +121,11 @@ def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarra
         raise AllogridError(f"test velocities {velocity.shape} do not match the test frames {frames_u8.shape}")
     if ego_motion is not None and ego_motion.shape != (n, frames_out, 3):
         raise AllogridError(f"test ego motions {ego_motion.shape} do not match (N, frames_out, 3) = {(n, frames_out, 3)}")
+    if predict_velocity is not None and (velocity is None or future_velocity is None
+                                         or future_velocity.shape != (n, frames_out, 2, *frames_u8.shape[-2:])):
+        raise AllogridError(f"a velocity predictor is scored with the last input's velocity and the future frames' "
+                            f"(N, frames_out, 2, H, W) = {(n, frames_out, 2, *frames_u8.shape[-2:])}, got "
+                            f"{None if future_velocity is None else future_velocity.shape}")
     device = torch.device(device)
     if lpips_net is not None:
         lpips_net = lpips_net.to(device)
@@ -116,6 +149,9 @@ def evaluate_sequences(predict: Predict, frames_u8: np.ndarray, masks: np.ndarra
                 raise AllogridError(f"the predictor returned {tuple(pred.shape)}, expected {tuple(target.shape)} "
                                     "(was it trained with other sequence.frames_out?)")
             terms = score_batch(pred, target, mask, lpips_net, mse_over, static_threshold)
+            if predict_velocity is not None:
+                terms.update(velocity_batch_terms(predict_velocity, inputs, extra[0], future_velocity[start:stop],
+                                                  target, mask, start))
         for metric, (a, b) in terms.items():
             num[metric][start:stop] = a.cpu().double().numpy()
             den[metric][start:stop] = b.cpu().double().numpy()

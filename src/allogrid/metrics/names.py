@@ -7,4 +7,7 @@ BEYOND_METRICS = ("dyn_survival", "static_recall", "static_iou")
 # the moving part of the scene alone (allogrid.metrics.moving), appended so that the columns
 # and keys before them keep their places
 MOVING_METRICS = ("dyn_mse", "dyn_recall", "dyn_precision")
-METRICS = PAPER_METRICS + BEYOND_METRICS + MOVING_METRICS
+# the velocity end-point error of the models that predict a velocity field, and over what share
+# of the truth's moving cells (allogrid.metrics.velocity_error); null for the others
+VELOCITY_METRICS = ("epe", "epe_coverage")
+METRICS = PAPER_METRICS + BEYOND_METRICS + MOVING_METRICS + VELOCITY_METRICS

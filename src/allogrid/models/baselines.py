@@ -27,6 +27,9 @@
 
 Baselines that read the velocity set ``needs_velocity``; ``forward`` then takes it as a
 second argument, (B, 2, H, W) pixels per frame (v_col, v_row) at the last input frame.
+Those that also predict a velocity field (the two extrapolations: each moved mass keeps its
+velocity) set ``predicts_velocity`` and have ``velocity_field(inputs, velocity)``
+(:func:`extrapolated_velocity`), which the velocity end-point error scores.
 Baselines that read the ego motion set ``needs_poses``; ``forward`` then takes
 ``ego_motion``, (B, frames_out, 3): each future ego pose in the last input frame's view
 (:func:`ego_motion_px`).
@@ -47,6 +50,7 @@ from allogrid.models.registry import register_model
 class _Baseline(nn.Module):
     needs_velocity = False
     needs_poses = False
+    predicts_velocity = False
 
     def __init__(self, frames_in: int, frames_out: int):
         super().__init__()
@@ -199,12 +203,54 @@ def filter_extrapolation(last: torch.Tensor, velocity: torch.Tensor, steps: int,
     return out
 
 
+# Below half a step of the uint8 grids (the frames the sequences stage stores) a cell holds
+# no dynamic mass a stored prediction could show, so it is given no velocity either.
+MIN_MOVED_MASS = 0.5 / 255
+
+
+def extrapolated_velocity(last: torch.Tensor, velocity: torch.Tensor, steps: int,
+                          spread_px: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """The velocity field that :func:`filter_extrapolation` predicts with its frames, and where it has one.
+
+    last (B, C, H, W), velocity (B, 2, H, W) pixels per frame, as there. Each cell's dynamic
+    mass moves at constant velocity, so at step k a cell holds the mass that landed there and
+    the velocity it carries: the splat of mass x velocity over the splat of the mass, with
+    the same weights (and, with ``spread_px``, the same blur) as the predicted G. Only the
+    mass of the cells with an estimate counts (velocity not (0, 0): the grid files store no
+    estimate as zero, and averaging those in as standing still would shrink every agent's
+    speed towards its edges, as ``sequences.resize.resize_velocity`` avoids). Returns the
+    (B, steps, 2, H, W) velocity, pixels per frame (0 where there is none), and (B, steps,
+    H, W) bool: the cells where the moved mass with an estimate is at least ``MIN_MOVED_MASS``.
+    """
+    b, _, h, w = last.shape
+    if velocity.shape != (b, 2, h, w):
+        raise ValueError(f"velocity must be (B, 2, H, W) = {(b, 2, h, w)}, got {tuple(velocity.shape)}")
+    velocity = velocity.float()
+    k = torch.arange(1, steps + 1, device=last.device, dtype=torch.float32)
+    flows = (k[None, :, None, None, None] * velocity[:, None])  # (B, steps, 2, H, W)
+    mass = last[:, 1].float() * (velocity != 0).any(dim=1)
+    # mass, mass x v_col, mass x v_row: three images moved by each step's one flow
+    carried = torch.stack([mass, mass * velocity[:, 0], mass * velocity[:, 1]], dim=1)  # (B, 3, H, W)
+    images = carried[:, :, None].expand(-1, -1, steps, -1, -1).reshape(b * 3 * steps, h, w)
+    moved = splat(images, flows[:, None].expand(-1, 3, -1, -1, -1, -1).reshape(b * 3 * steps, 2, h, w))
+    moved = spread(moved.view(b * 3, steps, h, w), spread_px).view(b, 3, steps, h, w)
+    covered = moved[:, 0] >= MIN_MOVED_MASS
+    carried_velocity = moved[:, 1:].transpose(1, 2) / moved[:, 0, :, None].clamp_min(MIN_MOVED_MASS)
+    return torch.where(covered[:, :, None], carried_velocity, 0.0), covered
+
+
 @register_model("extrapolation", trainable=False)
 class FilterExtrapolation(_Baseline):
     needs_velocity = True
+    predicts_velocity = True
+    spread_px = 0.0
 
     def forward(self, inputs: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
-        return filter_extrapolation(inputs[:, -1], velocity, self.frames_out)
+        return filter_extrapolation(inputs[:, -1], velocity, self.frames_out, self.spread_px)
+
+    def velocity_field(self, inputs: torch.Tensor, velocity: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The velocity its frames carry (:func:`extrapolated_velocity`), and where it has one."""
+        return extrapolated_velocity(inputs[:, -1], velocity, self.frames_out, self.spread_px)
 
 
 @register_model("extrapolation_spread", trainable=False)
@@ -212,9 +258,6 @@ class SpreadExtrapolation(FilterExtrapolation):
     def __init__(self, frames_in: int, frames_out: int, spread_px: float = 0.0):
         super().__init__(frames_in, frames_out)
         self.spread_px = check_spread_px(spread_px, "spread_px")
-
-    def forward(self, inputs: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
-        return filter_extrapolation(inputs[:, -1], velocity, self.frames_out, self.spread_px)
 
 
 def ego_motion_px(poses: np.ndarray, size_m: float, size: int) -> np.ndarray:

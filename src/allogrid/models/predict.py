@@ -10,6 +10,8 @@ module ``needs_velocity`` (the ``extrapolation`` baseline) also takes ``velocity
 velocity at the last input frame, (B, 2, H, W) pixels per frame (v_col, v_row). One whose
 module ``needs_poses`` (the ``ego_persistence`` oracle) takes ``ego_motion``: each future ego
 pose in the last input frame's view, (B, frames_out, 3) (``baselines.ego_motion_px``).
+One whose module ``predicts_velocity`` (the two filter extrapolations) also gives the velocity
+field its frames carry: ``predict_velocity(inputs, velocity)``.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ class Predictor:
         self.net_config: dict[str, Any] = {}
         self.needs_velocity = bool(getattr(module, "needs_velocity", False))
         self.needs_poses = bool(getattr(module, "needs_poses", False))
+        self.predicts_velocity = bool(getattr(module, "predicts_velocity", False))
 
     def _as_float(self, inputs) -> torch.Tensor:
         x = torch.from_numpy(np.ascontiguousarray(inputs)) if isinstance(inputs, np.ndarray) else inputs
@@ -71,6 +74,23 @@ class Predictor:
                 y = self.module(x[batch], *(v[batch] for v in extra))
             outs.append(y.float().clamp_(0.0, 1.0).cpu())
         return torch.cat(outs, dim=0)
+
+    @torch.inference_mode()
+    def predict_velocity(self, inputs, velocity, batch_size: int = 8) -> tuple[torch.Tensor, torch.Tensor]:
+        """The velocity field of the predicted frames, (B, frames_out, 2, H, W) float32 pixels per
+        frame on the CPU, and where it has one, (B, frames_out, H, W) bool (the module's
+        ``velocity_field``). In float32 throughout: a velocity in bf16 keeps 3 digits."""
+        if not self.predicts_velocity:
+            raise AllogridError(f"{self.name}: predicts no velocity field")
+        x = self._as_float(inputs)
+        (v,) = self._velocity(velocity, x)
+        fields, covered = [], []
+        for start in range(0, x.shape[0], batch_size):
+            batch = slice(start, start + batch_size)
+            field, has = self.module.velocity_field(x[batch], v[batch])
+            fields.append(field.float().cpu())
+            covered.append(has.cpu())
+        return torch.cat(fields, dim=0), torch.cat(covered, dim=0)
 
     def _velocity(self, velocity, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """The module's extra input: the velocity as float32 on the device, or nothing."""

@@ -5,7 +5,9 @@ intervals over test sequences; MSE is shown x 10^-2 as in the paper. Beyond the 
 row's MSE relative to its base's on the same test windows (``relative.mse_vs_base``, a paired
 interval), surviving dynamic occupancy and static-structure IoU over the horizon, and the
 scores of the moving part alone (``allogrid.metrics.moving``): the dynamic MSE, recall and
-precision, whose paired comparisons with the base go to ``table.csv`` (and ``metrics.json``).
+precision, whose paired comparisons with the base go to ``table.csv`` (and ``metrics.json``);
+and the velocity end-point error with its coverage (``allogrid.metrics.velocity_error``),
+"n/a" for the rows that predict no velocity.
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ COLUMNS = (
     ("dyn_mse", "dyn. MSE (↓)", 1.0, None),
     ("dyn_recall", "dyn. recall (↑)", 1.0, None),
     ("dyn_precision", "dyn. precision (↑)", 1.0, None),
+    ("epe", "EPE m/s (↓)", 1.0, None),
+    ("epe_coverage", "EPE coverage (↑)", 1.0, None),
 )
 
 
@@ -132,7 +136,12 @@ def markdown(entries: list[Entry], info: dict[str, str], horizon_s: float | None
               "dyn. MSE, recall, precision: the moving part alone (not in the paper; docs/evaluation.md): the MSE of "
               "P(dynamic) over the cells dynamic (P >= 0.5) in the truth or the prediction, and the share of the "
               "truth's dynamic cells with a predicted one within one cell, and of the predicted ones with a true one "
-              "within one cell; their paired comparisons with the base are in table.csv.", ""]
+              "within one cell; their paired comparisons with the base are in table.csv.", "",
+              "EPE: the velocity end-point error (not in the paper; docs/evaluation.md) of the rows that predict a "
+              "velocity field (the filter's extrapolations: each moved mass keeps its velocity; n/a for the others), "
+              "against the filter's own velocity at each future frame: the mean norm of the difference [m/s] over "
+              "the truth's dynamic cells with a velocity estimate where the prediction has a velocity; EPE coverage: "
+              "the share of those cells where it has one.", ""]
     baseline_spreads = sorted({e.result.get("net_config", {}).get("spread_px") for e in entries
                                if e.net == "extrapolation_spread" and e.result} - {None})
     if baseline_spreads:
@@ -190,7 +199,8 @@ def latex(entries: list[Entry], info: dict[str, str], horizon_s: float | None,
     tex_titles = {"mse": r"MSE $\times10^{-2}\downarrow$", "ssim": r"SSIM $\uparrow$", "lpips": r"LPIPS $\downarrow$",
                   "dyn_survival": r"dyn.\ surv.", "static_iou": r"static IoU $\uparrow$",
                   "dyn_mse": r"dyn.\ MSE $\downarrow$", "dyn_recall": r"dyn.\ rec.\ $\uparrow$",
-                  "dyn_precision": r"dyn.\ prec.\ $\uparrow$"}
+                  "dyn_precision": r"dyn.\ prec.\ $\uparrow$", "epe": r"EPE m/s $\downarrow$",
+                  "epe_coverage": r"EPE cov.\ $\uparrow$"}
     for metric, _, _, paper in COLUMNS:
         titles.append(tex_titles[metric])
         if paper is not None:

@@ -15,7 +15,7 @@ from allogrid.atomic import atomic_path
 from allogrid.errors import AllogridError
 from allogrid.grids import storage
 from allogrid.progress import progress
-from allogrid.sequences.files import velocity_name
+from allogrid.sequences.files import future_velocity_name, velocity_name
 from allogrid.sequences.npy_stream import NpyRowWriter
 from allogrid.sequences.resize import resize_frames, resize_masks, resize_velocity
 from allogrid.sequences.windows import (
@@ -60,14 +60,20 @@ def _load_windows(refs: Sequence[WindowRef], frame: str, with_mask: bool):
         yield path, x[rows], v[rows], (mask[rows] if with_mask else None), pose[rows]
 
 
-def split_bytes(n: int, t: int, c: int, sizes: Sequence[int], masked: bool) -> int:
+def split_bytes(n: int, t: int, c: int, sizes: Sequence[int], masked: bool,
+                future_velocity: tuple[int, int] | None = None) -> int:
     """The bytes ``build_split`` writes for ``n`` windows of ``t`` frames of ``c`` channels:
     per size the uint8 frames and the float16 velocity of the last input frame (2
     channels); with ``masked`` (the test split) also a bool mask per frame and the float64
-    poses. 128 bytes of ``.npy`` header per file."""
+    poses; with ``future_velocity`` = (frames, size) also the float16 velocity of that many
+    future frames at that one size. 128 bytes of ``.npy`` header per file."""
     per_window = sum(t * c * s * s + 2 * 2 * s * s + (t * s * s if masked else 0) for s in sizes)
     per_window += t * 3 * 8 if masked else 0
     files = len(sizes) * (3 if masked else 2) + (1 if masked else 0)
+    if future_velocity is not None:
+        frames, size = future_velocity
+        per_window += frames * 2 * 2 * size * size
+        files += 1
     return n * per_window + 128 * files
 
 
@@ -87,12 +93,17 @@ def check_free_space(out_dir: Path, frame: str, needed: dict[str, int]) -> None:
 
 
 def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out_dir: Path, split: str, masked: bool,
-                frames_in: int) -> dict:
+                frames_in: int, future_velocity_size: int | None = None) -> dict:
     """Write ``<split>_<size>.npy`` and ``<split>_last_input_velocity_<size>.npy`` (and, when
-    ``masked``, masks and poses) into ``out_dir``.
+    ``masked``, masks and poses) into ``out_dir``; with ``future_velocity_size`` (one of
+    ``sizes``) also ``<split>_future_velocity_<size>.npy``, the velocity of every frame after
+    the inputs at that size.
 
-    Of the velocity only the last input frame's is kept (frame ``frames_in - 1``): it is
-    all that the extrapolation baseline and the networks with an extrapolation base read.
+    Of the velocity of the input frames only the last one's is kept (frame ``frames_in - 1``):
+    it is all that the extrapolation baseline and the networks with an extrapolation base
+    read. The future frames' velocity is the reference of the velocity end-point error of
+    the models that predict one (``allogrid.metrics.velocity_error``): kept for the test
+    split at the baselines' size alone, as those models are baselines.
     Arrays are written one scene at a time with plain writes (``npy_stream``), so a split
     larger than memory (the paper's 4,250 training windows at 192 px are 16 GB) streams to
     disk and the stage's resident memory stays at one scene's windows.
@@ -100,6 +111,8 @@ def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out
     """
     if not refs:
         raise AllogridError(f"no {split} windows found: check the {split} scenes and the sequence.* lengths")
+    if future_velocity_size is not None and future_velocity_size not in sizes:
+        raise AllogridError(f"future velocity asked at {future_velocity_size} px, expected one of the sizes {list(sizes)}")
     t, c = window_shape(refs, frame)
     n = len(refs)
     last = frames_in - 1
@@ -112,6 +125,8 @@ def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out
         frames_out = {s: writer(f"{split}_{s}.npy", np.uint8, (n, t, c, s, s)) for s in sizes}
         masks_out = {s: writer(f"{split}_mask_{s}.npy", bool, (n, t, s, s)) for s in sizes} if masked else {}
         velocity_out = {s: writer(velocity_name(split, s), np.float16, (n, 2, s, s)) for s in sizes}
+        future_out = {s: writer(future_velocity_name(split, s), np.float16, (n, t - frames_in, 2, s, s))
+                      for s in sizes if s == future_velocity_size}
         for _path, x, v, mask, pose in progress(_load_windows(refs, frame, with_mask=masked), total=n_files(refs),
                                                 desc=f"sequences {frame} {split}", unit="scene"):
             k = x.shape[0]
@@ -121,14 +136,18 @@ def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out
             for s in sizes:
                 xs = resize_frames(x, s)
                 vs = resize_velocity(v[:, last : last + 1], x[:, last : last + 1], s)[:, 0]
+                future = resize_velocity(v[:, frames_in:], x[:, frames_in:], s) if s in future_out else None
                 if masked:
                     ms = resize_masks(mask, s)
                     # re-applied at the target size so nothing outside the region survives resampling
                     xs = xs * ms[:, :, None]
                     vs = vs * ms[:, last, None]
+                    future = None if future is None else future * ms[:, frames_in:, None]
                     masks_out[s].write(ms)
                 frames_out[s].write(xs)
                 velocity_out[s].write(vs)
+                if future is not None:
+                    future_out[s].write(future)
             poses[row : row + k] = pose
             row += k
     if masked:
@@ -179,12 +198,17 @@ def build_sequences(
         if not refs:
             _no_windows(split, paths, window_len)
     t, c = window_shape(test_refs, frame)
-    check_free_space(out_dir, frame, {"train": split_bytes(len(train_refs), t, c, sizes, masked=False),
-                                      "test": split_bytes(len(test_refs), t, c, sizes, masked=True)})
     frames_in = int(made_with["frames_in"])
+    # the reference of the velocity end-point error, at the baselines' size (the largest:
+    # evaluate.baseline_input_size's default)
+    future_size = sizes[-1]
+    check_free_space(out_dir, frame, {"train": split_bytes(len(train_refs), t, c, sizes, masked=False),
+                                      "test": split_bytes(len(test_refs), t, c, sizes, masked=True,
+                                                          future_velocity=(t - frames_in, future_size))})
     with atomic_path(out_dir, directory=True) as tmp_dir:
         train = build_split(train_refs, frame, sizes, tmp_dir, "train", masked=False, frames_in=frames_in)
-        test = build_split(test_refs, frame, sizes, tmp_dir, "test", masked=True, frames_in=frames_in)
+        test = build_split(test_refs, frame, sizes, tmp_dir, "test", masked=True, frames_in=frames_in,
+                           future_velocity_size=future_size)
         meta = {
             "frame": frame,
             "sizes": sizes,
@@ -195,6 +219,9 @@ def build_sequences(
                          "frame": frames_in - 1, "shape": "(N, 2, size, size): the last input frame's",
                          "axes": "image axes: v_col along increasing column (right), v_row along increasing "
                                  "row (down); over the ground; 0 where the filter has no estimate"},
+            "future_velocity": {"split": "test", "size": future_size, "first_frame": frames_in,
+                                "frames": int(t - frames_in), "dtype": "float16", "unit": "m/s",
+                                "shape": "(N, frames_out, 2, size, size): every frame after the inputs, as velocity"},
             "train": {**train, **train_counts},
             "test": {**test, **test_counts},
             # what every grid file was made with (storage.PER_SCENE keys aside), for the

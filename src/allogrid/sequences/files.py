@@ -1,6 +1,8 @@
 """Reading a sequences folder (``resources/sequences/<frame>/``), as training, evaluation and
 the report do: its ``meta.json`` checked to describe the frame kind and this run's
-horizon, and the filter's velocity at each window's last input frame in pixels per frame.
+horizon, the filter's velocity at each window's last input frame in pixels per frame, and
+the filter's velocity at every future frame of the test windows (the reference of the
+velocity end-point error).
 The folder is written by ``allogrid sequences`` (``allogrid.sequences.build``).
 """
 
@@ -23,6 +25,50 @@ def velocity_pixels_per_frame(velocity_mps: np.ndarray, size_m: float, dt_s: flo
 def velocity_name(split: str, size: int) -> str:
     """The file of a split's last-input-frame velocity at ``size`` px."""
     return f"{split}_last_input_velocity_{size}.npy"
+
+
+def future_velocity_name(split: str, size: int) -> str:
+    """The file of a split's velocity at every frame after the inputs, at ``size`` px."""
+    return f"{split}_future_velocity_{size}.npy"
+
+
+def future_velocity_record(meta: dict, meta_path: Path) -> dict:
+    """``meta.json``'s ``future_velocity``: at which ``size`` and from which ``first_frame``
+    the folder keeps the test windows' future velocity; refused, with what to do, when a
+    folder of an older ``allogrid sequences`` has none."""
+    kept = meta.get("future_velocity")
+    if not (isinstance(kept, dict) and is_count(kept.get("size"), 1) and is_count(kept.get("first_frame"))):
+        raise AllogridError(f"{meta_path}: no future_velocity (size, first_frame) of the test windows, the reference "
+                            "of the velocity end-point error: a folder of an older `allogrid sequences`, which kept "
+                            f"no velocity of the future frames: rerun `allogrid sequences`; got {str(kept)[:80]}")
+    return kept
+
+
+def open_future_velocity(frame_dir: Path, size: int, frames_in: int, frames_shape, *, frame: str) -> np.ndarray:
+    """The filter's velocity at every future frame of the test windows, (N, frames_out, 2,
+    size, size) float16 m/s (v_col, v_row), opened as a memory map (2.8 GB in the paper
+    profile) and checked against the windows' ``frames_shape`` (N, T, 3, size, size) and
+    ``frames_in``: the reference of the velocity end-point error. The sequences stage writes
+    it at one size, its largest (``meta.json``'s ``future_velocity.size``); a folder of an
+    older ``allogrid sequences`` has none. Values are checked batch by batch where read."""
+    from allogrid.npy import open_npy
+
+    frame_dir = Path(frame_dir)
+    path, meta_path = frame_dir / future_velocity_name("test", size), frame_dir / "meta.json"
+    kept = future_velocity_record(read_meta(frame_dir, frame), meta_path)
+    if kept["size"] != size or kept["first_frame"] != frames_in:
+        raise AllogridError(f"{meta_path}: future_velocity is at {kept['size']} px from frame {kept['first_frame']}, "
+                            f"expected {size} px from frame {frames_in} (frames_in): rerun `allogrid sequences` "
+                            "with these parameters")
+    if not path.is_file():
+        raise AllogridError(f"missing {path}: the sequences stage writes it beside {meta_path.name} (the reference of "
+                            "the velocity end-point error): rerun `allogrid sequences`")
+    want = (frames_shape[0], frames_shape[1] - frames_in, 2, size, size)
+    velocity = open_npy(path, f"float16 {want}, written by `allogrid sequences`")
+    if velocity.dtype != np.float16 or velocity.shape != want:
+        raise AllogridError(f"{path}: expected float16 {want} (the future frames of test_{size}.npy), "
+                            f"got {velocity.dtype} {velocity.shape}: rerun `allogrid sequences`")
+    return velocity
 
 
 def load_last_input_velocity(frame_dir: Path, split: str, size: int, frames_in: int, frames_shape, *,
