@@ -41,12 +41,14 @@ def write_sequences(root: Path, frame: str, seed: int) -> None:
     velocity = np.zeros((N, T, 2, SIZE, SIZE), np.float16)
     velocity[:, :, 0] = (frames[:, :, 1] > 0) * (0.5 / 3 / 0.1)
     np.save(d / f"test_last_input_velocity_{SIZE}.npy", velocity[:, FRAMES_IN - 1])
+    np.save(d / f"test_future_velocity_{SIZE}.npy", velocity[:, FRAMES_IN:] * mask[:, FRAMES_IN:, None])
     np.save(d / f"test_{SIZE}.npy", frames)
     np.save(d / f"test_mask_{SIZE}.npy", mask)
     np.save(d / "test_ego_pose.npy", pose)
     windows = [{"scene": f"scene-{i // 2:04d}", "start_frame": 35 * (i % 2)} for i in range(N)]
     (d / "meta.json").write_text(json.dumps({"frame": frame, "size_m": SIZE * 0.5, "dt_s": 0.1,
                                              "velocity": {"frame": FRAMES_IN - 1},
+                                             "future_velocity": {"size": SIZE, "first_frame": FRAMES_IN},
                                              "test": {"count": N, "windows": windows}}))
 
 
@@ -141,6 +143,32 @@ def test_moving_part_scores_in_the_table_the_csv_and_the_dvc_metrics(run_dir):
             "dyn_precision_minus_base_hi"} <= set(summary["extrapolation_ego"])
     with open(run_dir / "results" / "plots" / "horizon" / "cv_allo.csv") as f:
         assert {"dyn_mse", "dyn_recall", "dyn_precision"} <= set(next(csv.DictReader(f)))
+
+
+def test_velocity_end_point_error_of_the_extrapolations_and_na_for_the_others(run_dir):
+    """The filter's extrapolation carries the agent's velocity, which the filter keeps at every
+    future frame: its EPE is about 0 (float16 rounding) over most of the agent; the rows that
+    predict no velocity have null and n/a, never 0."""
+    scores = {net: json.loads((run_dir / "metrics" / f"{net}_allo.json").read_text())["metrics"]
+              for net in ("extrapolation", "extrapolation_spread", "persistence")}
+    for net in ("extrapolation", "extrapolation_spread"):
+        assert scores[net]["epe"]["mean"] == pytest.approx(0.0, abs=1e-3), net
+        assert 0.5 < scores[net]["epe_coverage"]["mean"] <= 1.0, net
+    assert scores["persistence"]["epe"]["mean"] is None and scores["persistence"]["epe_coverage"]["mean"] is None
+    md = (run_dir / "results" / "table.md").read_text().split("**Allo − ego, paired")[0]
+    assert "| EPE m/s (↓) | EPE coverage (↑) |" in md
+    with open(run_dir / "results" / "table.csv") as f:
+        rows = {(r["net"], r["frame"]): r for r in csv.DictReader(f)}
+    assert float(rows["extrapolation", "ego"]["epe_coverage"]) > 0.5
+    for net in ("persistence", "cv", "ego_persistence", "predrnn"):
+        assert rows[net, "allo"]["epe"] == "n/a" and rows[net, "allo"]["epe_lo"] == "n/a", net
+    summary = json.loads((run_dir / "results" / "metrics.json").read_text())
+    assert summary["persistence_allo"]["epe"] is None and summary["extrapolation_allo"]["epe"] is not None
+    with open(run_dir / "results" / "plots" / "horizon" / "extrapolation_allo.csv") as f:
+        first = next(csv.DictReader(f))
+    assert float(first["epe"]) == pytest.approx(0.0, abs=1e-3) and float(first["epe_coverage"]) > 0.5
+    with open(run_dir / "metrics" / "cv_allo_per_frame.csv") as f:
+        assert next(csv.DictReader(f))["epe"] == "nan"
 
 
 def test_ego_motion_oracle_is_persistence_on_the_allo_grid_and_named_an_oracle(run_dir):
@@ -348,6 +376,9 @@ def test_evaluate_a_network_checkpoint(run_dir, tmp_path):
     with open(tmp_path / "out" / "table.csv") as f:
         row = next(r for r in csv.DictReader(f) if r["net"] == "predrnn" and r["frame"] == "ego")
     assert (row["head"], row["base"]) == ("residual", "persistence")
+    # a network predicts no velocity field: its end-point error is null, n/a in the table, never 0
+    assert result["metrics"]["epe"]["mean"] is None and result["metrics"]["epe_coverage"]["per_horizon"] == [None] * 25
+    assert (row["epe"], row["epe_coverage"]) == ("n/a", "n/a")
     assert [float(row[k]) for k in ("mse_vs_base", "mse_vs_base_lo", "mse_vs_base_hi")] == pytest.approx([1, 1, 1])
     summary = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert summary["predrnn_ego"]["mse_vs_base"] == pytest.approx(1.0)

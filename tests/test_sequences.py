@@ -67,18 +67,62 @@ def test_split_windows_masks_and_sizes(tmp_path):
     vel20 = np.load(out / "test_last_input_velocity_20.npy")
     assert vel20.dtype == np.float16 and vel20.shape == (2, 2, 20, 20)
     assert not vel20.transpose(0, 2, 3, 1)[~mask20[:, 2]].any()
+    # the test windows' future frames (3 to T - 1) at the largest size alone, masked like the frames
+    future = np.load(out / "test_future_velocity_40.npy")
+    assert future.dtype == np.float16 and future.shape == (2, T - 3, 2, 40, 40)
+    np.testing.assert_array_equal(future, b["velocity"][rows, 3:] * b["common"][rows, 3:][:, :, None])
     # what no later stage reads is not written
-    assert sorted(f.name for f in out.glob("*velocity*")) == [f"{split}_last_input_velocity_{size}.npy"
-                                                              for split in ("test", "train") for size in (20, 40)]
+    assert sorted(f.name for f in out.glob("*velocity*")) == sorted(
+        ["test_future_velocity_40.npy"] + [f"{split}_last_input_velocity_{size}.npy"
+                                           for split in ("test", "train") for size in (20, 40)])
     assert not (out / "train_ego_pose.npy").exists()
     # the files are the bytes split_bytes counts (what the free-space check asks for)
     from allogrid.sequences.build import split_bytes
     written = {split: sum(f.stat().st_size for f in out.glob(f"{split}_*.npy")) for split in ("train", "test")}
     assert written == {"train": split_bytes(3, T, 3, [20, 40], masked=False),
-                       "test": split_bytes(2, T, 3, [20, 40], masked=True)}
+                       "test": split_bytes(2, T, 3, [20, 40], masked=True, future_velocity=(T - 3, 40))}
     saved = json.loads((out / "meta.json").read_text())
     assert saved["size_m"] == 60.0 and saved["dt_s"] == 0.1 and saved["velocity"]["unit"] == "m/s"
     assert saved["velocity"]["frame"] == 2
+    assert saved["future_velocity"] == {**saved["future_velocity"], "split": "test", "size": 40, "first_frame": 3,
+                                        "frames": T - 3, "unit": "m/s"}
+
+
+def test_future_velocity_is_read_checked_and_its_absence_named(tmp_path):
+    import shutil
+
+    from allogrid.sequences.files import open_future_velocity
+
+    grids = tmp_path / "grids"
+    grids.mkdir()
+    write_grid_file(grids / "s-train.npz", [20, 23])
+    b = write_grid_file(grids / "s-test.npz", [20, 27], seed=1)
+    out = tmp_path / "seq"
+    build_sequences([grids / "s-train.npz"], [grids / "s-test.npz"], "allo", [20, 40], T, 5, out)
+    shape = np.load(out / "test_40.npy", mmap_mode="r").shape
+    future = open_future_velocity(out, 40, 3, shape, frame="allo")
+    np.testing.assert_array_equal(future, b["velocity"][:, 3:] * b["common"][:, 3:][:, :, None])
+    with pytest.raises(AllogridError, match=r"future_velocity is at 40 px from frame 3, expected 20 px from frame 3"):
+        open_future_velocity(out, 20, 3, shape, frame="allo")
+    # another window count than the frames beside it
+    with pytest.raises(AllogridError, match=r"test_future_velocity_40.npy: expected float16 \(3, 4, 2, 40, 40\).*"
+                                            r"got float16 \(2, 4, 2, 40, 40\): rerun `allogrid sequences`"):
+        open_future_velocity(out, 40, 3, (3, *shape[1:]), frame="allo")
+    np.save(out / "test_future_velocity_40.npy", np.zeros((2, T - 3, 2, 40, 40), np.float32))
+    with pytest.raises(AllogridError, match=r"expected float16 \(2, 4, 2, 40, 40\).*got float32"):
+        open_future_velocity(out, 40, 3, shape, frame="allo")
+    (out / "test_future_velocity_40.npy").unlink()
+    with pytest.raises(AllogridError, match=r"missing .*test_future_velocity_40.npy.*rerun `allogrid sequences`"):
+        open_future_velocity(out, 40, 3, shape, frame="allo")
+    # a folder of an older `allogrid sequences`: its meta.json names no future velocity
+    older = tmp_path / "older"
+    shutil.copytree(out, older)
+    meta = json.loads((older / "meta.json").read_text())
+    del meta["future_velocity"]
+    (older / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(AllogridError, match=r"no future_velocity .*an older `allogrid sequences`.*"
+                                            r"rerun `allogrid sequences`"):
+        open_future_velocity(older, 40, 3, shape, frame="allo")
 
 
 def test_no_room_for_the_split_is_refused_before_writing(tmp_path, monkeypatch):
