@@ -338,7 +338,29 @@ def test_velocity_is_read_from_a_sequences_folder_of_any_name(run, tmp_path):
     shutil.copytree(run / "seq" / "allo", folder)
     proc, outs = _evaluate_extrapolation(run, tmp_path, folder)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert outs[0].is_file()
+    # and its velocity end-point error against the filter's own future velocity: scored over the
+    # truth's dynamic cells with an estimate, of which this tiny run's test window has none
+    # (tests/test_report.py scores an agent), so null, not 0
+    frames, future = np.load(folder / f"test_{SIZE}.npy"), np.load(folder / f"test_future_velocity_{SIZE}.npy")
+    scored = (frames[:, -future.shape[1]:, 1] >= 128) & (future != 0).any(axis=2)
+    metrics = json.loads(outs[0].read_text())["metrics"]
+    assert not scored.any() and metrics["epe"]["mean"] is None and metrics["epe_coverage"]["mean"] is None
+
+
+@pytest.mark.parametrize("older", ["no-file", "no-record"])
+def test_a_sequences_folder_without_the_future_velocity_is_named_by_evaluate(run, tmp_path, older):
+    """A folder of an older `allogrid sequences` kept no velocity of the future frames."""
+    folder = tmp_path / "allo_old"
+    shutil.copytree(run / "seq" / "allo", folder)
+    if older == "no-file":
+        (folder / f"test_future_velocity_{SIZE}.npy").unlink()
+    else:
+        meta = json.loads((folder / "meta.json").read_text())
+        del meta["future_velocity"]
+        (folder / "meta.json").write_text(json.dumps(meta))
+    proc, outs = _evaluate_extrapolation(run, tmp_path, folder)
+    refused(proc, "future", "velocity end-point error", "rerun `allogrid sequences`")
+    nothing_written(*outs)
 
 
 def test_the_frame_kind_is_still_checked_for_the_velocity(run, tmp_path):
