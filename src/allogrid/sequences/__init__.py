@@ -17,6 +17,9 @@ Outputs (one folder per frame kind, see docs/file-formats.md), only what a later
   read), in the view's image axes, resized with the images (magnitudes stay m/s: a pixel's
   displacement per frame is ``v * dt_s / (size_m / size)``) and, in the test set, zero
   outside the common region
+- ``test_future_velocity_<size>.npy`` float16 (N, frames_out, 2, size, size), at the largest
+  size alone: the velocity of every frame after the inputs of the test windows, converted
+  and masked as the last input frame's; the reference of the velocity end-point error
 - ``test_ego_pose.npy`` float64 (N, T, 3), ego x, y [m] and yaw [rad] in the global frame
 - ``meta.json``         which scene and window every row came from, sizes, counts (against
   the paper's, and the scenes left without a window), the views' side ``size_m`` and
