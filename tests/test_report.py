@@ -171,6 +171,26 @@ def test_velocity_end_point_error_of_the_extrapolations_and_na_for_the_others(ru
         assert next(csv.DictReader(f))["epe"] == "nan"
 
 
+def test_a_baseline_size_without_the_future_velocity_scores_no_epe_and_says_so(run_dir, tmp_path, capsys):
+    """The sequences stage keeps the future velocity at the largest size: a baseline run at
+    another (evaluate.baseline_input_size) has no reference, so its EPE is null, with a warning."""
+    data = tmp_path / "sequences"
+    shutil.copytree(run_dir / "sequences" / "allo", data / "allo")
+    meta = json.loads((data / "allo" / "meta.json").read_text())
+    meta["future_velocity"]["size"] = 2 * SIZE   # as if a larger size were the folder's largest
+    (data / "allo" / "meta.json").write_text(json.dumps(meta))
+    out = tmp_path / "m.json"
+    capsys.readouterr()
+    rc = cli.main(["evaluate", "--params", str(run_dir / "params.yaml"), "--net", "extrapolation", "--frame",
+                   "allo", "--data", str(data), "--lpips", str(run_dir / "lpips.pt"), "--out", str(out),
+                   "--per-frame", str(tmp_path / "m.csv"), "--predictions", str(tmp_path / "m.npz")])
+    assert rc == 0
+    log = capsys.readouterr().err
+    metrics = json.loads(out.read_text())["metrics"]
+    assert metrics["epe"]["mean"] is None and metrics["mse"]["mean"] is not None
+    assert "the velocity end-point error is not scored" in log and f"future velocity at {2 * SIZE} px" in log
+
+
 def test_ego_motion_oracle_is_persistence_on_the_allo_grid_and_named_an_oracle(run_dir):
     scores = {net: json.loads((run_dir / "metrics" / f"{net}_allo.json").read_text())["metrics"]
               for net in ("persistence", "ego_persistence")}
