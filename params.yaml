@@ -144,7 +144,8 @@ models:
     lr: 1.0e-3             # paper
     batch_size: 4          # the original's
     keep: best_val         # the epoch with the lowest validation MSE (original PredNet, OpenSTL); last: the final one
-    epochs: null           # null: train.epochs
+    epochs: 6              # its allo model learns the motion late: validation at persistence's for 3-4 epochs, then
+                           # 20 % below it (docs/ablations.md, "Spending the budget"); null: train.epochs
     alpha: 0.05            # paper (Eq. 1)
     beta: 0.8              # paper (Eq. 1)
     extrapolate: true      # feed own predictions past the inputs while training (25-step task)
@@ -180,12 +181,13 @@ models:
     lr: 1.0e-3             # paper: 2e-4 (long runs); a short run needs a larger step
     batch_size: 4          # as the others (official MovingMNIST: 128)
     keep: best_val         # the epoch with the lowest validation MSE (original PredNet, OpenSTL); last: the final one
-    epochs: 1              # LMC-Memory moved no further from persistence in 3 or 6 (docs/ablations.md); 1 keeps
-                           # the study within 25 min on 2 cores without AMX
+    epochs: 4              # with L2 alone its validation keeps falling over 4 epochs (docs/ablations.md,
+                           # "Spending the budget"); the study stays within 25 min on 2 cores without AMX
     alpha: 0.2             # paper
     beta: 0.8              # paper
     long_len: 35           # phase-1 clip: the whole window (official: 30 of 40 frames)
-    l1_weight: 0.1         # paper: 1 (L1 + L2); at tiny widths full L1 pins occupancy at 0 (docs/models.md)
+    l1_weight: 0.0         # paper: 1 (L1 + L2). L1's optimum is the median, persistence on a sparse moving grid: at 0.1
+                           # the allo model stayed 0.2 % from persistence, at 0 it learns (docs/ablations.md)
     dynamic_weight: 20.0   # x the G term of Eq. 1 (paper: 1); G is ~1 % of the cells (docs/ablations.md)
 
 train:

@@ -19,6 +19,7 @@ models:
   prednet:
     input_size: 32
     channels: [4, 8, 8]
+    epochs: null
   predrnn:
     input_size: 32
     layers: 1

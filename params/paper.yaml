@@ -31,6 +31,7 @@ models:
   prednet:
     input_size: 160
     channels: [48, 96, 192]
+    epochs: null
     keep: last
     output: satlu
     loss: l1

@@ -8,7 +8,7 @@
 # commit 73f0e9e33846, on an idle 2-core AMD EPYC without AMX). The paper's data and
 # grids figures are measured: `python benchmarks/bench_dataroot.py` (allogrid data on tables
 # of v1.0-trainval's and v1.0-test's size) and one 20 s scene through `allogrid grids` with
-# params/paper.yaml's grids section under /usr/bin/time. The paper's stages after the grids
+# params/paper.yaml's grids section under /usr/bin/time, and `allogrid grids-figure` of that file. The paper's stages after the grids
 # come from the rehearsal `python benchmarks/rehearse_paper.py --scenes N` (docs/performance.md,
 # "The paper profile at full count, rehearsed": 10, 20 and 40 scenes on a loaded machine C,
 # CPU seconds, grown to 1000 scenes from the measured growth). Headroom: about 1.5x the memory
@@ -33,7 +33,7 @@ paper: &paper
   lpips_weights: {mem_mb: 1000, runtime: 10}  # 0.32 GB, 4 s of CPU
   grids: {mem_mb: 4500, runtime: 60}          # 2.90 GB, 1,345 s a 20 s scene at 0.1 m with 1e6 particles on one loaded CPU thread
   grid_accuracy: {mem_mb: 2000, runtime: 10}  # reads 150 small records
-  grids_figure: {mem_mb: 4000, runtime: 20}   # one 0.1 m grid file (not measured; a file is 90-98 MB)
+  grids_figure: {mem_mb: 2000, runtime: 10}   # 1.26 GB, 12.8 s CPU (32 s wall at load 5) for one 20 s grid file at 0.1 m (95 MB)
   sequences: {mem_mb: 9000, runtime: 420}     # 3.41 / 4.19 / 5.49 GB, 144 / 244 / 519 s CPU at 10 / 20 / 40 scenes: 12.5 s a scene, 12,500 s at 1000; the peak grows with the arrays it writes (memory-mapped pages, reclaimable)
   train: {mem_mb: 31000, runtime: 360}        # CPU at the paper size, one step: PredNet 10.04 GB (batch 4), PredRNN 5.78 GB, LMC-Memory 10.1 GB (batch 2: about 20 GB at 4); GPU time an estimate: LMC-Memory 1.0e18 FLOP (7.97 TFLOP x 4,250 x 30) at 100 TFLOP/s = 2.8 h
   evaluate: {mem_mb: 4000, runtime: 360}      # PredRNN on the CPU: over 216 s CPU and 1.0-1.5 GB sampled for 15 windows (stopped): over 14 s a window, 3 h for 750; a GPU is faster
