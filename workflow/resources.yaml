@@ -8,8 +8,8 @@
 # commit 73f0e9e33846, on an idle 2-core AMD EPYC without AMX). The paper's data and
 # grids figures are measured: `python benchmarks/bench_dataroot.py` (allogrid data on tables
 # of v1.0-trainval's and v1.0-test's size) and one 20 s scene through `allogrid grids` with
-# params/paper.yaml's grids section under /usr/bin/time, and `allogrid grids-figure` of that file. The paper's stages after the grids
-# come from the rehearsal `python benchmarks/rehearse_paper.py --scenes N` (docs/performance.md,
+# params/paper.yaml's grids section under /usr/bin/time, then `allogrid grids-figure` of that
+# file. The paper's stages after the grids come from the rehearsal `python benchmarks/rehearse_paper.py --scenes N` (docs/performance.md,
 # "The paper profile at full count, rehearsed": 10, 20 and 40 scenes on a loaded machine C,
 # CPU seconds, grown to 1000 scenes from the measured growth). Headroom: about 1.5x the memory
 # peak (at least 1 GB) and 2x the time (at least 10 minutes). No GPU was measured: the
