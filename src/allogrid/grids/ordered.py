@@ -23,6 +23,8 @@ rounding (``tests/test_grids_ordered.py``).
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import torch
 
@@ -32,6 +34,9 @@ from allogrid.grids.particles import Particles
 from allogrid.grids.step_state import Cells
 
 f32 = np.float32
+# runs of cells resampled in parallel: enough that threads share uneven runs evenly; the
+# result does not depend on it (each run resumes the serial pass's state)
+RESAMPLE_BLOCKS = 64
 
 
 def constants(fc: FilterConfig) -> np.ndarray:
@@ -40,6 +45,20 @@ def constants(fc: FilterConfig) -> np.ndarray:
                      fc.birth_from_free, fc.birth_from_unknown, fc.streak_bonus, float(fc.streak_holds_unobserved),
                      fc.motion_min_speed_mps, fc.motion_mahalanobis, fc.motion_min_mass, fc.motion_transfer],
                     dtype=np.float32)
+
+
+_scratch_arrays = threading.local()
+
+
+def _scratch(name: str, shape: tuple, dtype) -> np.ndarray:
+    """A work array of one step, kept for the next step of this thread (its contents
+    undefined): arrays above the allocator's mapping threshold (32 MiB) would otherwise
+    be mapped and faulted in anew every step."""
+    held = vars(_scratch_arrays)
+    a = held.get(name)
+    if a is None or a.shape != shape or a.dtype != dtype:
+        a = held[name] = np.empty(shape, dtype)
+    return a
 
 
 def _flat(t: torch.Tensor) -> np.ndarray:
@@ -90,18 +109,19 @@ def _resample(cells, sorted_p, start, out, m_occ, draws, ox, oy, n, res, fc: Fil
     bd = draws.birth
     radius = int(round(fc.birth_velocity_radius_m / float(res)))
     if fc.birth_velocity_share > 0:
-        table = ordered_kernels.velocity_table(cells.velocity.contiguous().numpy(), cells.velocity_mass.contiguous().numpy())
+        table = _scratch("velocity_table", (3, n + 1, n + 1), np.float64)
+        ordered_kernels.velocity_table(cells.velocity.contiguous().numpy(), cells.velocity_mass.contiguous().numpy(), table)
         birth_draws = (bd.jitter.numpy(), bd.velocity.numpy(), bd.prior_noise.numpy(), bd.informed.numpy())
     else:
         table = np.zeros((3, 1, 1), np.float64)
         birth_draws = (bd.jitter.numpy(), bd.velocity.numpy(), np.zeros((0, 2), np.float32), np.zeros(0, np.float32))
     bc = np.array([fc.birth_speed_mps, fc.birth_velocity_share, fc.birth_velocity_noise_mps, fc.max_speed_mps,
                    float(fc.birth_velocity_share > 0), radius, neighbourhood.MIN_MASS], dtype=np.float32)
-    total = ordered_kernels.pool_total(start, sorted_p[2], nb_starts, newborn_weight)
+    total, *blocks = ordered_kernels.pool_total(start, sorted_p[2], nb_starts, newborn_weight, RESAMPLE_BLOCKS)
     spacing = max(total / count, 1e-300)
     new_p = tuple(np.empty_like(a) for a in sorted_p)
     velocity = np.empty((3, n * n), np.float32)
     ordered_kernels.resample(start, *sorted_p, nb_starts, newborn_weight, birth_draws, table, out[4],
                              _flat(m_occ > 0), spacing, float(draws.resample[0]), n, ox, oy, res, bc,
-                             f32(fc.velocity_min_age), f32(f32(total) / f32(count)), new_p, velocity)
+                             f32(fc.velocity_min_age), f32(f32(total) / f32(count)), tuple(blocks), new_p, velocity)
     return new_p, velocity

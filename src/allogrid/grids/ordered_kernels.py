@@ -260,20 +260,38 @@ def newborn_starts(born, count, offset):
 
 
 @_jit
-def pool_total(start, weight, nb_starts, newborn_weight):
+def pool_total(start, weight, nb_starts, newborn_weight, blocks):
     """float64 sum of the pool's weights in pool order: each cell's survivors, then its
-    newborns; the particles outside the grid last (as ``dogm.advance`` merges them)."""
+    newborns; the particles outside the grid last (as ``dogm.advance`` merges them).
+
+    Also where each of ``blocks`` runs of cells of about equal work (entries plus cells)
+    begins: its first cell (``blocks + 1``, the last one past the end), and the running
+    sum and the count of entries before it: the state a serial pass over the pool holds
+    there, from which :func:`resample` resumes each run on its own thread, bit for bit."""
     cells = nb_starts.shape[0] - 1
+    entries = start[cells + 1] + nb_starts[cells]
+    per_block = (entries + cells + 1) / blocks
+    first_cell = np.full(blocks + 1, cells + 1, np.int64)
+    cum_before = np.zeros(blocks, np.float64)
+    entry_before = np.zeros(blocks, np.int64)
+    first_cell[0] = 0
     cum = 0.0
+    entry, b = 0, 1
     w_new = np.float64(newborn_weight)
-    for cell in range(cells):
+    for cell in range(cells + 1):
+        if b < blocks and entry + cell >= b * per_block:
+            first_cell[b], cum_before[b], entry_before[b] = cell, cum, entry
+            b += 1
         for i in range(start[cell], start[cell + 1]):
             cum += np.float64(weight[i])
-        for _ in range(nb_starts[cell], nb_starts[cell + 1]):
-            cum += w_new
-    for i in range(start[cells], start[cells + 1]):
-        cum += np.float64(weight[i])
-    return cum
+        entry += start[cell + 1] - start[cell]
+        if cell < cells:
+            for _ in range(nb_starts[cell], nb_starts[cell + 1]):
+                cum += w_new
+            entry += nb_starts[cell + 1] - nb_starts[cell]
+    for rest in range(b, blocks):
+        cum_before[rest], entry_before[rest] = cum, entry
+    return cum, first_cell, cum_before, entry_before
 
 
 @_inline
@@ -299,27 +317,51 @@ def _newborn(j, cell, n, ox, oy, res, draws, table, bc):
     return x, y, vx, vy
 
 
-@_jit
+@_pjit
 def resample(start, xy, v, weight, age, evidence, nb_starts, newborn_weight, draws, table, ev_cell,
-             observed, spacing, offset, n, ox, oy, res, bc, min_age, new_weight, out, velocity):
+             observed, spacing, offset, n, ox, oy, res, bc, min_age, new_weight, blocks, out, velocity):
     """Systematic resampling of the pool (each cell's survivors, then its newborns, then
-    the particles outside; ``particles.systematic_indices``) in one pass: the drawn
-    indices are monotone, so the survivors are read in order and the newborns are made
-    only when drawn. ``out``: (xy, v, weight, age, evidence) of ``count`` particles, in
-    cell order. ``velocity`` (3, n * n): each cell's voters' mean velocity and mass
-    (``dogm.cell_velocity``), summed while the cell's particles are written."""
+    the particles outside; ``particles.systematic_indices``): the drawn indices are
+    monotone, so the survivors are read in order and the newborns are made only when
+    drawn. ``out``: (xy, v, weight, age, evidence) of ``count`` particles, in cell order.
+    ``velocity`` (3, n * n): each cell's voters' mean velocity and mass
+    (``dogm.cell_velocity``), summed while the cell's particles are written.
+
+    Parallel over the runs of cells ``blocks`` (``pool_total``): each resumes from the
+    running sum a serial pass would hold at its first cell, and writes its own slots."""
+    first_cell, cum_before, entry_before = blocks
+    count = out[2].shape[0]
+    entries = start[n * n + 1] + nb_starts[n * n]
+    for b in numba.prange(cum_before.shape[0]):
+        entry = entry_before[b]
+        done = 0 if entry == 0 else _reached(cum_before[b], entry, entries, spacing, offset, count)
+        _resample_cells(first_cell[b], first_cell[b + 1], cum_before[b], entry, done, entries, start, xy, v,
+                        weight, age, evidence, nb_starts, newborn_weight, draws, table, ev_cell, observed,
+                        spacing, offset, n, ox, oy, res, bc, min_age, new_weight, out, velocity)
+
+
+@_inline
+def _reached(cum, entry, entries, spacing, offset, count):
+    """The draws below the running sum ``cum`` after ``entry`` entries (the last: all)."""
+    return count if entry == entries else min(max(math.ceil(cum / spacing - offset), 0), count)
+
+
+@_inline
+def _resample_cells(c0, c1, cum, entry, done, entries, start, xy, v, weight, age, evidence, nb_starts,
+                    newborn_weight, draws, table, ev_cell, observed, spacing, offset, n, ox, oy, res, bc,
+                    min_age, new_weight, out, velocity):
+    """Cells ``c0`` to ``c1`` of :func:`resample`, from the running sum ``cum`` after
+    ``entry`` entries and ``done`` draws."""
     out_xy, out_v, out_w, out_age, out_ev = out
     count = out_w.shape[0]
     cells = n * n
-    entries = start[cells + 1] + nb_starts[cells]
-    cum, done, entry = 0.0, 0, 0
-    for cell in range(cells + 1):
+    for cell in range(c0, c1):
         w_sum, sx, sy = F0, F0, F0
         vote = cell < cells and observed[cell]
         for i in range(start[cell], start[cell + 1]):
             cum += np.float64(weight[i])
             entry += 1
-            end = count if entry == entries else min(max(math.ceil(cum / spacing - offset), 0), count)
+            end = _reached(cum, entry, entries, spacing, offset, count)
             for k in range(done, end):
                 out_xy[k, 0], out_xy[k, 1], out_v[k, 0], out_v[k, 1] = xy[i, 0], xy[i, 1], v[i, 0], v[i, 1]
                 out_w[k], out_age[k], out_ev[k] = new_weight, age[i], evidence[i]
@@ -333,7 +375,7 @@ def resample(start, xy, v, weight, age, evidence, nb_starts, newborn_weight, dra
         for j in range(nb_starts[cell], nb_starts[cell + 1]):
             cum += np.float64(newborn_weight)
             entry += 1
-            end = count if entry == entries else min(max(math.ceil(cum / spacing - offset), 0), count)
+            end = _reached(cum, entry, entries, spacing, offset, count)
             if end > done:
                 x, y, vx, vy = _newborn(j, cell, n, ox, oy, res, draws, table, bc)
                 born_votes = vote and min_age <= 0 and ev_cell[cell] != F0
@@ -351,33 +393,34 @@ def resample(start, xy, v, weight, age, evidence, nb_starts, newborn_weight, dra
 
 
 @_pjit
-def velocity_table(velocity, velocity_mass):
-    """(3, n + 1, n + 1) float64 summed-area table of the voters' ``v_x m``, ``v_y m``, ``m``
-    (``m`` floored at zero): the sum over any square of cells in four reads, so that a
-    newborn's prior (``neighbourhood.confirmed_velocity``) is looked up only where one is born.
-    Running sums along the rows (parallel over rows), then down the columns (over bands of
-    columns, row by row so that the reads stay sequential)."""
+def velocity_table(velocity, velocity_mass, table):
+    """Fills ``table`` (3, n + 1, n + 1) float64: the summed-area table of the voters'
+    ``v_x m``, ``v_y m``, ``m`` (``m`` floored at zero), the sum over any square of cells in
+    four reads, so that a newborn's prior (``neighbourhood.confirmed_velocity``) is looked
+    up only where one is born. Running sums along the rows (parallel over rows: each row's
+    is a chain of dependent adds), then down the columns (parallel over bands of columns,
+    row by row: independent adds across a row, on vector lanes). ``table`` is the caller's,
+    reused from step to step: a fresh one (over 32 MiB at 0.1 m, which the allocator maps
+    anew each time) costs more in page faults than the sums."""
     n = velocity_mass.shape[0]
-    table = np.empty((3, n + 1, n + 1), np.float64)
-    table[:, 0, :] = 0.0
-    for r in numba.prange(n):
+    for r in numba.prange(n + 1):
         a0, a1, a2 = 0.0, 0.0, 0.0
-        table[0, r + 1, 0], table[1, r + 1, 0], table[2, r + 1, 0] = 0.0, 0.0, 0.0
+        table[0, r, 0], table[1, r, 0], table[2, r, 0] = 0.0, 0.0, 0.0
         for c in range(n):
-            m = max(np.float64(velocity_mass[r, c]), 0.0)
-            a0 += np.float64(velocity[0, r, c]) * m
-            a1 += np.float64(velocity[1, r, c]) * m
-            a2 += m
-            table[0, r + 1, c + 1], table[1, r + 1, c + 1], table[2, r + 1, c + 1] = a0, a1, a2
-    bands = 8
+            if r > 0:
+                m = max(np.float64(velocity_mass[r - 1, c]), 0.0)
+                a0 += np.float64(velocity[0, r - 1, c]) * m
+                a1 += np.float64(velocity[1, r - 1, c]) * m
+                a2 += m
+            table[0, r, c + 1], table[1, r, c + 1], table[2, r, c + 1] = a0, a1, a2
+    bands = 4
     width = (n + bands) // bands
-    for band in numba.prange(bands):
-        c0, c1 = 1 + band * width, min(n + 1, 1 + (band + 1) * width)
+    for band in numba.prange(bands * 3):
+        k, part = band // bands, band % bands
+        c0, c1 = 1 + part * width, min(n + 1, 1 + (part + 1) * width)
         for r in range(1, n + 1):
-            for k in range(3):
-                for c in range(c0, c1):
-                    table[k, r, c] += table[k, r - 1, c]
-    return table
+            for c in range(c0, c1):
+                table[k, r, c] += table[k, r - 1, c]
 
 
 @_inline

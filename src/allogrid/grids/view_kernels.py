@@ -22,7 +22,12 @@ F0, F1 = np.float32(0.0), np.float32(1.0)
 EPS = np.float32(1e-6)
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+# inlined into ``render``: a call passes each array with a reference count taken and
+# dropped (atomics), which costs more than a pixel's arithmetic
+_inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+
+
+@_inline
 def _pixel(static, dynamic, free, vx, vy, vm, fx, fy, n):
     """Bilinear samples at fractional cell (fx, fy): unknown, dynamic, static, coverage,
     v_x m, v_y m, m."""
@@ -50,7 +55,7 @@ def _pixel(static, dynamic, free, vx, vy, vm, fx, fy, n):
     return u, dyn, st, cov, px, py, pm
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@_inline
 def _u8(p):
     return np.uint8(min(max(p * np.float32(255.0) + np.float32(0.5), F0), np.float32(255.0)))
 
