@@ -22,8 +22,8 @@ Input: lidar sweeps ray-cast from a street scene (``allogrid.grids.toy``: 32 rin
 azimuths, ~27k points a sweep, like nuScenes' LIDAR_TOP), generated before timing so that
 only the filter is measured. Prints the median over frames after a warm-up, and each
 path's first step apart (numba: loading its compiled kernels from the cache, or compiling
-them). ``--stages``: the median time of each part of a frame (numba: its compiled passes;
-torch paths: the ``torch.profiler`` labels), run again after the timing.
+them). ``--stages``: the mean time of each part of a frame (numba: its compiled passes,
+with their CPU time; torch paths: the ``torch.profiler`` labels), run again after the timing.
 
 ``--scene``: generates a one-scene synthetic dataroot (the project's own generator, default
 parameters, 20 s) and times ``allogrid grids`` on it as a separate process (start, import,
@@ -148,16 +148,19 @@ def torch_stages(profile: str, device: torch.device, frames: list, warmup: int, 
     return {ev.key: ev.cpu_time_total / 1e3 / len(timed) for ev in prof.key_averages() if ev.key in STAGES}
 
 
-def numba_stages(profile: str, frames: list, warmup: int) -> dict[str, float]:
-    """Median ms per frame of each compiled pass of the numba path (and its random draws
-    and views), each timed by wrapping it, over the frames after the warm-up."""
+def numba_stages(profile: str, frames: list, warmup: int) -> dict[str, str]:
+    """Mean ms per frame of each compiled pass of the numba path (and its random draws
+    and views), each timed by wrapping it, over the frames after the warm-up: wall time,
+    and the process's CPU time in brackets (on a shared machine the wall time grows with
+    the load, the CPU time much less; a pass that keeps both threads busy has about twice
+    its wall time)."""
     import importlib
 
     filt = make_filter(profile, frames, torch.device("cpu"), "numba")
     cfg, res = filt.cfg, filt.cfg.resolution_m
     requests = [views.ego_spec(cfg.size_m, res), views.allo_spec(cfg.size_m, res, cfg.allo_ahead_m)]
     anchor = np.array([*frames[0].ego_xy_m, frames[0].ego_yaw_rad])
-    spent: dict[str, list[float]] = {}
+    spent: dict[str, list[tuple[float, float]]] = {}
     saved = []
     for module_name, name in NUMBA_STAGES:
         owner = importlib.import_module(f"allogrid.grids.{module_name}")
@@ -168,9 +171,9 @@ def numba_stages(profile: str, frames: list, warmup: int) -> dict[str, float]:
         saved.append((owner, attr, original))
 
         def timed(*args, _f=original, _name=attr, **kwargs):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             out = _f(*args, **kwargs)
-            spent.setdefault(_name, []).append(time.perf_counter() - t0)
+            spent.setdefault(_name, []).append((time.perf_counter() - t0, time.process_time() - c0))
             return out
 
         setattr(owner, attr, timed)
@@ -185,7 +188,8 @@ def numba_stages(profile: str, frames: list, warmup: int) -> dict[str, float]:
         for owner, attr, original in saved:
             setattr(owner, attr, original)
     per_frame = len(frames) - warmup
-    return {name: sum(t) / per_frame * 1e3 for name, t in spent.items()}
+    return {name: f"{sum(w for w, _ in t) / per_frame * 1e3:.1f} ({sum(c for _, c in t) / per_frame * 1e3:.1f})"
+            for name, t in spent.items()}
 
 
 def copy_bandwidth_gbs(device: torch.device, mib: int = COPY_MIB) -> float:
@@ -288,7 +292,8 @@ def main() -> None:
             for path in paths:
                 shares = (numba_stages(profile, frames, args.warmup) if path == "numba"
                           else torch_stages(profile, device, frames, args.warmup, path))
-                print(f"    {path} stages, ms a frame: " + ", ".join(f"{k} {v:.1f}" for k, v in shares.items()))
+                print(f"    {path} stages, ms a frame{' (CPU ms)' if path == 'numba' else ''}: "
+                      + ", ".join(f"{k} {v:.1f}" if isinstance(v, float) else f"{k} {v}" for k, v in shares.items()))
 
 
 if __name__ == "__main__":

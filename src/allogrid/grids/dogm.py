@@ -49,8 +49,10 @@ the host inside it, so on a GPU the host only queues kernels.
 
 from __future__ import annotations
 
+import concurrent.futures
 import logging
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,6 +98,18 @@ def _upload(points, device: torch.device) -> torch.Tensor:
     if device.type == "cuda":
         return host.pin_memory().to(device, non_blocking=True)
     return host
+
+
+_draw_threads: dict[int, concurrent.futures.ThreadPoolExecutor] = {}
+
+
+def _draw_thread() -> concurrent.futures.ThreadPoolExecutor:
+    """The one thread of this process that draws the CPU filters' random numbers (a child
+    of a fork gets its own: the parent's thread is not there)."""
+    pid = os.getpid()
+    if pid not in _draw_threads:
+        _draw_threads[pid] = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="allogrid-draws")
+    return _draw_threads[pid]
 
 
 def _shift(a: torch.Tensor, dcol: int, drow: int, fill: float) -> torch.Tensor:
@@ -190,6 +204,10 @@ class DynamicGridFilter:
         self.follow(ego_local)
         geom = self.geom
 
+        # the step's random numbers depend on nothing the measurement computes: on the CPU
+        # they are drawn on a thread of their own meanwhile (torch's generator runs on one
+        # core, and the measurement leaves the other idle much of its time)
+        pending = _draw_thread().submit(self._draw, self.steps > 0) if self.backend == "numba" else None
         with record_function("grids.measure"):
             pts = _upload(points_ego, dev)
             sensor = np.asarray(sensor_xyz_ego_m, dtype=np.float64)
@@ -209,7 +227,7 @@ class DynamicGridFilter:
                 m_occ, m_free, hits = sensor_model.measurement_masses(
                     xy_local, is_obs, is_gnd, sensor_local, geom, cfg.sensor, self._cell_centres())
 
-        draws = self._draw(predict=self.steps > 0)
+        draws = pending.result() if pending is not None else self._draw(predict=self.steps > 0)
         # the grid's corner as data on the device (a fill, not an upload)
         self._origin[0], self._origin[1] = geom.origin_m
         cells = Cells(self.static, self.dynamic, self.free, self.velocity, self.velocity_mass, self.silent)

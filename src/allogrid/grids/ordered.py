@@ -85,7 +85,7 @@ def _predict_and_sort(cells, p, draws, ox, oy, n, res, fc: FilterConfig, dt_s: f
     """Passes 1 and 2: the predicted particles in cell order and the (n * n + 2,) start of
     each cell's run (the last run: the particles outside the grid)."""
     xy, v, weight, age, evidence = (a.numpy() for a in (p.xy_m, p.v_mps, p.weight, p.age, p.evidence))
-    key = np.empty(weight.shape[0], np.int64)
+    key = np.empty(weight.shape[0], np.int32)  # half the bytes of int64, read twice by the sort
     s_aged = _flat(cells.static * fc.static_keep)
     ordered_kernels.predict(xy, v, weight, age, draws.motion.numpy(), _flat(cells.silent), s_aged, ox, oy, res, n,
                             f32(dt_s), f32(fc.position_noise_m), f32(fc.velocity_noise_mps),

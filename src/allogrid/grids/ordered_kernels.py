@@ -70,19 +70,12 @@ def counting_sort(key, n_buckets, parts, xy, v, weight, age, evidence, out_xy, o
     so the scatter stays stable), and each part scatters its own particles."""
     count = key.shape[0]
     size = (count + parts - 1) // parts
-    hist = np.zeros((parts, n_buckets), np.int32)
+    hist = np.empty((parts, n_buckets), np.int32)
     for part in numba.prange(parts):
+        hist[part, :] = 0
         for i in range(part * size, min(count, (part + 1) * size)):
             hist[part, key[i]] += 1
-    start = np.empty(n_buckets + 1, np.int64)
-    total = 0
-    for b in range(n_buckets):
-        start[b] = total
-        for part in range(parts):
-            here = hist[part, b]
-            hist[part, b] = total
-            total += here
-    start[n_buckets] = total
+    start = _bucket_starts(hist)
     for part in numba.prange(parts):
         for i in range(part * size, min(count, (part + 1) * size)):
             j = hist[part, key[i]]
@@ -90,6 +83,36 @@ def counting_sort(key, n_buckets, parts, xy, v, weight, age, evidence, out_xy, o
             out_xy[j, 0], out_xy[j, 1] = xy[i, 0], xy[i, 1]
             out_v[j, 0], out_v[j, 1] = v[i, 0], v[i, 1]
             out_weight[j], out_age[j], out_evidence[j] = weight[i], age[i], evidence[i]
+    return start
+
+
+@_inline
+def _bucket_starts(hist):
+    """(n_buckets + 1,) first slot of each bucket, and in ``hist`` each part's first slot in
+    it: a prefix over bands of buckets, each band's total first (in parallel), then each
+    band's prefix from the totals before it (in parallel again)."""
+    parts, n_buckets = hist.shape
+    bands = 64
+    width = (n_buckets + bands - 1) // bands
+    before = np.zeros(bands + 1, np.int64)
+    for band in numba.prange(bands):
+        total = 0
+        for b in range(band * width, min(n_buckets, (band + 1) * width)):
+            for part in range(parts):
+                total += hist[part, b]
+        before[band + 1] = total
+    for band in range(bands):
+        before[band + 1] += before[band]
+    start = np.empty(n_buckets + 1, np.int64)
+    for band in numba.prange(bands):
+        total = before[band]
+        for b in range(band * width, min(n_buckets, (band + 1) * width)):
+            start[b] = total
+            for part in range(parts):
+                here = hist[part, b]
+                hist[part, b] = total
+                total += here
+    start[n_buckets] = before[bands]
     return start
 
 

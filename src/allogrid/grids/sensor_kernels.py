@@ -57,20 +57,33 @@ def _hits(xy, is_obstacle, ox, oy, res, n, guard, hits, near):
 
 @Parallel
 def _masses(free_range, max_range, sx, sy, scale, ox, oy, res, near, hits, occ_mass, free_mass, m_occ, m_free):
+    """Each cell's two masses. Only cells nearer than the farthest free range need their
+    range and bearing (an ``atan2`` and a ``hypot``, most of the pass's time): each row
+    tests just the columns within that reach, plus a margin of two cells that float
+    rounding cannot cross; the rest of the row cannot be free."""
     n = hits.shape[0]
     n_az = free_range.shape[0]
+    reach = F0
+    for a in range(n_az):
+        reach = max(reach, free_range[a])
     for row in numba.prange(n):
+        for col in range(n):
+            m_occ[row, col] = occ_mass if hits[row, col] > F0 else F0
+            m_free[row, col] = F0
         cy = np.float32((row + 0.5) * np.float64(res)) + oy
         dy = cy - sy
-        for col in range(n):
+        if abs(dy) >= reach + 2 * res:
+            continue
+        half = math.sqrt(max(np.float64(reach) * reach - np.float64(dy) * dy, 0.0)) + 2 * np.float64(res)
+        c0 = max(int(math.floor((sx - half - ox) / res)), 0)
+        c1 = min(int(math.ceil((sx + half - ox) / res)) + 1, n)
+        for col in range(c0, c1):
             dx = (np.float32((col + 0.5) * np.float64(res)) + ox) - sx
             r = math.hypot(dx, dy)
-            free = False
             if r < max_range and not near[row, col]:  # no bin is free beyond the range: no bearing needed
                 a = min(max(int((math.atan2(dy, dx) + np.float32(math.pi)) * scale), 0), n_az - 1)
-                free = r < free_range[a]
-            m_occ[row, col] = occ_mass if hits[row, col] > F0 else F0
-            m_free[row, col] = free_mass if free else F0
+                if r < free_range[a]:
+                    m_free[row, col] = free_mass
 
 
 def measurement_masses(xy_m, is_obstacle, is_ground, sensor_xy_m, geom, cfg):
