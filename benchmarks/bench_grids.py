@@ -62,7 +62,7 @@ NUMBA_STAGES = (("sensor_kernels", "measurement_masses"), ("dogm", "DynamicGridF
                 ("ordered_kernels", "predict"), ("ordered_kernels", "counting_sort"),
                 ("ordered_kernels", "update"), ("ordered_kernels", "newborn_starts"),
                 ("ordered_kernels", "velocity_table"), ("ordered_kernels", "pool_total"),
-                ("ordered_kernels", "resample"), ("view_kernels", "render_view"))
+                ("ordered_kernels", "resample"), ("view_kernels", "render_views"))
 
 PATHS = ("numba", "torch", "unsorted")
 PROFILES = {

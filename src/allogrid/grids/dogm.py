@@ -205,9 +205,11 @@ class DynamicGridFilter:
         geom = self.geom
 
         # the step's random numbers depend on nothing the measurement computes: on the CPU
-        # they are drawn on a thread of their own meanwhile (torch's generator runs on one
-        # core, and the measurement leaves the other idle much of its time)
-        pending = _draw_thread().submit(self._draw, self.steps > 0) if self.backend == "numba" else None
+        # with threads to spare they are drawn on a thread of their own meanwhile (torch's
+        # generator runs on one core, and the measurement leaves the others idle much of
+        # its time); a one-thread job (scenes run as parallel jobs) stays on its one thread
+        ahead = self.backend == "numba" and torch.get_num_threads() > 1
+        pending = _draw_thread().submit(self._draw, self.steps > 0) if ahead else None
         with record_function("grids.measure"):
             pts = _upload(points_ego, dev)
             sensor = np.asarray(sensor_xyz_ego_m, dtype=np.float64)

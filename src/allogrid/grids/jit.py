@@ -16,6 +16,7 @@ A user's own ``NUMBA_CACHE_DIR`` or ``NUMBA_THREADING_LAYER`` is kept.
 from __future__ import annotations
 
 import os
+import threading
 import types
 from pathlib import Path
 
@@ -59,3 +60,19 @@ class Parallel:
 
     def __call__(self, *args):
         return (self.parallel if numba.get_num_threads() > 1 else self.serial)(*args)
+
+
+_scratch_arrays = threading.local()
+
+
+def scratch(name: str, shape: tuple, dtype):
+    """A work array of one step, kept for the next step on this thread (its contents
+    undefined): an array above the allocator's mapping threshold (32 MiB) would otherwise
+    be mapped and faulted in anew every step, which costs more than a pass over it."""
+    import numpy as np
+
+    held = vars(_scratch_arrays)
+    a = held.get(name)
+    if a is None or a.shape != shape or a.dtype != np.dtype(dtype):
+        a = held[name] = np.empty(shape, dtype)
+    return a

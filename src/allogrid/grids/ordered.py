@@ -23,8 +23,6 @@ rounding (``tests/test_grids_ordered.py``).
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 import torch
 
@@ -45,20 +43,6 @@ def constants(fc: FilterConfig) -> np.ndarray:
                      fc.birth_from_free, fc.birth_from_unknown, fc.streak_bonus, float(fc.streak_holds_unobserved),
                      fc.motion_min_speed_mps, fc.motion_mahalanobis, fc.motion_min_mass, fc.motion_transfer],
                     dtype=np.float32)
-
-
-_scratch_arrays = threading.local()
-
-
-def _scratch(name: str, shape: tuple, dtype) -> np.ndarray:
-    """A work array of one step, kept for the next step of this thread (its contents
-    undefined): arrays above the allocator's mapping threshold (32 MiB) would otherwise
-    be mapped and faulted in anew every step."""
-    held = vars(_scratch_arrays)
-    a = held.get(name)
-    if a is None or a.shape != shape or a.dtype != dtype:
-        a = held[name] = np.empty(shape, dtype)
-    return a
 
 
 def _flat(t: torch.Tensor) -> np.ndarray:
@@ -109,7 +93,7 @@ def _resample(cells, sorted_p, start, out, m_occ, draws, ox, oy, n, res, fc: Fil
     bd = draws.birth
     radius = int(round(fc.birth_velocity_radius_m / float(res)))
     if fc.birth_velocity_share > 0:
-        table = _scratch("velocity_table", (3, n + 1, n + 1), np.float64)
+        table = jit.scratch("velocity_table", (3, n + 1, n + 1), np.float64)
         ordered_kernels.velocity_table(cells.velocity.contiguous().numpy(), cells.velocity_mass.contiguous().numpy(), table)
         birth_draws = (bd.jitter.numpy(), bd.velocity.numpy(), bd.prior_noise.numpy(), bd.informed.numpy())
     else:

@@ -178,6 +178,16 @@ def _posterior(d_evident, s_aged, d_pred, f_aged, u_s, u_f, u_0, u_d, o, f, c, o
 @_inline
 def _empty_cell(cell, s, d, fr, o, f, c, out):
     """A cell without particles: no dynamic mass predicted, none evident, nothing handed."""
+    if o == F0 and f == F0 and d == F0 and c[3] >= F0 and F1 - s * c[0] >= EPS:
+        # nothing measured, nothing dynamic (most cells): the general arithmetic below
+        # reduces to the aged masses exactly (every other term is a product with a zero,
+        # the squeeze x / x is 1), with six divisions fewer
+        out[0, cell] = s * c[0]
+        out[1, cell] = fr * c[1]
+        out[2, cell] = F0
+        out[3, cell] = F0
+        out[4, cell] = F0
+        return
     s_aged, _, d_pred, f_aged, u_s, u_f, u_0, u_d = _predicted(s, d, fr, o, f, F0, c)
     static_new, dyn_kept, born, _, _ = _posterior(F0, s_aged, d_pred, f_aged, u_s, u_f, u_0, u_d, o, f, c, out, cell)
     out[0, cell] = static_new

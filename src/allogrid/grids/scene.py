@@ -171,13 +171,13 @@ def render_views(filt, requests) -> list[tuple[np.ndarray, np.ndarray]]:
 
     On the torch path all views of a frame are sampled together from layers built once
     (``views.sample_views``): per view, building the layers of the whole filter grid cost
-    more than sampling them. The numba path samples each pixel from the cells directly
-    (``allogrid.grids.view_kernels``).
+    more than sampling them. The numba path samples each pixel from the cells directly, their
+    values side by side (``allogrid.grids.view_kernels``).
     """
     if filt.backend == "numba":
         from allogrid.grids import view_kernels
 
-        return [view_kernels.render_view(filt, spec, pose) for spec, pose in requests]
+        return view_kernels.render_views(filt, requests)
     layers = torch.stack([*views.image_layers(filt), *velocity.velocity_layers(filt)])
     out = []
     for samples, (_, pose) in zip(views.sample_views(filt, layers, requests), requests, strict=True):
