@@ -124,20 +124,20 @@ def update(start, weight, age, evidence, v, static, dynamic, free, m_occ, m_free
     ``c``: float32 constants (``ordered.constants``); ``out`` (5, n * n) float32: static,
     free, dynamic, born mass and the evidence-of-motion flag of each cell.
 
-    Two passes, parallel over rows: every cell as if it held no particle (branch-free, so
-    the compiler runs it on vector lanes: most cells hold none), then the cells that hold
-    some, again with the same arithmetic and their particles' sums.
+    One pass, parallel over rows: a cell that holds particles with their sums, one that
+    holds none (most) by the same arithmetic without them. (A first pass over every cell
+    as if empty did not run on vector lanes: the compiler cannot rule out that ``out``
+    overlaps the inputs.)
     """
     n_cells = static.shape[0]
     rows = int(math.sqrt(n_cells) + 0.5)
     for row in numba.prange(rows):
         for cell in range(row * rows, row * rows + rows):
-            _empty_cell(cell, static[cell], dynamic[cell], free[cell], m_occ[cell], m_free[cell], c, out)
-    for row in numba.prange(rows):
-        for cell in range(row * rows, row * rows + rows):
             if start[cell + 1] > start[cell]:
                 _update_cell(cell, start[cell], start[cell + 1], weight, age, evidence, v,
                              static[cell], dynamic[cell], free[cell], m_occ[cell], m_free[cell], c, out)
+            else:
+                _empty_cell(cell, static[cell], dynamic[cell], free[cell], m_occ[cell], m_free[cell], c, out)
 
 
 @_inline
