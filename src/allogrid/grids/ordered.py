@@ -12,8 +12,11 @@ and scatters (``allogrid.grids.ordered_kernels``):
 4. the newborns' cells: a systematic draw over the cells, which gives each cell a
    contiguous run of newborns;
 5. systematic resampling of survivors and newborns, merged cell by cell: the drawn
-   indices are monotone, so one streaming pass writes the resampled set, again in cell
-   order, and each cell's velocity on the way.
+   indices are monotone, so a streaming pass writes the resampled set, again in cell
+   order, and each cell's velocity on the way. Its float64 running sum is a chain of
+   dependent adds; a cheap serial pass (``pool_total``) records it at the start of each
+   of a few dozen runs of cells, from which the runs are resampled in parallel, bit for
+   bit as one pass would.
 
 ``dogm.advance`` sorts its particles the same way (a stable sort by cell after the
 prediction, newborns merged into their cells), so that both consume the same random
