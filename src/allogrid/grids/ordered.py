@@ -12,8 +12,11 @@ and scatters (``allogrid.grids.ordered_kernels``):
 4. the newborns' cells: a systematic draw over the cells, which gives each cell a
    contiguous run of newborns;
 5. systematic resampling of survivors and newborns, merged cell by cell: the drawn
-   indices are monotone, so one streaming pass writes the resampled set, again in cell
-   order, and each cell's velocity on the way.
+   indices are monotone, so a streaming pass writes the resampled set, again in cell
+   order, and each cell's velocity on the way. Its float64 running sum is a chain of
+   dependent adds; a cheap serial pass (``pool_total``) records it at the start of each
+   of a few dozen runs of cells, from which the runs are resampled in parallel, bit for
+   bit as one pass would.
 
 ``dogm.advance`` sorts its particles the same way (a stable sort by cell after the
 prediction, newborns merged into their cells), so that both consume the same random
@@ -32,6 +35,9 @@ from allogrid.grids.particles import Particles
 from allogrid.grids.step_state import Cells
 
 f32 = np.float32
+# runs of cells resampled in parallel: enough that threads share uneven runs evenly; the
+# result does not depend on it (each run resumes the serial pass's state)
+RESAMPLE_BLOCKS = 64
 
 
 def constants(fc: FilterConfig) -> np.ndarray:
@@ -66,7 +72,7 @@ def _predict_and_sort(cells, p, draws, ox, oy, n, res, fc: FilterConfig, dt_s: f
     """Passes 1 and 2: the predicted particles in cell order and the (n * n + 2,) start of
     each cell's run (the last run: the particles outside the grid)."""
     xy, v, weight, age, evidence = (a.numpy() for a in (p.xy_m, p.v_mps, p.weight, p.age, p.evidence))
-    key = np.empty(weight.shape[0], np.int64)
+    key = np.empty(weight.shape[0], np.int32)  # half the bytes of int64, read twice by the sort
     s_aged = _flat(cells.static * fc.static_keep)
     ordered_kernels.predict(xy, v, weight, age, draws.motion.numpy(), _flat(cells.silent), s_aged, ox, oy, res, n,
                             f32(dt_s), f32(fc.position_noise_m), f32(fc.velocity_noise_mps),
@@ -90,18 +96,19 @@ def _resample(cells, sorted_p, start, out, m_occ, draws, ox, oy, n, res, fc: Fil
     bd = draws.birth
     radius = int(round(fc.birth_velocity_radius_m / float(res)))
     if fc.birth_velocity_share > 0:
-        table = ordered_kernels.velocity_table(cells.velocity.contiguous().numpy(), cells.velocity_mass.contiguous().numpy())
+        table = jit.scratch("velocity_table", (3, n + 1, n + 1), np.float64)
+        ordered_kernels.velocity_table(cells.velocity.contiguous().numpy(), cells.velocity_mass.contiguous().numpy(), table)
         birth_draws = (bd.jitter.numpy(), bd.velocity.numpy(), bd.prior_noise.numpy(), bd.informed.numpy())
     else:
         table = np.zeros((3, 1, 1), np.float64)
         birth_draws = (bd.jitter.numpy(), bd.velocity.numpy(), np.zeros((0, 2), np.float32), np.zeros(0, np.float32))
     bc = np.array([fc.birth_speed_mps, fc.birth_velocity_share, fc.birth_velocity_noise_mps, fc.max_speed_mps,
                    float(fc.birth_velocity_share > 0), radius, neighbourhood.MIN_MASS], dtype=np.float32)
-    total = ordered_kernels.pool_total(start, sorted_p[2], nb_starts, newborn_weight)
+    total, *blocks = ordered_kernels.pool_total(start, sorted_p[2], nb_starts, newborn_weight, RESAMPLE_BLOCKS)
     spacing = max(total / count, 1e-300)
     new_p = tuple(np.empty_like(a) for a in sorted_p)
     velocity = np.empty((3, n * n), np.float32)
     ordered_kernels.resample(start, *sorted_p, nb_starts, newborn_weight, birth_draws, table, out[4],
                              _flat(m_occ > 0), spacing, float(draws.resample[0]), n, ox, oy, res, bc,
-                             f32(fc.velocity_min_age), f32(f32(total) / f32(count)), new_p, velocity)
+                             f32(fc.velocity_min_age), f32(f32(total) / f32(count)), tuple(blocks), new_p, velocity)
     return new_p, velocity

@@ -70,19 +70,12 @@ def counting_sort(key, n_buckets, parts, xy, v, weight, age, evidence, out_xy, o
     so the scatter stays stable), and each part scatters its own particles."""
     count = key.shape[0]
     size = (count + parts - 1) // parts
-    hist = np.zeros((parts, n_buckets), np.int32)
+    hist = np.empty((parts, n_buckets), np.int32)
     for part in numba.prange(parts):
+        hist[part, :] = 0
         for i in range(part * size, min(count, (part + 1) * size)):
             hist[part, key[i]] += 1
-    start = np.empty(n_buckets + 1, np.int64)
-    total = 0
-    for b in range(n_buckets):
-        start[b] = total
-        for part in range(parts):
-            here = hist[part, b]
-            hist[part, b] = total
-            total += here
-    start[n_buckets] = total
+    start = _bucket_starts(hist)
     for part in numba.prange(parts):
         for i in range(part * size, min(count, (part + 1) * size)):
             j = hist[part, key[i]]
@@ -90,6 +83,36 @@ def counting_sort(key, n_buckets, parts, xy, v, weight, age, evidence, out_xy, o
             out_xy[j, 0], out_xy[j, 1] = xy[i, 0], xy[i, 1]
             out_v[j, 0], out_v[j, 1] = v[i, 0], v[i, 1]
             out_weight[j], out_age[j], out_evidence[j] = weight[i], age[i], evidence[i]
+    return start
+
+
+@_inline
+def _bucket_starts(hist):
+    """(n_buckets + 1,) first slot of each bucket, and in ``hist`` each part's first slot in
+    it: a prefix over bands of buckets, each band's total first (in parallel), then each
+    band's prefix from the totals before it (in parallel again)."""
+    parts, n_buckets = hist.shape
+    bands = 64
+    width = (n_buckets + bands - 1) // bands
+    before = np.zeros(bands + 1, np.int64)
+    for band in numba.prange(bands):
+        total = 0
+        for b in range(band * width, min(n_buckets, (band + 1) * width)):
+            for part in range(parts):
+                total += hist[part, b]
+        before[band + 1] = total
+    for band in range(bands):
+        before[band + 1] += before[band]
+    start = np.empty(n_buckets + 1, np.int64)
+    for band in numba.prange(bands):
+        total = before[band]
+        for b in range(band * width, min(n_buckets, (band + 1) * width)):
+            start[b] = total
+            for part in range(parts):
+                here = hist[part, b]
+                hist[part, b] = total
+                total += here
+    start[n_buckets] = before[bands]
     return start
 
 
@@ -101,20 +124,20 @@ def update(start, weight, age, evidence, v, static, dynamic, free, m_occ, m_free
     ``c``: float32 constants (``ordered.constants``); ``out`` (5, n * n) float32: static,
     free, dynamic, born mass and the evidence-of-motion flag of each cell.
 
-    Two passes, parallel over rows: every cell as if it held no particle (branch-free, so
-    the compiler runs it on vector lanes: most cells hold none), then the cells that hold
-    some, again with the same arithmetic and their particles' sums.
+    One pass, parallel over rows: a cell that holds particles with their sums, one that
+    holds none (most) by the same arithmetic without them. (A first pass over every cell
+    as if empty did not run on vector lanes: the compiler cannot rule out that ``out``
+    overlaps the inputs.)
     """
     n_cells = static.shape[0]
     rows = int(math.sqrt(n_cells) + 0.5)
     for row in numba.prange(rows):
         for cell in range(row * rows, row * rows + rows):
-            _empty_cell(cell, static[cell], dynamic[cell], free[cell], m_occ[cell], m_free[cell], c, out)
-    for row in numba.prange(rows):
-        for cell in range(row * rows, row * rows + rows):
             if start[cell + 1] > start[cell]:
                 _update_cell(cell, start[cell], start[cell + 1], weight, age, evidence, v,
                              static[cell], dynamic[cell], free[cell], m_occ[cell], m_free[cell], c, out)
+            else:
+                _empty_cell(cell, static[cell], dynamic[cell], free[cell], m_occ[cell], m_free[cell], c, out)
 
 
 @_inline
@@ -155,6 +178,16 @@ def _posterior(d_evident, s_aged, d_pred, f_aged, u_s, u_f, u_0, u_d, o, f, c, o
 @_inline
 def _empty_cell(cell, s, d, fr, o, f, c, out):
     """A cell without particles: no dynamic mass predicted, none evident, nothing handed."""
+    if o == F0 and f == F0 and d == F0 and c[3] >= F0 and F1 - s * c[0] >= EPS:
+        # nothing measured, nothing dynamic (most cells): the general arithmetic below
+        # reduces to the aged masses exactly (every other term is a product with a zero,
+        # the squeeze x / x is 1), with six divisions fewer
+        out[0, cell] = s * c[0]
+        out[1, cell] = fr * c[1]
+        out[2, cell] = F0
+        out[3, cell] = F0
+        out[4, cell] = F0
+        return
     s_aged, _, d_pred, f_aged, u_s, u_f, u_0, u_d = _predicted(s, d, fr, o, f, F0, c)
     static_new, dyn_kept, born, _, _ = _posterior(F0, s_aged, d_pred, f_aged, u_s, u_f, u_0, u_d, o, f, c, out, cell)
     out[0, cell] = static_new
@@ -260,20 +293,38 @@ def newborn_starts(born, count, offset):
 
 
 @_jit
-def pool_total(start, weight, nb_starts, newborn_weight):
+def pool_total(start, weight, nb_starts, newborn_weight, blocks):
     """float64 sum of the pool's weights in pool order: each cell's survivors, then its
-    newborns; the particles outside the grid last (as ``dogm.advance`` merges them)."""
+    newborns; the particles outside the grid last (as ``dogm.advance`` merges them).
+
+    Also where each of ``blocks`` runs of cells of about equal work (entries plus cells)
+    begins: its first cell (``blocks + 1``, the last one past the end), and the running
+    sum and the count of entries before it: the state a serial pass over the pool holds
+    there, from which :func:`resample` resumes each run on its own thread, bit for bit."""
     cells = nb_starts.shape[0] - 1
+    entries = start[cells + 1] + nb_starts[cells]
+    per_block = (entries + cells + 1) / blocks
+    first_cell = np.full(blocks + 1, cells + 1, np.int64)
+    cum_before = np.zeros(blocks, np.float64)
+    entry_before = np.zeros(blocks, np.int64)
+    first_cell[0] = 0
     cum = 0.0
+    entry, b = 0, 1
     w_new = np.float64(newborn_weight)
-    for cell in range(cells):
+    for cell in range(cells + 1):
+        if b < blocks and entry + cell >= b * per_block:
+            first_cell[b], cum_before[b], entry_before[b] = cell, cum, entry
+            b += 1
         for i in range(start[cell], start[cell + 1]):
             cum += np.float64(weight[i])
-        for _ in range(nb_starts[cell], nb_starts[cell + 1]):
-            cum += w_new
-    for i in range(start[cells], start[cells + 1]):
-        cum += np.float64(weight[i])
-    return cum
+        entry += start[cell + 1] - start[cell]
+        if cell < cells:
+            for _ in range(nb_starts[cell], nb_starts[cell + 1]):
+                cum += w_new
+            entry += nb_starts[cell + 1] - nb_starts[cell]
+    for rest in range(b, blocks):
+        cum_before[rest], entry_before[rest] = cum, entry
+    return cum, first_cell, cum_before, entry_before
 
 
 @_inline
@@ -299,27 +350,51 @@ def _newborn(j, cell, n, ox, oy, res, draws, table, bc):
     return x, y, vx, vy
 
 
-@_jit
+@_pjit
 def resample(start, xy, v, weight, age, evidence, nb_starts, newborn_weight, draws, table, ev_cell,
-             observed, spacing, offset, n, ox, oy, res, bc, min_age, new_weight, out, velocity):
+             observed, spacing, offset, n, ox, oy, res, bc, min_age, new_weight, blocks, out, velocity):
     """Systematic resampling of the pool (each cell's survivors, then its newborns, then
-    the particles outside; ``particles.systematic_indices``) in one pass: the drawn
-    indices are monotone, so the survivors are read in order and the newborns are made
-    only when drawn. ``out``: (xy, v, weight, age, evidence) of ``count`` particles, in
-    cell order. ``velocity`` (3, n * n): each cell's voters' mean velocity and mass
-    (``dogm.cell_velocity``), summed while the cell's particles are written."""
+    the particles outside; ``particles.systematic_indices``): the drawn indices are
+    monotone, so the survivors are read in order and the newborns are made only when
+    drawn. ``out``: (xy, v, weight, age, evidence) of ``count`` particles, in cell order.
+    ``velocity`` (3, n * n): each cell's voters' mean velocity and mass
+    (``dogm.cell_velocity``), summed while the cell's particles are written.
+
+    Parallel over the runs of cells ``blocks`` (``pool_total``): each resumes from the
+    running sum a serial pass would hold at its first cell, and writes its own slots."""
+    first_cell, cum_before, entry_before = blocks
+    count = out[2].shape[0]
+    entries = start[n * n + 1] + nb_starts[n * n]
+    for b in numba.prange(cum_before.shape[0]):
+        entry = entry_before[b]
+        done = 0 if entry == 0 else _reached(cum_before[b], entry, entries, spacing, offset, count)
+        _resample_cells(first_cell[b], first_cell[b + 1], cum_before[b], entry, done, entries, start, xy, v,
+                        weight, age, evidence, nb_starts, newborn_weight, draws, table, ev_cell, observed,
+                        spacing, offset, n, ox, oy, res, bc, min_age, new_weight, out, velocity)
+
+
+@_inline
+def _reached(cum, entry, entries, spacing, offset, count):
+    """The draws below the running sum ``cum`` after ``entry`` entries (the last: all)."""
+    return count if entry == entries else min(max(math.ceil(cum / spacing - offset), 0), count)
+
+
+@_inline
+def _resample_cells(c0, c1, cum, entry, done, entries, start, xy, v, weight, age, evidence, nb_starts,
+                    newborn_weight, draws, table, ev_cell, observed, spacing, offset, n, ox, oy, res, bc,
+                    min_age, new_weight, out, velocity):
+    """Cells ``c0`` to ``c1`` of :func:`resample`, from the running sum ``cum`` after
+    ``entry`` entries and ``done`` draws."""
     out_xy, out_v, out_w, out_age, out_ev = out
     count = out_w.shape[0]
     cells = n * n
-    entries = start[cells + 1] + nb_starts[cells]
-    cum, done, entry = 0.0, 0, 0
-    for cell in range(cells + 1):
+    for cell in range(c0, c1):
         w_sum, sx, sy = F0, F0, F0
         vote = cell < cells and observed[cell]
         for i in range(start[cell], start[cell + 1]):
             cum += np.float64(weight[i])
             entry += 1
-            end = count if entry == entries else min(max(math.ceil(cum / spacing - offset), 0), count)
+            end = _reached(cum, entry, entries, spacing, offset, count)
             for k in range(done, end):
                 out_xy[k, 0], out_xy[k, 1], out_v[k, 0], out_v[k, 1] = xy[i, 0], xy[i, 1], v[i, 0], v[i, 1]
                 out_w[k], out_age[k], out_ev[k] = new_weight, age[i], evidence[i]
@@ -333,7 +408,7 @@ def resample(start, xy, v, weight, age, evidence, nb_starts, newborn_weight, dra
         for j in range(nb_starts[cell], nb_starts[cell + 1]):
             cum += np.float64(newborn_weight)
             entry += 1
-            end = count if entry == entries else min(max(math.ceil(cum / spacing - offset), 0), count)
+            end = _reached(cum, entry, entries, spacing, offset, count)
             if end > done:
                 x, y, vx, vy = _newborn(j, cell, n, ox, oy, res, draws, table, bc)
                 born_votes = vote and min_age <= 0 and ev_cell[cell] != F0
@@ -351,33 +426,34 @@ def resample(start, xy, v, weight, age, evidence, nb_starts, newborn_weight, dra
 
 
 @_pjit
-def velocity_table(velocity, velocity_mass):
-    """(3, n + 1, n + 1) float64 summed-area table of the voters' ``v_x m``, ``v_y m``, ``m``
-    (``m`` floored at zero): the sum over any square of cells in four reads, so that a
-    newborn's prior (``neighbourhood.confirmed_velocity``) is looked up only where one is born.
-    Running sums along the rows (parallel over rows), then down the columns (over bands of
-    columns, row by row so that the reads stay sequential)."""
+def velocity_table(velocity, velocity_mass, table):
+    """Fills ``table`` (3, n + 1, n + 1) float64: the summed-area table of the voters'
+    ``v_x m``, ``v_y m``, ``m`` (``m`` floored at zero), the sum over any square of cells in
+    four reads, so that a newborn's prior (``neighbourhood.confirmed_velocity``) is looked
+    up only where one is born. Running sums along the rows (parallel over rows: each row's
+    is a chain of dependent adds), then down the columns (parallel over bands of columns,
+    row by row: independent adds across a row, on vector lanes). ``table`` is the caller's,
+    reused from step to step: a fresh one (over 32 MiB at 0.1 m, which the allocator maps
+    anew each time) costs more in page faults than the sums."""
     n = velocity_mass.shape[0]
-    table = np.empty((3, n + 1, n + 1), np.float64)
-    table[:, 0, :] = 0.0
-    for r in numba.prange(n):
+    for r in numba.prange(n + 1):
         a0, a1, a2 = 0.0, 0.0, 0.0
-        table[0, r + 1, 0], table[1, r + 1, 0], table[2, r + 1, 0] = 0.0, 0.0, 0.0
+        table[0, r, 0], table[1, r, 0], table[2, r, 0] = 0.0, 0.0, 0.0
         for c in range(n):
-            m = max(np.float64(velocity_mass[r, c]), 0.0)
-            a0 += np.float64(velocity[0, r, c]) * m
-            a1 += np.float64(velocity[1, r, c]) * m
-            a2 += m
-            table[0, r + 1, c + 1], table[1, r + 1, c + 1], table[2, r + 1, c + 1] = a0, a1, a2
-    bands = 8
+            if r > 0:
+                m = max(np.float64(velocity_mass[r - 1, c]), 0.0)
+                a0 += np.float64(velocity[0, r - 1, c]) * m
+                a1 += np.float64(velocity[1, r - 1, c]) * m
+                a2 += m
+            table[0, r, c + 1], table[1, r, c + 1], table[2, r, c + 1] = a0, a1, a2
+    bands = 4
     width = (n + bands) // bands
-    for band in numba.prange(bands):
-        c0, c1 = 1 + band * width, min(n + 1, 1 + (band + 1) * width)
+    for band in numba.prange(bands * 3):
+        k, part = band // bands, band % bands
+        c0, c1 = 1 + part * width, min(n + 1, 1 + (part + 1) * width)
         for r in range(1, n + 1):
-            for k in range(3):
-                for c in range(c0, c1):
-                    table[k, r, c] += table[k, r - 1, c]
-    return table
+            for c in range(c0, c1):
+                table[k, r, c] += table[k, r - 1, c]
 
 
 @_inline
