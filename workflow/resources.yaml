@@ -4,8 +4,8 @@
 #
 # How they were measured: every rule writes logs/benchmark/<rule>/<job>.tsv (Snakemake's
 # `benchmark:`; max_rss is the peak memory in MB, s the wall time). The default's figures are
-# the largest job of each rule in the release run (`make reproduce` in a fresh clone of
-# commit 73f0e9e33846, on an idle 2-core AMD EPYC without AMX). The paper's data and
+# the largest job of each rule in the release run (`make reproduce` of commit 1f0677522a28
+# on a 2-core AMD EPYC without AMX, its environment built). The paper's data and
 # grids figures are measured: `python benchmarks/bench_dataroot.py` (allogrid data on tables
 # of v1.0-trainval's and v1.0-test's size) and one 20 s scene through `allogrid grids` with
 # params/paper.yaml's grids section under /usr/bin/time, then `allogrid grids-figure` of that
@@ -16,16 +16,16 @@
 # training's time is an estimate from FLOPs, its memory the CPU's at the paper size.
 default: &default
   scenes: {mem_mb: 1000, runtime: 10}         # the vars-file check: params.yaml alone, under 2 s
-  data: {mem_mb: 1000, runtime: 10}           # 214 MB, 49 s for 16 synthetic scenes on 2 workers
-  lpips_weights: {mem_mb: 1000, runtime: 10}  # 313 MB, 4 s
-  grids: {mem_mb: 1500, runtime: 10}          # 723 MB, 19 s a 20 s scene at 0.5 m
+  data: {mem_mb: 1000, runtime: 10}           # 194 MB, 40 s for 16 synthetic scenes on 2 workers
+  lpips_weights: {mem_mb: 1000, runtime: 10}  # 247 MB, 3 s
+  grids: {mem_mb: 1500, runtime: 10}          # 630 MB, 12 s a 20 s scene at 0.5 m
   grid_accuracy: {mem_mb: 1000, runtime: 10}  # 3 MB, under 1 s
-  grids_figure: {mem_mb: 1000, runtime: 10}   # 257 MB, 6 s
-  sequences: {mem_mb: 1500, runtime: 10}      # 921 MB, 16 s for the 16 scenes
-  train: {mem_mb: 2000, runtime: 15}          # 1,086 MB, 423 s (PredNet, 4 epochs; PredRNN 148 s, LMC-Memory 52 s)
-  evaluate: {mem_mb: 1500, runtime: 10}       # 683 MB, 13 s
-  evaluate_baseline: {mem_mb: 1000, runtime: 10}  # 659 MB, 7 s
-  report: {mem_mb: 1000, runtime: 10}         # 164 MB, 8 s
+  grids_figure: {mem_mb: 1000, runtime: 10}   # 251 MB, 4 s
+  sequences: {mem_mb: 1500, runtime: 10}      # 566 MB, 8 s for the 16 scenes
+  train: {mem_mb: 2000, runtime: 20}          # 995 MB, 567 s (PredNet, 6 epochs; PredRNN 144 s, LMC-Memory 176 s)
+  evaluate: {mem_mb: 1500, runtime: 10}       # 745 MB, 15 s
+  evaluate_baseline: {mem_mb: 1500, runtime: 10}  # 745 MB, 9 s
+  report: {mem_mb: 1000, runtime: 10}         # 180 MB, 14 s
 micro: *default
 paper: &paper
   scenes: {mem_mb: 1000, runtime: 10}         # 1,000 scene names from the devkit's split lists
