@@ -34,9 +34,9 @@ paper: &paper
   grids: {mem_mb: 4500, runtime: 60}          # 2.90 GB, 1,345 s a 20 s scene at 0.1 m with 1e6 particles on one loaded CPU thread
   grid_accuracy: {mem_mb: 2000, runtime: 10}  # reads 150 small records
   grids_figure: {mem_mb: 2000, runtime: 10}   # 1.26 GB, 12.8 s CPU (32 s wall at load 5) for one 20 s grid file at 0.1 m (95 MB)
-  sequences: {mem_mb: 9000, runtime: 420}     # 3.41 / 4.19 / 5.49 GB, 144 / 244 / 519 s CPU at 10 / 20 / 40 scenes: 12.5 s a scene, 12,500 s at 1000; the peak grows with the arrays it writes (memory-mapped pages, reclaimable)
+  sequences: {mem_mb: 4000, runtime: 160}     # 2.38 / 2.40 GB, 109 / 185 s CPU at 20 / 40 scenes (flat memory, plain writes): 4.7 s a scene, about 4,700 s at 1000
   train: {mem_mb: 31000, runtime: 360}        # CPU at the paper size, one step: PredNet 10.04 GB (batch 4), PredRNN 5.78 GB, LMC-Memory 10.1 GB (batch 2: about 20 GB at 4); GPU time an estimate: LMC-Memory 1.0e18 FLOP (7.97 TFLOP x 4,250 x 30) at 100 TFLOP/s = 2.8 h
   evaluate: {mem_mb: 4000, runtime: 360}      # PredRNN on the CPU: over 216 s CPU and 1.0-1.5 GB sampled for 15 windows (stopped): over 14 s a window, 3 h for 750; a GPU is faster
-  evaluate_baseline: {mem_mb: 3600, runtime: 60}  # 2.20-2.36 GB, 22-25 s CPU at 10 windows, 2.15 GB, 34 s at 15: flat memory, about 2.1 s a window, 1,600 s for 750
+  evaluate_baseline: {mem_mb: 3800, runtime: 60}  # 2.20-2.36 GB, 22-25 s CPU at 10 windows, 2.15 GB, 34 s at 15, 2.50 GB, 63 s at 30: about 2.1 s a window, 1,600 s for 750
   report: {mem_mb: 1000, runtime: 10}         # 0.24 GB, 9 s of CPU at 10 scenes
 paper-smoke: *paper
