@@ -53,7 +53,7 @@ def load_test_set(frame_dir: Path, size: int):
     import numpy as np
 
     from allogrid.errors import AllogridError
-    from allogrid.npy import open_npy
+    from allogrid.npy import NpyRows, open_npy
 
     frames_path = frame_dir / f"test_{size}.npy"
     mask_path = frame_dir / f"test_mask_{size}.npy"
@@ -61,14 +61,16 @@ def load_test_set(frame_dir: Path, size: int):
         if not p.is_file():
             raise AllogridError(f"missing {p} (the sequences stage writes it for every models.<net>.input_size); "
                                 f"found sizes {available_sizes(frame_dir)}")
-    frames = open_npy(frames_path, f"uint8 (N, T, 3, {size}, {size}), written by `allogrid sequences`")
-    masks = open_npy(mask_path, f"bool (N, T, {size}, {size}), written by `allogrid sequences`")
+    # read a batch of rows at a time, not memory-mapped: the evaluation's resident memory then
+    # stays flat however many windows there are (allogrid.npy.NpyRows)
+    frames = NpyRows(frames_path, f"uint8 (N, T, 3, {size}, {size}), written by `allogrid sequences`")
+    masks = NpyRows(mask_path, f"bool (N, T, {size}, {size}), written by `allogrid sequences`")
     if frames.dtype != np.uint8 or frames.ndim != 5 or frames.shape[2] != 3 or frames.shape[3:] != (size, size):
         raise AllogridError(f"{frames_path}: expected uint8 (N, T, 3, {size}, {size}), got {frames.dtype} {frames.shape}")
     if masks.dtype != bool or masks.shape != (frames.shape[:2] + frames.shape[3:]):
         raise AllogridError(f"{mask_path}: expected bool {frames.shape[:2] + frames.shape[3:]}, got {masks.dtype} {masks.shape}")
     # every score is a mean over the common region: with none, each would be empty (null)
-    if masks.size and not masks.any():
+    if masks.shape[0] and not any(block.any() for _, block in masks.blocks(64)):
         raise AllogridError(f"{mask_path}: no cell of any test window lies in the common region (all False); "
                             "expected the region both views observed, written by `allogrid sequences`")
     pose_path = frame_dir / "test_ego_pose.npy"
@@ -186,7 +188,12 @@ def velocity_reference(frame_dir: Path, frame: str, predictor, frames, frames_in
     end-point error is then null, with a warning."""
     import torch
 
-    from allogrid.sequences.files import future_velocity_record, open_future_velocity, read_meta
+    from allogrid.sequences.files import (
+        future_velocity_name,
+        future_velocity_record,
+        open_future_velocity,
+        read_meta,
+    )
 
     if not predictor.predicts_velocity:
         return None, None
@@ -197,7 +204,15 @@ def velocity_reference(frame_dir: Path, frame: str, predictor, frames, frames_in
                     "(the largest input size), the baseline runs at %d px (evaluate.baseline_input_size)",
                     predictor.name, frame, frame_dir, kept["size"], size)
         return None, None
-    reference = open_future_velocity(frame_dir, size, frames_in, frames.shape, frame=frame)
+    from allogrid.errors import AllogridError
+    from allogrid.npy import NpyRows
+
+    # checked there, then read a batch at a time like the frames
+    checked = open_future_velocity(frame_dir, size, frames_in, frames.shape, frame=frame)
+    reference = NpyRows(frame_dir / future_velocity_name("test", size), "the future velocity checked above")
+    if reference.shape != checked.shape:
+        raise AllogridError(f"{frame_dir / future_velocity_name('test', size)} changed while it was read")
+    del checked
     mps_per_px = float(meta["size_m"]) / (float(meta["dt_s"]) * size)
 
     def predict_velocity(x, velocity):
