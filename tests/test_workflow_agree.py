@@ -129,8 +129,9 @@ def test_plain_snakemake_reads_the_default_workflow_profile():
 
 
 def test_longest_trainings_are_scheduled_first():
-    """Snakemake starts the trainings in order of expected length (PredNet's 9 epochs, then
-    PredRNN's, then LMC-Memory's 3), so the last one does not run alone at the end."""
+    """Snakemake starts the trainings in order of expected length, so the last one does not
+    run alone at the end: the default's PredNet (6 epochs, 551-567 s a model in the release
+    run), then LMC-Memory (4 epochs, 175-176 s), then PredRNN (4 epochs, 142-144 s)."""
     import re
 
     import yaml
@@ -138,7 +139,7 @@ def test_longest_trainings_are_scheduled_first():
     from allogrid.workflow import training_priority
 
     params = yaml.safe_load((ROOT / "params.yaml").read_text())
-    assert training_priority(params, "prednet") > training_priority(params, "predrnn") > training_priority(params, "lmc")
+    assert training_priority(params, "prednet") > training_priority(params, "lmc") > training_priority(params, "predrnn")
     assert training_priority(params, "a_new_net") >= training_priority(params, "prednet")
     out = subprocess.run(["snakemake", "-n", "--forceall", "--cores", "2"], cwd=ROOT,
                          capture_output=True, text=True, check=True).stdout

@@ -150,9 +150,11 @@ def training_priority(params: dict[str, Any], net: str) -> float:
     """Snakemake priority of a training: its expected length (epochs x the net's cost per
     sequence), so that the longest trainings start first and the last one to finish does not
     run alone on an otherwise idle machine (longest-processing-time-first scheduling). A net
-    without a hint counts as the costliest, so it starts early."""
-    epochs = model_epochs(params, net)
-    return round(float(epochs) * TRAIN_COST_HINT.get(net, max(TRAIN_COST_HINT.values())), 3)
+    without a hint (a user's own) starts first: its length is unknown, and started last it
+    could run alone for longest."""
+    if net not in TRAIN_COST_HINT:
+        return max(training_priority(params, known) for known in TRAIN_COST_HINT)
+    return round(float(model_epochs(params, net)) * TRAIN_COST_HINT[net], 3)
 
 
 # Lists whose order changes no output: a job that declares one reruns when its members
