@@ -204,15 +204,12 @@ def velocity_reference(frame_dir: Path, frame: str, predictor, frames, frames_in
                     "(the largest input size), the baseline runs at %d px (evaluate.baseline_input_size)",
                     predictor.name, frame, frame_dir, kept["size"], size)
         return None, None
-    from allogrid.errors import AllogridError
     from allogrid.npy import NpyRows
 
-    # checked there, then read a batch at a time like the frames
-    checked = open_future_velocity(frame_dir, size, frames_in, frames.shape, frame=frame)
+    # its record, shape and dtype checked there (a memory map reads only the header); the rows
+    # then read a batch at a time, like the frames
+    open_future_velocity(frame_dir, size, frames_in, frames.shape, frame=frame)
     reference = NpyRows(frame_dir / future_velocity_name("test", size), "the future velocity checked above")
-    if reference.shape != checked.shape:
-        raise AllogridError(f"{frame_dir / future_velocity_name('test', size)} changed while it was read")
-    del checked
     mps_per_px = float(meta["size_m"]) / (float(meta["dt_s"]) * size)
 
     def predict_velocity(x, velocity):
