@@ -65,3 +65,21 @@ def test_a_pass_over_the_array_keeps_resident_memory_flat(tmp_path):
     before_kb, after_kb, total = map(int, subprocess.check_output([sys.executable, "-c", script], text=True).split())
     assert total == 0
     assert after_kb - before_kb < 64 * 1024, f"peak grew by {(after_kb - before_kb) / 1024:.0f} MB reading 384 MB"
+
+
+def test_the_training_batches_are_the_rows_sampled_in_their_order(tmp_path):
+    # the training reads train_<size>.npy through NpyRows: a batch is its rows in the order
+    # the sampler drew them (read in file order), the frames cut to the run's horizon
+    import torch
+
+    from allogrid.training.trainer import _batch, load_windows
+
+    array = np.random.default_rng(2).integers(0, 255, size=(6, 5, 3, 4, 4), dtype=np.uint8)
+    np.save(tmp_path / "train_4.npy", array)
+    windows = load_windows(tmp_path / "train_4.npy", 4, 4)
+    assert isinstance(windows, NpyRows)
+    rows = np.array([4, 0, 5, 2])
+    got = _batch(windows, rows, 4, torch.device("cpu"))
+    np.testing.assert_array_equal(got.numpy(), array[rows, :4].astype(np.float32) / 255.0)
+    with pytest.raises(AllogridError, match="expected uint8 \\(N, T, 3, 8, 8\\)"):
+        load_windows(tmp_path / "train_4.npy", 4, 8)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from allogrid.errors import AllogridError
-from allogrid.sequences.npy_stream import NpyRowWriter
+from allogrid.npy import NpyRowWriter
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.float16, bool])
@@ -43,7 +43,7 @@ def test_resident_memory_stays_flat_while_writing_far_more(tmp_path):
     # resident (the peak would pass 384 MB); written plainly the peak stays near one block
     script = textwrap.dedent(f"""
         import resource, numpy as np
-        from allogrid.sequences.npy_stream import NpyRowWriter
+        from allogrid.npy import NpyRowWriter
         block = np.ones((8, 1024, 1024), np.uint8)
         before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         with NpyRowWriter({str(tmp_path / "big.npy")!r}, np.uint8, (384, 1024, 1024)) as out:

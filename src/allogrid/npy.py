@@ -1,4 +1,5 @@
-"""Open the ``.npy`` files one stage hands the next, refusing damaged ones by name.
+"""Open the ``.npy`` files one stage hands the next, refusing damaged ones by name, and read
+or write the large ones a block of rows at a time (``NpyRows``, ``NpyRowWriter``).
 
 numpy reports a truncated or foreign ``.npy`` as a bare ``ValueError`` (``mmap length is
 greater than file size``), ``EOFError`` or ``OSError`` that says neither which file nor
@@ -138,3 +139,55 @@ class NpyRows:
 
     def close(self) -> None:
         self._file.close()
+
+
+class NpyRowWriter:
+    """Write a C-ordered ``.npy`` of ``shape`` and ``dtype`` to ``path``, rows in order, with
+    plain writes: the writing side of ``NpyRows``.
+
+    Every page written through a memory map (``np.lib.format.open_memmap``) stays mapped, and
+    so counted in the process's resident memory and in a job's memory limit, until the map
+    closes: the sequences stage's peak grew by about 0.9x the bytes it wrote. Plain writes go
+    through the page cache unmapped; the bytes on disk are the same (header, rows in C order).
+
+    ``write(block)`` appends ``block`` (its first axis: rows of the array); ``close()``
+    checks that every row was written. Use as a context manager; an exception inside leaves
+    a short file, which the caller's atomic folder discards.
+    """
+
+    def __init__(self, path: str | Path, dtype, shape: tuple[int, ...]):
+        self.path = Path(path)
+        self.dtype = np.dtype(dtype)
+        self.shape = tuple(int(s) for s in shape)
+        self.rows = 0
+        self._file = open(self.path, "wb")  # noqa: SIM115 - closed by close()
+        header = {"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": self.shape}
+        np.lib.format.write_array_header_1_0(self._file, header)
+
+    def write(self, block: np.ndarray) -> None:
+        block = np.asarray(block)
+        if block.shape[1:] != self.shape[1:]:
+            raise AllogridError(f"{self.path}: a block of rows of shape {block.shape[1:]} for an array of rows "
+                                f"{self.shape[1:]}")
+        if self.rows + block.shape[0] > self.shape[0]:
+            raise AllogridError(f"{self.path}: {self.rows + block.shape[0]} rows written to an array of "
+                                f"{self.shape[0]}")
+        # astype(copy=False) and ascontiguousarray: no copy when the block already fits
+        self._file.write(np.ascontiguousarray(block.astype(self.dtype, copy=False)).data)
+        self.rows += block.shape[0]
+
+    def close(self) -> None:
+        if self._file.closed:
+            return
+        self._file.close()
+        if self.rows != self.shape[0]:
+            raise AllogridError(f"{self.path}: {self.rows} of its {self.shape[0]} rows were written")
+
+    def __enter__(self) -> NpyRowWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self._file.close()

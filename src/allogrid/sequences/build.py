@@ -16,7 +16,7 @@ from allogrid.errors import AllogridError
 from allogrid.grids import storage
 from allogrid.progress import progress
 from allogrid.sequences.files import future_velocity_name, velocity_name
-from allogrid.sequences.npy_stream import NpyRowWriter
+from allogrid.npy import NpyRowWriter
 from allogrid.sequences.resize import resize_frames, resize_masks, resize_velocity
 from allogrid.sequences.windows import (
     FRAME_KINDS,
@@ -104,7 +104,7 @@ def build_split(refs: Sequence[WindowRef], frame: str, sizes: Sequence[int], out
     read. The future frames' velocity is the reference of the velocity end-point error of
     the models that predict one (``allogrid.metrics.velocity_error``): kept for the test
     split at the baselines' size alone, as those models are baselines.
-    Arrays are written one scene at a time with plain writes (``npy_stream``), so a split
+    Arrays are written one scene at a time with plain writes (``allogrid.npy.NpyRowWriter``), so a split
     larger than memory (the paper's 4,250 training windows at 192 px are 16 GB) streams to
     disk and the stage's resident memory stays at one scene's windows.
     ``out_dir`` is the temporary folder of an atomic write, so no file here needs its own.

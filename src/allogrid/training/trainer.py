@@ -25,6 +25,7 @@ from allogrid.devices import resolve_device
 from allogrid.errors import AllogridError
 from allogrid.models import registry
 from allogrid.models.predict import MODEL_FORMAT
+from allogrid.npy import NpyRows
 from allogrid.params import model_epochs
 from allogrid.progress import progress
 from allogrid.torch_files import save_atomic
@@ -61,12 +62,13 @@ class Job:
         return self.params["train"]
 
 
-def load_windows(path: Path, frames: int, size: int) -> np.ndarray:
-    """mmap a (N, T, 3, size, size) uint8 array and check it against the parameters."""
-    from allogrid.npy import open_npy
-
-    arr = open_npy(path, f"the sequences stage's train_<size>.npy, uint8 (N, T, 3, {size}, {size}), "
-                         "written by `allogrid sequences`")
+def load_windows(path: Path, frames: int, size: int) -> NpyRows:
+    """The (N, T, 3, size, size) uint8 windows of ``path``, checked against the parameters, as
+    an ``allogrid.npy.NpyRows``: a batch's rows are read with plain reads. Through a memory
+    map every row an epoch had read stayed mapped, so the training's resident memory (and a
+    job's memory limit) grew towards the whole file: 16 GB at the paper's 4,250 windows."""
+    arr = NpyRows(path, f"the sequences stage's train_<size>.npy, uint8 (N, T, 3, {size}, {size}), "
+                        "written by `allogrid sequences`")
     if arr.dtype != np.uint8 or arr.ndim != 5 or arr.shape[2] != 3 or arr.shape[3:] != (size, size):
         raise AllogridError(f"{path}: expected uint8 (N, T, 3, {size}, {size}), got {arr.dtype} {arr.shape}")
     if arr.shape[1] < frames:
@@ -112,9 +114,9 @@ def file_sha256(path: Path, chunk: int = 1 << 24) -> str:
     return digest.hexdigest()
 
 
-def _batch(arr: np.ndarray, rows: np.ndarray, frames: int, device: torch.device) -> torch.Tensor:
-    order = np.argsort(rows)  # mmap reads in file order, then back to the sampled order
-    x = np.asarray(arr[rows[order], :frames])[np.argsort(order)]
+def _batch(arr: NpyRows, rows: np.ndarray, frames: int, device: torch.device) -> torch.Tensor:
+    order = np.argsort(rows)  # read in file order, then back to the sampled order
+    x = arr[rows[order], :frames][np.argsort(order)]
     return torch.from_numpy(x).to(device).float().div_(255.0)
 
 
@@ -128,7 +130,7 @@ class Session:
     """Everything one training run holds: data, network, optimiser, schedule, method, place."""
 
     job: Job
-    arr: np.ndarray
+    arr: NpyRows
     train_rows: np.ndarray
     val_rows: np.ndarray
     global_batch: int
@@ -200,7 +202,7 @@ def place(job: Job, batch_size: int) -> tuple[torch.device, Any, bool]:
     return device, world, amp_enabled(train.get("amp", "auto"), device)
 
 
-def training_windows(job: Job, size: int) -> tuple[Path, np.ndarray]:
+def training_windows(job: Job, size: int) -> tuple[Path, NpyRows]:
     """``train_<size>.npy`` of the job's sequences folder, refused unless its record says it
     is this frame kind, made for this run's horizon."""
     seq = job.params["sequence"]
