@@ -49,7 +49,10 @@ def write_sequences(root: Path, frame: str, seed: int) -> None:
     (d / "meta.json").write_text(json.dumps({"frame": frame, "size_m": SIZE * 0.5, "dt_s": 0.1,
                                              "velocity": {"frame": FRAMES_IN - 1},
                                              "future_velocity": {"size": SIZE, "first_frame": FRAMES_IN},
-                                             "test": {"count": N, "windows": windows}}))
+                                             "train": {"count": 12, "paper_count": 4250, "scenes_without_window": [],
+                                                       "windows": [{"scene": "scene-0100", "start_frame": 0}] * 12},
+                                             "test": {"count": N, "windows": windows, "paper_count": 750,
+                                                      "scenes_without_window": ["scene-0009"]}}))
 
 
 @pytest.fixture(scope="module")
@@ -110,6 +113,9 @@ def test_table_has_every_row_and_na_for_missing_models(run_dir):
     # the paired section has one row per model scored in both frames
     assert "| Persistence (baseline) |" in paired and "✓" in paired or "Δ MSE" in paired
     assert "profile: default" in md and "commit:" in md and "synth" in md
+    # the run's window counts beside the paper's, from the sequences stage's record
+    assert (f"test sequences: {N} (the paper: 750; training windows: 12, the paper: 4,250; 1 scene without a "
+            "window);") in md
     assert md.count("| PredRNN |") == 2 and "n/a" in md and "Persistence (baseline)" in md
     assert md.count("| Filter extrapolation (baseline) |") == 2
     assert "| 0.882 |" in md  # the paper's allo PredRNN MSE stands beside ours
@@ -599,3 +605,12 @@ def test_findings_set_each_gap_beside_the_oracle_of_the_egos_motion():
     assert "Persistence " in text and "PredRNN " in text and "Constant velocity" not in text
     assert text.count("against Ego-motion persistence (oracle)'s") == 2
     assert oracle_gaps([r for r in rows if r.net != "ego_persistence"]) is None
+
+
+def test_window_counts_need_the_sequences_record_of_this_version():
+    from allogrid.report.provenance import window_counts
+
+    assert window_counts(None) == "" and window_counts({"test": {"count": 3}, "train": {"count": 9}}) == ""
+    meta = {"train": {"count": 4250, "paper_count": 4250, "scenes_without_window": []},
+            "test": {"count": 748, "paper_count": 750, "scenes_without_window": ["scene-0001", "scene-0002"]}}
+    assert window_counts(meta) == " (the paper: 750; training windows: 4,250, the paper: 4,250; 2 scenes without a window)"

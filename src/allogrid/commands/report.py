@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     windows = {frame: meta.get("test", {}).get("windows") for frame, (_, meta) in metas.items()}
     scenes = {w.get("scene") for ws in windows.values() if ws for w in ws}
     info = describe(params, n_seq[0] if len(n_seq) == 1 else (None if not n_seq else "/".join(map(str, n_seq))),
-                    len(scenes) if scenes else None)
+                    len(scenes) if scenes else None, sequences_meta=next((m for _, m in metas.values()), None))
     log.info("report: %d of %d models evaluated", len(done), len(entries))
     predictions = {}
     for frame in frames:
