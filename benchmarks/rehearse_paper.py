@@ -318,10 +318,6 @@ def stage_commands(args) -> list[tuple[str, list[str], list[str]]]:
         out.append((f"train {net} {frame}", [*_allogrid(), "train", *p, "--net", net, "--frame", frame,
                                             "--sequences", f"resources/sequences/{frame}", "--out", folder],
                     [folder]))
-    if missing := sorted(set(args.frames) - set(args.sequence_frames)):
-        raise SystemExit(f"--frames {' '.join(missing)}: not among --sequence-frames {' '.join(args.sequence_frames)}")
-    if args.eval_net not in args.nets:
-        raise SystemExit(f"--eval-net {args.eval_net} is not among --nets {args.nets}")
     for frame in args.frames:
         # the baselines on every frame; the network on the frame it was trained on
         net = [args.eval_net] if frame == "allo" and not args.baselines_only else []
@@ -416,6 +412,11 @@ def main() -> None:
         args.scenes = n_train + n_test
     else:
         n_train, n_test = split_counts(args.scenes)
+    # refused before any work: the stages are listed only after the grids are placed
+    if missing := sorted(set(args.frames) - set(args.sequence_frames)):
+        sys.exit(f"--frames {' '.join(missing)}: not among --sequence-frames {' '.join(args.sequence_frames)}")
+    if args.eval_net not in args.nets:
+        sys.exit(f"--eval-net {args.eval_net} is not among --nets {' '.join(args.nets)}")
     made_here = args.workdir is None
     work = Path(tempfile.mkdtemp(prefix="allogrid-rehearsal-")) if made_here else args.workdir.resolve()
     if not made_here:

@@ -11,6 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 STAGES = ["data", "grids (copies of computed files)", "lpips_weights", "sequences allo", "sequences ego",
           "train prednet allo", "evaluate_baseline persistence allo", "evaluate_baseline cv allo",
@@ -34,3 +36,18 @@ def test_the_rehearsal_runs_every_stage_and_cleans_up(tmp_path, sdist):
     printed = {line[:38].strip() for line in summary if line.strip()}
     assert [s for s in STAGES if s not in printed] == []
     assert not work.exists()  # removed without --keep
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--train-scenes", "3"], "--train-scenes and --test-scenes go together"),
+    (["--train-scenes", "850", "--test-scenes", "150"], "that is --scenes 1000"),
+    (["--train-scenes", "3", "--test-scenes", "151"], "1-850 and 1-150"),
+    (["--sequence-frames", "allo", "--frames", "ego"], "--frames ego: not among --sequence-frames allo"),
+    (["--nets", "predrnn", "--eval-net", "prednet"], "--eval-net prednet is not among --nets predrnn"),
+])
+def test_the_rehearsal_refuses_options_that_do_not_fit_before_any_work(tmp_path, options, message):
+    work = tmp_path / "project"
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "rehearse_paper.py"), "--workdir", str(work),
+                           "--cache", str(tmp_path / "cache"), *options], capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
+    assert not work.exists() and not (tmp_path / "cache").exists()
