@@ -10,8 +10,9 @@
 # of v1.0-trainval's and v1.0-test's size) and one 20 s scene through `allogrid grids` with
 # params/paper.yaml's grids section under /usr/bin/time, then `allogrid grids-figure` of that
 # file. The paper's stages after the grids come from the rehearsal `python benchmarks/rehearse_paper.py --scenes N` (docs/performance.md,
-# "The paper profile at full count, rehearsed": 10, 20 and 40 scenes on a loaded machine C,
-# CPU seconds, grown to 1000 scenes from the measured growth). Headroom: about 1.5x the memory
+# "The paper profile at full count, rehearsed": 20, 40 and 250 scenes, the last with the
+# paper's 150 test scenes and 750 test windows, on a loaded machine C, CPU seconds; the
+# sequences grown to 850 + 150 scenes from the measured cost of a training and a test scene). Headroom: about 1.5x the memory
 # peak (at least 1 GB) and 2x the time (at least 10 minutes). No GPU was measured: the
 # training's time is an estimate from FLOPs, its memory the CPU's at the paper size.
 default: &default
@@ -34,9 +35,9 @@ paper: &paper
   grids: {mem_mb: 4500, runtime: 60}          # 2.90 GB, 1,345 s a 20 s scene at 0.1 m with 1e6 particles on one loaded CPU thread
   grid_accuracy: {mem_mb: 2000, runtime: 10}  # reads 150 small records
   grids_figure: {mem_mb: 2000, runtime: 10}   # 1.26 GB, 12.8 s CPU (32 s wall at load 5) for one 20 s grid file at 0.1 m (95 MB)
-  sequences: {mem_mb: 4000, runtime: 160}     # 2.38 / 2.40 GB, 109 / 185 s CPU at 20 / 40 scenes (flat memory, plain writes): 4.7 s a scene, about 4,700 s at 1000
-  train: {mem_mb: 31000, runtime: 360}        # CPU at the paper size, one step: PredNet 10.04 GB (batch 4), PredRNN 5.78 GB, LMC-Memory 10.1 GB (batch 2: about 20 GB at 4); GPU time an estimate: LMC-Memory 1.0e18 FLOP (7.97 TFLOP x 4,250 x 30) at 100 TFLOP/s = 2.8 h
-  evaluate: {mem_mb: 4000, runtime: 360}      # PredRNN on the CPU: over 216 s CPU and 1.0-1.5 GB sampled for 15 windows (stopped): over 14 s a window, 3 h for 750; a GPU is faster
+  sequences: {mem_mb: 4000, runtime: 160}     # 2.38-2.66 GB at 20, 40 and 250 scenes (flat); 1,727 s CPU at 100 + 150: 3.9 s a training scene, 8.6 s a test scene, about 4,600 s at 850 + 150
+  train: {mem_mb: 28000, runtime: 360}        # CPU at the paper size, one step at batch 4: PredNet 9.92 GB, PredRNN 10.62 GB, LMC-Memory 18.46 GB (the data read per batch: flat in the count); GPU time an estimate: LMC-Memory 1.0e18 FLOP (7.97 TFLOP x 4,250 x 30) at 100 TFLOP/s = 2.8 h
+  evaluate: {mem_mb: 4000, runtime: 360}      # PredRNN on the CPU: 199 s CPU, 2.31 GB for 15 windows: 13 s a window, 2.8 h for 750; a GPU is faster
   evaluate_baseline: {mem_mb: 3800, runtime: 60}  # 2.20-2.36 GB, 22-25 s CPU at 10 windows, 2.15 GB, 34 s at 15, 2.50 GB, 63 s at 30: about 2.1 s a window, 1,600 s for 750
   report: {mem_mb: 1000, runtime: 10}         # 0.24 GB, 9 s of CPU at 10 scenes
 paper-smoke: *paper
