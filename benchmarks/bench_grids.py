@@ -66,7 +66,7 @@ NUMBA_STAGES = (("sensor_kernels", "measurement_masses"), ("dogm", "DynamicGridF
 
 PATHS = ("numba", "torch", "unsorted")
 PROFILES = {
-    # name: (resolution_m, particles, azimuth_bins, the profile whose grids section the scene job runs)
+    # name: (resolution_m, particles, azimuth_bins, the profile whose grids and sequence sections the scene job runs)
     "default (0.5 m)": (0.5, 100_000, 720, "params.yaml"),
     "paper (0.1 m)": (0.1, 1_000_000, 2160, "params/paper.yaml"),
 }
@@ -208,12 +208,26 @@ def copy_bandwidth_gbs(device: torch.device, mib: int = COPY_MIB) -> float:
     return 2 * x.numel() * 4 / statistics.median(times) / 1e9
 
 
+def scene_job_params(base: dict, profile: str) -> dict:
+    """``base`` with the profile's grids and sequence sections over its own.
+
+    A profile names only the keys it changes. The sequence section sets the windows a
+    scene's file holds (the paper's stride of 35 frames makes 5 disjoint windows of a 20 s
+    scene, the default's 15 overlapping ones, each window's allo views rendered and stored
+    apart), so without it the paper's row would time another job than the paper's."""
+    import yaml
+
+    from allogrid.params import merge
+
+    overlay = yaml.safe_load((ROOT / PROFILES[profile][3]).read_text())
+    return dict(base, grids=merge(base["grids"], overlay.get("grids", {})),
+                sequence=merge(base["sequence"], overlay.get("sequence", {})))
+
+
 def scene_job(profiles: list[str], threads: int, device: str, work: Path) -> dict[str, float]:
     """Seconds of ``allogrid grids`` on one generated 20 s scene, per profile (a fresh
     process each: start, import, compiled-code cache, read, filter, views, scoring, writing)."""
     import yaml
-
-    from allogrid.params import merge
 
     base = yaml.safe_load(PARAMS.read_text())
     base["dataset"]["root"] = str(work / "synth")
@@ -227,9 +241,7 @@ def scene_job(profiles: list[str], threads: int, device: str, work: Path) -> dic
     scene = sorted(s["name"] for s in scenes if "test" in s["name"])[0]
     out = {}
     for profile in profiles:
-        # a profile names only the keys it changes: its grids section goes over the defaults'
-        overlay = yaml.safe_load((ROOT / PROFILES[profile][3]).read_text()).get("grids", {})
-        job = dict(base, grids=merge(base["grids"], overlay))
+        job = scene_job_params(base, profile)
         job_params = work / f"params-{PROFILES[profile][0]}.yaml"
         job_params.write_text(yaml.safe_dump(job))
         grid = work / f"{scene}-{PROFILES[profile][0]}.npz"

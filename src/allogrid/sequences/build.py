@@ -14,9 +14,9 @@ import numpy as np
 from allogrid.atomic import atomic_path
 from allogrid.errors import AllogridError
 from allogrid.grids import storage
+from allogrid.npy import NpyRowWriter
 from allogrid.progress import progress
 from allogrid.sequences.files import future_velocity_name, velocity_name
-from allogrid.npy import NpyRowWriter
 from allogrid.sequences.resize import resize_frames, resize_masks, resize_velocity
 from allogrid.sequences.windows import (
     FRAME_KINDS,
