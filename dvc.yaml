@@ -13,8 +13,16 @@ stages:
     # stage rewrites it and stops the run, which the same command run again plans anew
     cmd: allogrid scenes --params params.yaml --sync workflow/scenes.yaml --out resources/scenes-in-step.txt
     deps:
+      - src/allogrid/commands/scenes.py
       - src/allogrid/dvc_vars.py
       - src/allogrid/scenes.py
+      - src/allogrid/data/devkit.py
+      - src/allogrid/data/frame_clock.py
+      - src/allogrid/data/invariants.py
+      - src/allogrid/data/points.py
+      - src/allogrid/data/quaternions.py
+      - src/allogrid/data/scene_record.py
+      - src/allogrid/data/tables.py
     params:
       - dataset
       - synth
@@ -29,7 +37,9 @@ stages:
     cmd: allogrid data --params params.yaml --jobs 2 --out resources/dataset.json
     deps:
       - resources/scenes-in-step.txt
+      - src/allogrid/commands/data.py
       - src/allogrid/data
+      - src/allogrid/scenes.py
     params:
       - dataset
       - synth
@@ -44,7 +54,10 @@ stages:
     cmd: allogrid lpips-weights --params params.yaml --out resources/lpips/alex_lpips_v0.1.pt
     deps:
       - resources/scenes-in-step.txt
+      - src/allogrid/commands/lpips_weights.py
       - src/allogrid/metrics
+      - src/allogrid/data/download.py
+      - src/allogrid/torch_files.py
     params:
       - evaluate.lpips_url
       - evaluate.lpips_sha256
@@ -57,7 +70,20 @@ stages:
       cmd: allogrid grids --params params.yaml --dataset resources/dataset.json --scene ${item} --out resources/grids/${item}.npz
       deps:
         - resources/dataset.json
+        - src/allogrid/commands/grids.py
         - src/allogrid/grids
+        - src/allogrid/scenes.py
+        - src/allogrid/data/devkit.py
+        - src/allogrid/data/frame_clock.py
+        - src/allogrid/data/invariants.py
+        - src/allogrid/data/points.py
+        - src/allogrid/data/quaternions.py
+        - src/allogrid/data/scene_record.py
+        - src/allogrid/data/tables.py
+        - src/allogrid/data/records.py
+        - src/allogrid/data/splits.py
+        - src/allogrid/data/synth/truth.py
+        - src/allogrid/npy.py
       params:
         - dataset
         - sequence
@@ -82,7 +108,9 @@ stages:
     cmd: allogrid grids-figure --params params.yaml --grids resources/grids/${figure_scene}.npz --out results/grids/fig2_${figure_scene}.png --gif results/grids/fig2_${figure_scene}.gif
     deps:
       - resources/grids/${figure_scene}.npz
+      - src/allogrid/commands/grids_figure.py
       - src/allogrid/grids
+      - src/allogrid/npy.py
     outs:
       - results/grids/fig2_${figure_scene}.png:
           cache: false
@@ -93,7 +121,22 @@ stages:
     cmd: allogrid grid-accuracy --params params.yaml --grids-dir resources/grids --out results/grid_accuracy.json
     deps:
       - resources/grids
+      - src/allogrid/commands/grid_accuracy.py
+      - src/allogrid/commands/grids.py
       - src/allogrid/grids
+      - src/allogrid/scenes.py
+      - src/allogrid/data/devkit.py
+      - src/allogrid/data/frame_clock.py
+      - src/allogrid/data/invariants.py
+      - src/allogrid/data/points.py
+      - src/allogrid/data/quaternions.py
+      - src/allogrid/data/scene_record.py
+      - src/allogrid/data/tables.py
+      - src/allogrid/data/records.py
+      - src/allogrid/data/splits.py
+      - src/allogrid/data/synth/truth.py
+      - src/allogrid/npy.py
+      - src/allogrid/sequences/windows.py
     params:
       # the test scenes it scores (allogrid.scenes); their grids are its inputs
       - dataset.source
@@ -112,7 +155,18 @@ stages:
       cmd: allogrid sequences --params params.yaml --frame ${item} --grids-dir resources/grids --out resources/sequences/${item}
       deps:
         - resources/grids
+        - src/allogrid/commands/sequences.py
         - src/allogrid/sequences
+        - src/allogrid/grids/storage.py
+        - src/allogrid/scenes.py
+        - src/allogrid/data/devkit.py
+        - src/allogrid/data/frame_clock.py
+        - src/allogrid/data/invariants.py
+        - src/allogrid/data/points.py
+        - src/allogrid/data/quaternions.py
+        - src/allogrid/data/scene_record.py
+        - src/allogrid/data/tables.py
+        - src/allogrid/npy.py
       params:
         - sequence
         # the set of every models.<net>.input_size (allogrid.workflow.DERIVED)
@@ -139,14 +193,18 @@ stages:
       deps:
         - resources/sequences/${item.frame}
         - ${item.source}
-        # what every network shares: its base class, the residual head's extrapolation, the
-        # registry, the ConvLSTM cell, the training methods and loop
+        # the code every training runs (allogrid.workflow.STAGE_CODE["train"])
+        - src/allogrid/commands/train.py
         - src/allogrid/models/base.py
         - src/allogrid/models/baselines.py
         - src/allogrid/models/convlstm.py
         - src/allogrid/models/predict.py
         - src/allogrid/models/registry.py
         - src/allogrid/training
+        - src/allogrid/metrics/masking.py
+        - src/allogrid/npy.py
+        - src/allogrid/sequences/files.py
+        - src/allogrid/torch_files.py
       params:
         # not train.threads, train.device, train.checkpoint_steps: see allogrid.workflow
         - models.${item.net}
@@ -171,33 +229,45 @@ stages:
         - results/models/${item.net}_${item.frame}/dvclive/plots
 
   evaluate:
-    matrix:
-      net: ${train.nets}
-      frame: ${train.frames}
-    cmd: allogrid evaluate --params params.yaml --net ${item.net} --frame ${item.frame} --sequences resources/sequences/${item.frame} --model results/models/${item.net}_${item.frame}/model.pt --lpips resources/lpips/alex_lpips_v0.1.pt --out results/metrics/${item.net}_${item.frame}.json --per-frame results/metrics/${item.net}_${item.frame}_per_frame.csv --predictions results/predictions/${item.net}_${item.frame}.npz
-    deps:
-      - resources/sequences/${item.frame}
-      - resources/lpips/alex_lpips_v0.1.pt
-      - results/models/${item.net}_${item.frame}/model.pt
-      - src/allogrid/metrics
-    params:
-      # the network's own parameters reach it through model.pt
-      - evaluate.bootstrap_samples
-      - evaluate.seed
-      - evaluate.batch_size
-      - evaluate.mse_over
-      - evaluate.static_threshold
-      - evaluate.qualitative_sequences
-      - evaluate.lpips_sha256  # the weights must be converted from this archive
-      - sequence.frames_in
-      - sequence.frames_out
-      - sequence.dt_s
-    outs:
-      - results/metrics/${item.net}_${item.frame}_per_frame.csv:
-          cache: false
-      - results/predictions/${item.net}_${item.frame}.npz
-    metrics:
-      - results/metrics/${item.net}_${item.frame}.json
+    # one stage per training (evaluate@<net>-<frame>, as its training), each depending on its
+    # network's own file like the training: the evaluation builds the network from it
+    foreach: ${trainings}
+    do:
+      cmd: allogrid evaluate --params params.yaml --net ${item.net} --frame ${item.frame} --sequences resources/sequences/${item.frame} --model results/models/${item.net}_${item.frame}/model.pt --lpips resources/lpips/alex_lpips_v0.1.pt --out results/metrics/${item.net}_${item.frame}.json --per-frame results/metrics/${item.net}_${item.frame}_per_frame.csv --predictions results/predictions/${item.net}_${item.frame}.npz
+      deps:
+        - resources/sequences/${item.frame}
+        - resources/lpips/alex_lpips_v0.1.pt
+        - results/models/${item.net}_${item.frame}/model.pt
+        - ${item.source}
+        - src/allogrid/commands/evaluate.py
+        - src/allogrid/metrics
+        - src/allogrid/models/base.py
+        - src/allogrid/models/baselines.py
+        - src/allogrid/models/convlstm.py
+        - src/allogrid/models/predict.py
+        - src/allogrid/models/registry.py
+        - src/allogrid/npy.py
+        - src/allogrid/sequences/files.py
+        - src/allogrid/report/selection.py
+        - src/allogrid/torch_files.py
+      params:
+        # the network's own parameters reach it through model.pt
+        - evaluate.bootstrap_samples
+        - evaluate.seed
+        - evaluate.batch_size
+        - evaluate.mse_over
+        - evaluate.static_threshold
+        - evaluate.qualitative_sequences
+        - evaluate.lpips_sha256  # the weights must be converted from this archive
+        - sequence.frames_in
+        - sequence.frames_out
+        - sequence.dt_s
+      outs:
+        - results/metrics/${item.net}_${item.frame}_per_frame.csv:
+            cache: false
+        - results/predictions/${item.net}_${item.frame}.npz
+      metrics:
+        - results/metrics/${item.net}_${item.frame}.json
 
   evaluate_baseline:
     matrix:
@@ -207,10 +277,15 @@ stages:
     deps:
       - resources/sequences/${item.frame}
       - resources/lpips/alex_lpips_v0.1.pt
+      - src/allogrid/commands/evaluate.py
       - src/allogrid/metrics
-      # the baselines' own code and the predictor that feeds them
       - src/allogrid/models/baselines.py
       - src/allogrid/models/predict.py
+      - src/allogrid/models/registry.py
+      - src/allogrid/npy.py
+      - src/allogrid/sequences/files.py
+      - src/allogrid/report/selection.py
+      - src/allogrid/torch_files.py
     params:
       - evaluate.bootstrap_samples
       - evaluate.seed
@@ -237,7 +312,13 @@ stages:
       - results/metrics
       - results/predictions
       - resources/sequences
+      - src/allogrid/commands/report.py
       - src/allogrid/report
+      - src/allogrid/metrics/bootstrap.py
+      - src/allogrid/metrics/names.py
+      - src/allogrid/models/registry.py
+      - src/allogrid/npy.py
+      - src/allogrid/sequences/files.py
     params:
       - report
       - dataset.source

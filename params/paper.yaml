@@ -59,6 +59,6 @@ train:
   threads: 0
   warmup_frac: 0.0
 evaluate:
-  baselines: [persistence, cv, extrapolation]
+  baselines: [persistence, cv, extrapolation, ego_persistence]  # the last an oracle (the future ego poses): how much of the allo − ego gap is the ego's own motion
 report:
   profile: paper

@@ -10,10 +10,12 @@ from __future__ import annotations
 import hashlib
 import re
 import subprocess
+import tomllib
 from pathlib import Path
 
 import yaml
 from packaging.requirements import Requirement
+from packaging.version import Version
 from pip._internal.exceptions import RequirementsFileParseError
 from pip._internal.network.session import PipSession
 from pip._internal.req.req_file import parse_requirements
@@ -95,3 +97,21 @@ def test_every_rule_names_this_environment():
         envs = re.findall(r"^    conda:\n        \"([^\"]+)\"", text, flags=re.M)
         assert len(envs) == len(rules), f"{rule_file.name}: {len(rules)} rules, {len(envs)} conda: lines"
         assert {(rule_file.parent / e).resolve() for e in envs} <= {ENV}, rule_file.name
+
+
+def test_the_environment_has_what_the_post_deploy_build_needs():
+    """The post-deploy script installs the checkout with --no-build-isolation, so the build
+    backend pyproject.toml names must already be in the environment, at a version its
+    build-system accepts: conda-forge's pip brings setuptools only as a dependency it is
+    dropping (from Python 3.13) and at no version in particular, and torch requires it only
+    from Python 3.12."""
+    assert "--no-build-isolation -e ." in POST_DEPLOY.read_text(encoding="utf-8")
+    conda = [d for d in yaml.safe_load(ENV.read_text(encoding="utf-8"))["dependencies"] if isinstance(d, str)]
+    build = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["build-system"]["requires"]
+    for text in build:
+        need = Requirement(text)
+        specs = [Requirement(c.replace(" ", "")) for c in conda if Requirement(c.replace(" ", "")).name == need.name]
+        assert specs, f"{ENV.name} lists no {need.name}, which {POST_DEPLOY.name} builds with ({text})"
+        # the lowest version the environment's spec allows satisfies the build's requirement
+        lows = [Version(s.version) for spec in specs for s in spec.specifier if s.operator in (">=", "==")]
+        assert lows and all(need.specifier.contains(v) for v in lows), f"{specs} against {text}"

@@ -106,7 +106,8 @@ def test_the_evaluated_outputs_pass_every_check(run, tmp_path):
     # baselines only: no network to compare, and the findings say so rather than nothing
     assert (out / "findings.md").read_text() == "No trained network was evaluated: nothing to compare.\n"
     assert sorted(p.name for p in (out / "figures").iterdir()) == [
-        "anim_allo_0.gif", "anim_ego_0.gif", "fig4_allo_0.png", "fig4_ego_0.png"]
+        "anim_allo_0.gif", "anim_allo_0.html", "anim_ego_0.gif", "anim_ego_0.html", "fig4_allo_0.png",
+        "fig4_ego_0.png"]
 
 
 def _metrics(name, edit, *fragments):

@@ -471,6 +471,38 @@ def test_interrupted_unpack_leaves_no_complete_and_a_rerun_repairs(monkeypatch, 
     assert summary["downloaded"] == [a.name] and (root / VERSION / ".complete").is_file()
 
 
+def test_the_unpacked_files_are_on_the_disk_before_their_renames_and_the_renames_after(monkeypatch, tmp_path):
+    """A power cut after an unpack leaves no published file empty: the file systems are synced
+    before the first move into the dataroot, and each folder moved into after its moves."""
+    import os
+
+    a = tmp_path / "v1.0-mini.tgz"
+    nuscenes_tgz(a)
+    root = tmp_path / "nuscenes"
+    events = []
+    real_replace, real_fsync = unpack.os.replace, os.fsync
+
+    def replace(src, dst):
+        events.append(("replace", Path(dst)))
+        real_replace(src, dst)
+
+    def fsync(fd):
+        events.append(("fsync", Path(os.path.realpath(f"/proc/self/fd/{fd}"))))
+        real_fsync(fd)
+
+    monkeypatch.setattr(unpack.os, "replace", replace)
+    monkeypatch.setattr(unpack.os, "sync", lambda: events.append(("sync", None)))
+    monkeypatch.setattr(os, "fsync", fsync)
+    unpack.unpack(a, root)
+    kinds = [kind for kind, _ in events]
+    assert kinds[0] == "sync" and "replace" in kinds
+    # every folder a file was moved into is flushed after its last move into it
+    for folder in {dst.parent for kind, dst in events if kind == "replace"}:
+        last_move = max(i for i, (kind, dst) in enumerate(events) if kind == "replace" and dst.parent == folder)
+        assert any(kind == "fsync" and path == folder.resolve() for kind, path in events[last_move:]), folder
+    assert (root / VERSION / "scene.json").is_file()
+
+
 def test_interrupted_download_leaves_no_complete(server, tmp_path):
     data = nuscenes_tgz(tmp_path / "mini.tgz")
     server.files["v1.0-mini.tgz"] = data

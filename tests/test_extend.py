@@ -66,13 +66,14 @@ def test_adding_a_network_plans_only_its_own_jobs(project):
                                     "train@tinynet-allo", "train@tinynet-ego"]
 
 
-def test_editing_one_network_file_retrains_that_network_only(project):
+def test_editing_one_network_file_retrains_and_reevaluates_that_network_only(project):
     source = project / "src/allogrid/models/predrnn.py"
     text, stat = source.read_text(), source.stat()
     source.write_text(text + "\n# an edit\n")
     try:
+        # the file is a dep of its trainings and of its evaluations, which build the network from it
         assert [s for s in dvc_changed(project) if "tinynet" not in s and s not in ("report", "scenes")] == [
-            "train@predrnn-allo", "train@predrnn-ego"]
+            "evaluate@predrnn-allo", "evaluate@predrnn-ego", "train@predrnn-allo", "train@predrnn-ego"]
         planned = [job for job in snakemake_planned(project) if job not in NEW_JOBS]
         assert planned == ["evaluate:net=predrnn, frame=allo", "evaluate:net=predrnn, frame=ego",
                            "train:net=predrnn, frame=allo", "train:net=predrnn, frame=ego"]

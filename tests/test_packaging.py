@@ -184,3 +184,62 @@ def test_version_is_the_installed_packages():
                          env={**os.environ, "PYTHONPATH": str(SRC)})
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == f"allogrid {installed}"
+
+
+def test_the_wheel_carries_the_licence_and_every_package_data_file(tmp_path):
+    """A wheel built from the project's files holds LICENSE, the licence pyproject.toml
+    names, and the files its package-data patterns name, each pattern matching one at least."""
+    import fnmatch
+    import shutil
+    import zipfile
+
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    assert (ROOT / "LICENSE").read_text(encoding="utf-8").splitlines()[0] == f"{pyproject['project']['license']} License"
+    data = pyproject["tool"]["setuptools"]["package-data"]["allogrid"]
+    unmatched = [p for p in data if not [f for f in PACKAGE.rglob("*") if fnmatch.fnmatch(str(f.relative_to(PACKAGE)), p)]]
+    assert not unmatched, f"package-data patterns that match no file: {unmatched}"
+    # a copy, so that the build's build/ and egg-info stay out of the checkout
+    project = tmp_path / "project"
+    shutil.copytree(SRC, project / "src", ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
+        shutil.copy(ROOT / name, project / name)
+    out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-build-isolation", "--no-deps", "--no-index",
+                          "-q", "-w", str(tmp_path / "wheel"), str(project)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    (wheel,) = (tmp_path / "wheel").glob("allogrid-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    meta = zipfile.ZipFile(wheel).read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
+    assert f"License-Expression: {pyproject['project']['license']}" in meta.splitlines()
+    assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names), names
+    for pattern in data:
+        assert fnmatch.filter(names, f"allogrid/{pattern}"), f"the wheel lacks allogrid/{pattern}"
+
+
+def test_the_build_backend_takes_the_licence_as_pyproject_writes_it():
+    """``license = "MIT"`` (an SPDX expression, PEP 639) needs setuptools 77 or newer: the
+    build-system's lower bound must not allow an older one."""
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    assert isinstance(pyproject["project"]["license"], str)
+    (setuptools,) = [Requirement(r) for r in pyproject["build-system"]["requires"] if Requirement(r).name == "setuptools"]
+    assert not setuptools.specifier.contains("76.9") and setuptools.specifier.contains("77.0")
+
+
+# modules the tests import that no distribution is asked for: the tests' own helpers, and pip,
+# the installer every environment has (tests/test_conda_env.py reads its parser)
+_TEST_HELPERS = {p.stem for p in (ROOT / "tests").glob("*.py")} | {"pip"}
+
+
+def test_every_import_in_the_tests_is_declared_by_the_test_and_workflow_extras():
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    extras = {canonicalize_name(Requirement(d).name) for e in ("test", "workflow")
+              for d in project["optional-dependencies"][e]}
+    bad = {m: why for m, why in undeclared_imports(ROOT / "tests", "allogrid", _declared_runtime() | extras).items()
+           if m not in _TEST_HELPERS}
+    assert not bad, f"imports of the tests that pyproject.toml's test and workflow extras do not provide: {bad}"
+
+
+def test_the_readme_states_the_code_and_the_data_licences():
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    licence = (ROOT / "README.md").read_text(encoding="utf-8").split("## Licence", 1)[1].split("\n## ", 1)[0]
+    assert f"{pyproject['project']['license']} licence" in licence and "`LICENSE`" in licence
+    assert "nuScenes" in licence and "CC BY-NC-SA 4.0" in licence

@@ -165,3 +165,21 @@ def test_the_projects_pages_have_their_sections_and_the_readme_is_the_pages_tabl
             assert text.count(begin) == 1 and text.count(end) == 1
     link = os.path.relpath(ROOT / "docs" / "results.md", ROOT)
     assert _section(readme, TABLE + " (in short)") == short_table(_section(page, TABLE), f"{link}#{FULL_TABLE_ANCHOR}")
+
+
+def test_the_pages_say_what_reproduces_on_another_machine_and_the_readme_points_there():
+    """docs/results.md states which outputs are byte-equal across machines and how far the
+    trainings' rows moved in a measured rerun, naming the commit it reran; the README says so
+    in a sentence that links that section (the link test checks that the heading exists)."""
+    import re
+
+    page = (ROOT / "docs" / "results.md").read_text(encoding="utf-8")
+    heading = "## What reproduces on another machine"
+    assert page.count(heading) == 1
+    section = page.split(heading, 1)[1].split("\n## ", 1)[0]
+    for output in ("resources/grids/", "resources/sequences/", "baselines", "trainings"):
+        assert output in section, output
+    assert re.search(r"`[0-9a-f]{12}`", section), "the rerun's commit is named"
+    assert re.search(r"0\.\d+ against[^.]*0\.\d+", section), "the measured difference is given"
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert "(docs/results.md#what-reproduces-on-another-machine)" in readme

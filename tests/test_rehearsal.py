@@ -7,6 +7,7 @@ figures it prints are not looked at (a benchmark is never a timed test)."""
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -22,7 +23,7 @@ STAGES = ["data", "grids (copies of computed files)", "lpips_weights", "sequence
 def test_the_rehearsal_runs_every_stage_and_cleans_up(tmp_path, sdist):
     work = tmp_path / "project"
     cmd = [sys.executable, str(ROOT / "benchmarks" / "rehearse_paper.py"), "--scenes", "7", "--workdir", str(work),
-           "--cache", str(tmp_path / "cache"), "--grid-sources", "1", "--grid-resolution", "2.0",
+           "--cache", str(tmp_path / "cache"), "--grid-sources", "2", "--grid-resolution", "2.0",
            "--grid-particles", "5000", "--train-steps", "1", "--nets", "prednet", "--frames", "allo",
            "--set", "models.prednet.input_size=32", "--set", "models.prednet.channels=[4, 8, 16]",
            "--set", "evaluate.bootstrap_samples=10", "--lpips-sdist", str(sdist)]
@@ -35,6 +36,11 @@ def test_the_rehearsal_runs_every_stage_and_cleans_up(tmp_path, sdist):
     summary = out.split("SUMMARY (rehearsal, not results)", 1)[1].splitlines()
     printed = {line[:38].strip() for line in summary if line.strip()}
     assert [s for s in STAGES if s not in printed] == []
+    # the second grid source pauses 1 s in its chain: the training scenes given its copy (3 of
+    # 6) lose the window across it, and the sequences stage's counts, printed, say so
+    counts = re.search(r"allo: train (\d+) windows of 6 scenes \(the paper: 4,250\), (\d+) dropped at a gap", out)
+    assert counts is not None, out[-3000:]
+    assert int(counts.group(2)) == 3 and int(counts.group(1)) > 0
     assert not work.exists()  # removed without --keep
 
 

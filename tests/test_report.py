@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -149,6 +150,14 @@ def test_moving_part_scores_in_the_table_the_csv_and_the_dvc_metrics(run_dir):
             "dyn_precision_minus_base_hi"} <= set(summary["extrapolation_ego"])
     with open(run_dir / "results" / "plots" / "horizon" / "cv_allo.csv") as f:
         assert {"dyn_mse", "dyn_recall", "dyn_precision"} <= set(next(csv.DictReader(f)))
+    # and in table.md (the docs' results page), below Table I: each row against its base
+    moving = (run_dir / "results" / "table.md").read_text().split("**The moving cells against each row's base**")[1]
+    line = next(x for x in moving.splitlines() if x.startswith("| Filter extrapolation (baseline) | allo |"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[2] == "Persistence"
+    assert float(cells[3].split(" [")[0]) == pytest.approx(float(extra["dyn_mse_vs_base"]), abs=5e-4)
+    assert float(cells[4].split(" [")[0]) == pytest.approx(float(extra["dyn_recall_minus_base"]), abs=5e-4)
+    assert "| Persistence (baseline) | allo |" not in moving  # the base itself has no row
 
 
 def test_velocity_end_point_error_of_the_extrapolations_and_na_for_the_others(run_dir):
@@ -263,11 +272,29 @@ def test_dvc_files(run_dir):
 def test_plots_and_figures(run_dir):
     for name in ("fig3.png", "beyond.png", "table1.png"):
         assert (run_dir / "results" / "plots" / name).stat().st_size > 1000
-    figs = sorted(p.name for p in (run_dir / "results" / "figures").iterdir())
-    assert figs == ["anim_allo_0.gif", "anim_allo_1.gif", "anim_ego_0.gif", "anim_ego_1.gif",
-                    "fig4_allo_0.png", "fig4_allo_1.png", "fig4_ego_0.png", "fig4_ego_1.png"]
     from PIL import Image
 
+    from allogrid.report.plots import FIG3_PANELS
+
+    # Fig. 3 is the paper's three rows of panels and the dynamic recall below them: one row
+    # (2.2 in) taller than the beyond-paper figure's three, over the same models
+    assert [metric for metric, _, _ in FIG3_PANELS] == ["mse", "ssim", "lpips", "dyn_recall"]
+    dpi = yaml.safe_load((run_dir / "params.yaml").read_text())["report"]["dpi"]
+    with Image.open(run_dir / "results" / "plots" / "fig3.png") as fig3, \
+            Image.open(run_dir / "results" / "plots" / "beyond.png") as beyond:
+        assert fig3.size[0] == beyond.size[0]
+        assert fig3.size[1] - beyond.size[1] == pytest.approx(2.2 * dpi, abs=1)
+    figs = sorted(p.name for p in (run_dir / "results" / "figures").iterdir())
+    assert figs == ["anim_allo_0.gif", "anim_allo_0.html", "anim_allo_1.gif", "anim_allo_1.html",
+                    "anim_ego_0.gif", "anim_ego_0.html", "anim_ego_1.gif", "anim_ego_1.html",
+                    "fig4_allo_0.png", "fig4_allo_1.png", "fig4_ego_0.png", "fig4_ego_1.png"]
+    # each animation also inside a page of its own, which Snakemake's HTML report shows in place
+    import base64
+
+    page = (run_dir / "results" / "figures" / "anim_ego_0.html").read_text()
+    embedded = page.split('src="data:image/gif;base64,')[1].split('"')[0]
+    assert base64.b64decode(embedded) == (run_dir / "results" / "figures" / "anim_ego_0.gif").read_bytes()
+    assert "the common region outlined" in page
     with Image.open(run_dir / "results" / "figures" / "anim_ego_0.gif") as gif:
         assert gif.n_frames == T
         # the truth beside every baseline of the frame (128 px tiles, 2 px apart)
@@ -298,8 +325,16 @@ def test_horizons_page_holds_fig3s_points_as_the_csv_has_them(run_dir):
     assert [float(c.split(" [")[0]) for c in cells] == pytest.approx(expected, abs=5e-4)
     assert all(" [" in c for c in cells)  # with the bootstrap interval
     for frame in ("Allo-centric grid", "Ego-centric grid"):
-        for metric in ("MSE x10^-2", "SSIM", "LPIPS"):
+        for metric in ("MSE x10^-2", "SSIM", "LPIPS", "dyn. MSE", "dyn. recall", "dyn. precision"):
             assert f"| {frame}: {metric}" in text
+    # the moving part's scores per horizon too, as the CSV has them
+    header = next(line for line in text.splitlines() if line.startswith("| Ego-centric grid: dyn. recall"))
+    line = next(line for line in text.splitlines()[text.splitlines().index(header):]
+                if line.startswith("| Persistence (baseline) |"))
+    cells = [c.strip() for c in line.strip("|").split("|")][1:]
+    expected = [float(r["dyn_recall"]) for r in rows if r["model"] == "persistence" and r["frame"] == "ego"
+                and float(r["horizon_s"]) in (0.5, 1.0, 1.5, 2.0, 2.5)]
+    assert [float(c.split(" [")[0]) for c in cells] == pytest.approx(expected, abs=5e-4)
 
 
 def test_report_without_any_result(tmp_path, run_dir):
@@ -604,6 +639,11 @@ def test_findings_set_each_gap_beside_the_oracle_of_the_egos_motion():
     # persistence's and PredRNN's gaps, each against the oracle's; not the other baselines'
     assert "Persistence " in text and "PredRNN " in text and "Constant velocity" not in text
     assert text.count("against Ego-motion persistence (oracle)'s") == 2
+    # each gap's part beyond the oracle's and its share: persistence (-1 against -0.5) half,
+    # PredRNN (-0.8 against -0.5) 3/8; that part is what the ego's motion accounts for
+    shares = {name: int(pct) for name, pct in re.findall(r"(Persistence|PredRNN) [^;]*?, (\d+) % of its gap\)", text)}
+    assert shares["Persistence"] == 50 and shares["PredRNN"] in (37, 38), text
+    assert "the part the ego's own motion accounts for" in text and "does not explain" not in text
     assert oracle_gaps([r for r in rows if r.net != "ego_persistence"]) is None
 
 

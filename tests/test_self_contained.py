@@ -113,9 +113,12 @@ def test_every_link_between_the_pages_resolves():
 
 
 def test_every_page_a_doc_or_a_comment_names_exists():
-    """``docs/<page>.md`` named in prose, in params.yaml's comments or a profile's is a page."""
+    """``docs/<page>.md`` named in prose, in params.yaml's comments, a parameter overlay's
+    (``params/``) or a Snakemake profile's (``profiles/``, ``workflow/profiles/``) is a page."""
     named = re.compile(r"\bdocs/([\w-]+\.md)")
-    sources = [*PAGES, "params.yaml", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "profiles").rglob("*.yaml"))]
+    sources = [*PAGES, "params.yaml", *sorted(str(p.relative_to(ROOT)) for folder in ("params", "profiles", "workflow/profiles")
+                                              for p in (ROOT / folder).rglob("*.yaml"))]
+    assert any(s.startswith("params/") for s in sources)  # the overlays are read
     missing = [f"{source}:{i} docs/{name}" for source in sources
                for i, line in enumerate((ROOT / source).read_text(encoding="utf-8").splitlines(), 1)
                for name in named.findall(line) if not (ROOT / "docs" / name).is_file()]

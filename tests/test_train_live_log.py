@@ -50,3 +50,24 @@ def test_a_rewrite_drops_the_curves_of_the_previous_history(tmp_path):
     _with_dvclive(tmp_path / "theirs", HISTORIES["one epoch"])
     ours = {k: v for k, v in _files(tmp_path).items() if not k.startswith("theirs")}
     assert ours == _files(tmp_path / "theirs")
+
+
+def test_a_rewrite_that_fails_leaves_the_previous_logs_whole(tmp_path, monkeypatch):
+    """The folder is replaced whole, as every output is: a rewrite that dies half-way (here
+    while writing metrics.json, after the curves) leaves the last epoch's logs and no
+    temporary folder beside them."""
+    import allogrid.training.live_log as live_log
+
+    logs = tmp_path / "dvclive"
+    write_dvclive(logs, HISTORIES["three epochs, numpy values"])
+    before = _files(logs)
+
+    def fail(*args, **kwargs):
+        raise OSError("disk gone")
+
+    monkeypatch.setattr(live_log.json, "dumps", fail)
+    with pytest.raises(OSError, match="disk gone"):
+        write_dvclive(logs, HISTORIES["one epoch"])
+    monkeypatch.undo()
+    assert _files(logs) == before
+    assert [p.name for p in tmp_path.iterdir()] == ["dvclive"]

@@ -64,7 +64,7 @@ def test_only_dvc_waits_for_the_scenes_stage(steps):
 
 def test_same_code(steps):
     """Each stage's code is declared in both tools, the same files: DVC names folders and
-    files (allogrid.workflow.STAGE_CODE, and a network's own file for its trainings),
+    files (allogrid.workflow.STAGE_CODE, and a network's own file for its trainings and evaluations),
     Snakemake the files under them, so that an edit reruns the same stages in both."""
     from allogrid.workflow import STAGE_CODE, code_files
 
@@ -73,8 +73,8 @@ def test_same_code(steps):
     for job in smk:
         stage = by_output[job.outputs]
         dvc_code = sorted(d for d in stage.inputs if d.startswith("src/"))
-        own = [d for d in dvc_code if d.startswith("src/allogrid/models/") and job.rule == "train"
-               and d not in STAGE_CODE["train"]]
+        own = [d for d in dvc_code if d.startswith("src/allogrid/models/") and job.rule in ("train", "evaluate")
+               and d not in STAGE_CODE[job.rule]]
         assert sorted(set(dvc_code) - set(own)) == sorted(STAGE_CODE[job.rule]), f"{stage.rule}: DVC code deps {dvc_code}"
         assert sorted(p for p in job.inputs if p.startswith("src/")) == sorted(code_files(dvc_code, str(ROOT))), \
             f"{stage.rule}: Snakemake's code inputs are not the files of DVC's code deps"

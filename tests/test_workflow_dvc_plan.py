@@ -68,9 +68,11 @@ def project(tmp_path_factory):
 
 
 def test_one_more_test_scene(project, tmp_path):
-    """Up to the allo sequences (the whole DAG after it is the same rerun of every training,
-    evaluation and the report, in minutes): the same grids and sequences in both tools."""
+    """Run up to the sequences, the same grids and sequences in both tools; after them every
+    stage Snakemake plans is due in DVC (running the trainings, evaluations and report would
+    take minutes more)."""
     set_param(project, "synth.scenes_test", get_param(project, "synth.scenes_test") + 1)
+    everything = planned_by_snakemake(project, tmp_path, "snakemake-all")
     expected = planned_by_snakemake(project, tmp_path, "snakemake", "resources/sequences/allo")
     refusal, ran = repro_twice(project, "dvc", "repro", "sequences@allo")
     assert "synth.scenes_test" in refusal and "1 added" in refusal and "run the same command again" in refusal
@@ -82,6 +84,15 @@ def test_one_more_test_scene(project, tmp_path):
     assert len([j for j in expected if j.startswith("grids:")]) == scenes
     assert "grids:scene=synth-test-0001" in expected and "sequences:frame=allo" in expected
     assert snakemake_planned(project, "resources/sequences/allo") == []
+    # the ego sequences too; then every later stage whose inputs changed is due in DVC: the
+    # jobs Snakemake plans after them, but Fig. 2, whose grid file (of the first test scene)
+    # was rewritten with the same bytes (DVC compares bytes, Snakemake times)
+    ran += dvc_ran(run(["dvc", "repro", "sequences@ego"], project).stdout)
+    made_or_due = {as_snakemake_job(s) for s in ran + dvc_changed(project)}
+    figure = {j for j in everything if j.startswith("grids_figure:")}
+    assert set(everything) - figure | {"scenes"} == made_or_due - figure
+    assert {"train:net=predrnn, frame=ego", "evaluate_baseline:baseline=persistence, frame=allo",
+            "report"} <= made_or_due
 
 
 @pytest.mark.parametrize("key, change", [

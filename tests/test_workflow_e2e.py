@@ -51,6 +51,17 @@ def test_snakemake_second_run_does_nothing(project):
     assert "Nothing to be done" in out.stdout + out.stderr
 
 
+def test_the_html_report_holds_table_i_the_figures_and_the_animations(project, tmp_path):
+    """`snakemake --report` bundles what the report rule declares: Table I, the plots, Fig. 4's
+    panels and each animation as the page that holds it (the report shows a page in place)."""
+    report = tmp_path / "report.html"
+    run(["snakemake", "--cores", "1", "--report", str(report)], project)
+    text = report.read_text()
+    for name in ("table.md", "fig3.png", "fig4_ego_0.png", "anim_ego_0.html", "anim_allo_0.html"):
+        assert name in text, name
+    assert "Fig. 4 and animations" in text
+
+
 # Edits of params.yaml that decide only how or where a job runs, and
 # for which neither tool may rerun anything. They are made together, which costs one dry
 # run of each tool instead of one per edit; the reruns of several edits are the union of

@@ -9,7 +9,7 @@ nets:
 # the input sizes the sequences stage writes: its parameter (allogrid.workflow.DERIVED)
 input_sizes: [64]
 # one training per network and frame kind, with the file of the network's module
-# (allogrid.workflow.network_source), a dependency of its trainings only
+# (allogrid.workflow.network_source), a dependency of its trainings and evaluations only
 trainings:
   lmc-allo:
     net: lmc

@@ -67,7 +67,12 @@ def _fsync(path: Path, directory: bool) -> None:
         os.close(fd)
 
 
-def _fsync_tree(root: Path) -> None:
+def flush_folder(path: str | os.PathLike) -> None:
+    """Flush a folder's entries (the renames into it) to the disk."""
+    _fsync(Path(path), directory=True)
+
+
+def flush_tree(root: Path) -> None:
     """Every file and folder under ``root``, then ``root`` itself, deepest first (a folder's
     entries are only worth flushing once the files they name are)."""
     for folder, _dirs, files in os.walk(root, topdown=False):
@@ -90,7 +95,7 @@ def atomic_path(path: str | os.PathLike, directory: bool = False) -> Iterator[Pa
     try:
         yield tmp
         if directory:
-            _fsync_tree(tmp)
+            flush_tree(tmp)
         else:
             _fsync(tmp, directory=False)
         if final.exists() and directory:

@@ -48,7 +48,7 @@ def render(params: dict) -> str:
     lines += ["# the input sizes the sequences stage writes: its parameter (allogrid.workflow.DERIVED)",
               f"input_sizes: [{', '.join(str(s) for s in sizes)}]"]
     lines += ["# one training per network and frame kind, with the file of the network's module",
-              "# (allogrid.workflow.network_source), a dependency of its trainings only",
+              "# (allogrid.workflow.network_source), a dependency of its trainings and evaluations only",
               "trainings:"]
     for net in nets:
         for frame in params["train"]["frames"]:

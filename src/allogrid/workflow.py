@@ -68,7 +68,8 @@ def lookup(params: dict[str, Any], dotted: str) -> Any:
 
 def network_source(params: dict[str, Any], net: str) -> str:
     """The file of the module that registers network ``net`` (``models.<net>.module``, else
-    ``allogrid.models.<net>``), relative to the working directory where it lies under it: a
+    ``allogrid.models.<net>``), relative to the working directory where it lies under it or
+    the working directory holds the same module's file (_copy_in_working_directory): a
     dependency of that network's trainings in both tools, so that editing one network's file
     retrains that network only. Found without importing the module itself (no torch)."""
     import importlib.util
@@ -93,28 +94,75 @@ def network_source(params: dict[str, Any], net: str) -> str:
         raise AllogridError(f"train.nets names {net!r}, whose module models.{net}.module = {module!r} cannot be "
                             f"imported ({why}); expected a module under the project folder or an installed one")
     path = os.path.relpath(spec.origin)
-    return spec.origin if path.startswith("..") else path
+    if not path.startswith(".."):
+        return path
+    return _copy_in_working_directory(module, spec.origin) or spec.origin
 
 
-# The code each stage runs beyond the shared plumbing (the command line, params, atomic
-# writes), declared in both tools so that an edit of it reruns the same stages: DVC lists
-# these paths as deps (by content hash), Snakemake the files under them as inputs (by time
-# stamp, `stage_code`). A network's own file is its trainings' dep besides these
-# (network_source). tests/test_workflow_agree.py checks that dvc.yaml says the same.
+def _copy_in_working_directory(module: str, origin: str) -> str | None:
+    """The same module's file in this project folder (under ``src/`` or at its top), where
+    the import found it in another: a DVC experiment run with ``--temp`` or ``--queue`` runs in
+    a copy of the project under ``.dvc/tmp/exps/``, while an editable install (``make env``)
+    imports from the project itself. Without this, every network's file would be an absolute
+    path outside the copy, workflow/scenes.yaml would not match, and the `scenes` stage would
+    refuse every such experiment that reruns it. None where the folder holds no such file."""
+    import os
+    from pathlib import Path
+
+    depth = module.count(".") + 1 + (Path(origin).name == "__init__.py")
+    tail = Path(*Path(origin).parts[-depth:])
+    for root in ("src", "."):
+        candidate = Path(root) / tail
+        if candidate.is_file():
+            return os.path.normpath(candidate)
+    return None
+
+
+# The code each stage runs, declared in both tools so that an edit of it reruns the same
+# stages: DVC lists these paths as deps (by content hash), Snakemake the files under them as
+# inputs (by time stamp, `stage_code`). Each stage declares its command, its own package and
+# every module of the others that it imports (tests/test_stage_code.py follows the imports and
+# fails on one left out), but not the plumbing of UNDECLARED_CODE. A network's own file is its
+# trainings' and evaluations' dep besides these (network_source).
+# tests/test_workflow_agree.py checks that dvc.yaml says the same.
+_A = "src/allogrid/"
+# which scenes are train and test, from the parameters or nuScenes' tables
+_SCENE_LISTS = [_A + "scenes.py", *(_A + f"data/{m}.py" for m in (
+    "devkit", "frame_clock", "invariants", "points", "quaternions", "scene_record", "tables"))]
+# a scene's records, sweeps and truth, as a grid job reads them
+_SCENE_READING = [*_SCENE_LISTS, *(_A + f"data/{m}.py" for m in ("records", "splits", "synth/truth"))]
+# a sequences folder and the arrays in it, as the trainings and evaluations read them
+_SEQUENCE_READING = [_A + "npy.py", _A + "sequences/files.py"]
+# what every trained network shares: its base class, the residual head's extrapolation, the
+# registry, the ConvLSTM cell and the prediction loop
+_NETWORK_SHARED = [_A + f"models/{m}.py" for m in ("base", "baselines", "convlstm", "predict", "registry")]
 STAGE_CODE = {
-    "scenes": ["src/allogrid/dvc_vars.py", "src/allogrid/scenes.py"],
-    "data": ["src/allogrid/data"],
-    "lpips_weights": ["src/allogrid/metrics"],
-    "grids": ["src/allogrid/grids"],
-    "grids_figure": ["src/allogrid/grids"],
-    "grid_accuracy": ["src/allogrid/grids"],
-    "sequences": ["src/allogrid/sequences"],
-    "train": ["src/allogrid/models/base.py", "src/allogrid/models/baselines.py", "src/allogrid/models/convlstm.py",
-              "src/allogrid/models/predict.py", "src/allogrid/models/registry.py", "src/allogrid/training"],
-    "evaluate": ["src/allogrid/metrics"],
-    "evaluate_baseline": ["src/allogrid/metrics", "src/allogrid/models/baselines.py", "src/allogrid/models/predict.py"],
-    "report": ["src/allogrid/report"],
+    "scenes": [_A + "commands/scenes.py", _A + "dvc_vars.py", *_SCENE_LISTS],
+    "data": [_A + "commands/data.py", _A + "data", _A + "scenes.py"],
+    "lpips_weights": [_A + "commands/lpips_weights.py", _A + "metrics", _A + "data/download.py",
+                      _A + "torch_files.py"],
+    "grids": [_A + "commands/grids.py", _A + "grids", *_SCENE_READING, _A + "npy.py"],
+    "grids_figure": [_A + "commands/grids_figure.py", _A + "grids", _A + "npy.py"],
+    "grid_accuracy": [_A + "commands/grid_accuracy.py", _A + "commands/grids.py", _A + "grids", *_SCENE_READING,
+                      _A + "npy.py", _A + "sequences/windows.py"],
+    "sequences": [_A + "commands/sequences.py", _A + "sequences", _A + "grids/storage.py", *_SCENE_LISTS,
+                  _A + "npy.py"],
+    "train": [_A + "commands/train.py", *_NETWORK_SHARED, _A + "training", _A + "metrics/masking.py",
+              *_SEQUENCE_READING, _A + "torch_files.py"],
+    "evaluate": [_A + "commands/evaluate.py", _A + "metrics", *_NETWORK_SHARED, *_SEQUENCE_READING,
+                 _A + "report/selection.py", _A + "torch_files.py"],
+    "evaluate_baseline": [_A + "commands/evaluate.py", _A + "metrics", *(_A + f"models/{m}.py" for m in (
+        "baselines", "predict", "registry")), *_SEQUENCE_READING, _A + "report/selection.py", _A + "torch_files.py"],
+    "report": [_A + "commands/report.py", _A + "report", _A + "metrics/bootstrap.py", _A + "metrics/names.py",
+               _A + "models/registry.py", *_SEQUENCE_READING],
 }
+# The plumbing that no stage declares: how a command starts, parses, checks, logs, shows
+# progress and writes atomically, not what it computes. An edit of it reruns nothing in
+# either tool; force what it should rerun (`snakemake -R RULE`, `dvc repro -f STAGE`).
+UNDECLARED_CODE = [_A + f for f in (
+    "__init__.py", "cli.py", "commands/__init__.py", "commands/arguments.py", "params.py", "workflow.py",
+    "atomic.py", "errors.py", "progress.py", "writable.py", "jsonfile.py", "values.py", "startup.py",
+    "devices.py")]
 
 
 def code_files(paths: Iterable[str], root: str = ".") -> list[str]:

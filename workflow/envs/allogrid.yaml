@@ -12,5 +12,6 @@ channels:
 dependencies:
   - python>=3.11.4,<3.12  # tarfile.data_filter, as pyproject.toml requires
   - pip
+  - setuptools>=77  # the post-deploy script builds the checkout without isolation, as pyproject.toml's build-system requires
   - pip:
       - torch==2.13.0

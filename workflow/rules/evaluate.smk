@@ -6,6 +6,8 @@ rule evaluate:
         sequences="resources/sequences/{frame}",
         lpips="resources/lpips/alex_lpips_v0.1.pt",
         model="results/models/{net}_{frame}/model.pt",
+        # the network's own file, as for its training: the evaluation builds the network from it
+        source=network_source_file,
         code=code("evaluate"),
     output:
         metrics="results/metrics/{net}_{frame}.json",

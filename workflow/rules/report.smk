@@ -22,7 +22,8 @@ rule report:
         # frame kind, the common region outlined
         figures=report(
             directory("results/figures"),
-            patterns=["{name}.png", "{name}.gif"],
+            # each GIF inside a page of its own: the HTML report shows pages, not GIFs
+            patterns=["{name}.png", "{name}.html"],
             category="Fig. 4 and animations",
         ),
     log:

@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from allogrid.atomic import atomic_path, write_text_atomic
     from allogrid.params import load
     from allogrid.progress import progress
-    from allogrid.report import dvc_outputs, figures, findings, paired, relative, table
+    from allogrid.report import dvc_outputs, figures
     from allogrid.report.paper import use_network_names
     from allogrid.report.provenance import describe
     from allogrid.report.results import load_entries, load_predictions
@@ -124,15 +124,7 @@ def run(args: argparse.Namespace) -> int:
 
     # the paired allo - ego comparison needs both test sets to hold the same windows in order
     same_windows = windows.get("allo") is not None and windows.get("allo") == windows.get("ego")
-    diffs, left_out = paired.allo_minus_ego(entries) if same_windows else ([], [])
-    vs_base = relative.all_vs_base(entries)
-    moving_vs = relative.all_moving_vs_base(entries)
-    found = findings.markdown(entries, vs_base, same_windows)
-    texts = {"table.md": "\n".join(filter(None, [table.markdown(entries, info, horizon_s, vs_base), found,
-                                                 paired.markdown(diffs, left_out)])),
-             "findings.md": found or "No trained network was evaluated: nothing to compare.\n",
-             "table.csv": table.csv_text(entries, vs_base, moving_vs), "table.tex": table.latex(entries, info, horizon_s, vs_base),
-             "metrics.json": dvc_outputs.metrics_json(entries, vs_base, moving_vs)}
+    texts = _texts(entries, info, horizon_s, same_windows)
     horizon_csvs = {e.key: dvc_outputs.horizon_csv_model(e) for e in done}
     steps.update()
 
@@ -150,6 +142,24 @@ def run(args: argparse.Namespace) -> int:
             write_text_atomic(out / name, text)
     steps.close()
     return 0
+
+
+def _texts(entries, info: dict, horizon_s: float | None, same_windows: bool) -> dict[str, str]:
+    """Every table and text file of the report, by name: Table I with the findings, the paired
+    allo - ego table and the moving part against each base; the CSV, LaTeX and DVC metrics."""
+    from allogrid.report import dvc_outputs, findings, moving_table, paired, relative, table
+
+    diffs, left_out = paired.allo_minus_ego(entries) if same_windows else ([], [])
+    vs_base = relative.all_vs_base(entries)
+    moving_vs = relative.all_moving_vs_base(entries)
+    found = findings.markdown(entries, vs_base, same_windows)
+    return {"table.md": "\n".join(filter(None, [table.markdown(entries, info, horizon_s, vs_base), found,
+                                               paired.markdown(diffs, left_out),
+                                               moving_table.markdown(entries, moving_vs)])),
+            "findings.md": found or "No trained network was evaluated: nothing to compare.\n",
+            "table.csv": table.csv_text(entries, vs_base, moving_vs),
+            "table.tex": table.latex(entries, info, horizon_s, vs_base),
+            "metrics.json": dvc_outputs.metrics_json(entries, vs_base, moving_vs)}
 
 
 def _plots(entries, info: dict, rp: dict, horizon_csvs: dict[str, str], plots_tmp: Path) -> None:

@@ -52,11 +52,8 @@ def run(args) -> int:
     if args.sync:
         changed = dvc_vars.sync(params, args.sync)
         if changed:
-            raise AllogridError(
-                f"{args.sync} was out of step with {args.params} ({'; '.join(changed)}); it is rewritten now. "
-                "DVC planned this run from the old file and ran nothing else: run the same command again "
-                "(`dvc repro`; after `dvc exp run -S ...`, `dvc exp run` again)"
-            )
+            raise AllogridError(f"{args.sync} was out of step with {args.params} ({'; '.join(changed)}); "
+                                + _what_next(args.sync))
         write_text_atomic(args.out, IN_STEP)
         return 0
     if args.write:
@@ -64,3 +61,20 @@ def run(args) -> int:
         return 0
     sys.stdout.write("\n".join(scene_names(params, args.split)) + "\n")
     return 0
+
+
+# where `dvc exp run --temp` and `dvc exp run --queue` run an experiment: a copy of the
+# project, dropped when the run ends, the rewritten vars file with it
+DVC_EXPERIMENT_COPIES = Path(".dvc", "tmp", "exps")
+
+
+def _what_next(vars_file: Path) -> str:
+    """After the vars file was rewritten: how the user gets DVC to plan from it."""
+    if str(DVC_EXPERIMENT_COPIES) in str(Path.cwd()):
+        return (f"DVC planned this experiment from the old file and ran nothing else, and its copy of the project, "
+                f"the rewritten file with it, is dropped (`dvc exp run --temp` or `--queue`): set the value in "
+                f"params.yaml, run `allogrid scenes --write {vars_file}` (or `make scenes`), then run or queue the "
+                "experiment without -S, or run it in the workspace (plain `dvc exp run -S ...`, twice)")
+    return ("it is rewritten now. DVC planned this run from the old file and ran nothing else: run the same "
+            "command again (`dvc repro`; after `dvc exp run -S ...`, the same `dvc exp run -S ...` or "
+            "`dvc exp run` again)")

@@ -22,6 +22,7 @@ import tempfile
 import zlib
 from pathlib import Path
 
+from allogrid.atomic import flush_folder, flush_tree
 from allogrid.errors import AllogridError
 from allogrid.progress import progress
 
@@ -92,7 +93,8 @@ def _unpack_into(archive: Path, tmp: Path) -> int:
 
 
 def merge_tree(src: Path, dst: Path) -> None:
-    """Move everything under ``src`` into ``dst``; a folder that exists on both sides is merged."""
+    """Move everything under ``src`` into ``dst``; a folder that exists on both sides is merged.
+    Each folder's renames are flushed to the disk before this returns."""
     dst.mkdir(parents=True, exist_ok=True)
     for entry in src.iterdir():
         target = dst / entry.name
@@ -102,6 +104,17 @@ def merge_tree(src: Path, dst: Path) -> None:
             if target.is_dir() and not target.is_symlink():
                 shutil.rmtree(target)
             os.replace(entry, target)
+    flush_folder(dst)
+
+
+def flush_unpacked(folder: Path) -> None:
+    """Everything unpacked under ``folder`` on the disk, before the renames that publish it:
+    one ``sync`` of the file systems where there is one (nuScenes' trainval is millions of
+    files, each fsync a wait of its own), every file and folder's own fsync elsewhere."""
+    if hasattr(os, "sync"):
+        os.sync()
+    else:
+        flush_tree(folder)
 
 
 def remove_stale(root: Path) -> None:
@@ -139,7 +152,9 @@ def unpack(archive: str | os.PathLike, root: str | os.PathLike) -> int:
             raise
         if members == 0:
             raise AllogridError(f"archive {archive} holds no files (expected a tar archive)")
-        merge_tree(_content_root(tmp), root)
+        content = _content_root(tmp)
+        flush_unpacked(content)
+        merge_tree(content, root)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     log.info("unpacked %s into %s (%d members)", archive, root, members)

@@ -168,5 +168,22 @@ def qualitative(frame: str, by_model: dict[str, dict], horizons_s, out_dir: Path
         g = out_dir / f"anim_{frame}_{position}.gif"
         # the region each predicted frame is scored on (the evaluation keeps it with the targets)
         animation(position, first, same, g, fps, region=first["masks"][position])
-        written += [p, g]
+        h = g.with_suffix(".html")
+        animation_page(g, h, f"{frame} test sequence {seq}{where}: the truth beside every model and baseline, "
+                             "the common region outlined")
+        written += [p, g, h]
     return written
+
+
+def animation_page(gif: Path, out: Path, caption: str) -> None:
+    """``gif`` inside an HTML page of its own: Snakemake's HTML report shows an HTML result in
+    place but a GIF only as a download, so the report lists the pages (the GIF is kept beside
+    for the README and for viewers)."""
+    import base64
+    import html
+
+    data = base64.b64encode(gif.read_bytes()).decode("ascii")
+    out.write_text("<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>" + html.escape(gif.stem)
+                   + "</title></head>\n<body style=\"margin:0\"><p style=\"font-family:sans-serif\">"
+                   + html.escape(caption) + "</p>\n<img alt=\"" + html.escape(gif.stem)
+                   + "\" src=\"data:image/gif;base64," + data + "\">\n</body></html>\n")

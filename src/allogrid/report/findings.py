@@ -81,7 +81,9 @@ def against_own_base(entries: list[Entry], vs_base: dict[str, Relative | None]) 
     return text
 
 
-def _gap_of(allo: Entry, ego: Entry, allo_base: Entry, ego_base: Entry) -> str | None:
+def _gap_of(allo: Entry, ego: Entry, allo_base: Entry, ego_base: Entry, share: bool = False) -> str | None:
+    """``allo``'s allo - ego MSE gap beside ``allo_base``'s and their difference, each with its
+    paired interval; ``share``: the difference's share of ``allo``'s gap too."""
     terms = [allo.terms("mse"), ego.terms("mse"), allo_base.terms("mse"), ego_base.terms("mse")]
     if any(t is None for t in terms) or len({t[0].shape for t in terms}) != 1:
         return None
@@ -90,9 +92,10 @@ def _gap_of(allo: Entry, ego: Entry, allo_base: Entry, ego_base: Entry) -> str |
     base_gap = paired_contrast(terms[2:], [100.0, -100.0], samples, seed)
     extra = paired_contrast(terms, [100.0, -100.0, -100.0, 100.0], samples, seed)
     side = "excludes 0" if extra[1] > 0 or extra[2] < 0 else "includes 0"
+    of_gap = f", {100 * extra[0] / gap[0]:.0f} % of its gap" if share and gap[0] != 0 else ""
     return (f"{display_name(allo.net)} {gap[0]:+.3f} [{gap[1]:+.3f}, {gap[2]:+.3f}] against "
             f"{display_name(allo_base.net)}'s {base_gap[0]:+.3f} [{base_gap[1]:+.3f}, {base_gap[2]:+.3f}], a "
-            f"difference of {extra[0]:+.3f} [{extra[1]:+.3f}, {extra[2]:+.3f}] (its interval {side})")
+            f"difference of {extra[0]:+.3f} [{extra[1]:+.3f}, {extra[2]:+.3f}] (its interval {side}{of_gap})")
 
 
 def gaps(entries: list[Entry]) -> str | None:
@@ -122,9 +125,12 @@ ORACLE = "ego_persistence"
 
 def oracle_gaps(entries: list[Entry]) -> str | None:
     """Persistence's and each comparable network's allo - ego MSE gap beside the oracle's
-    (``ORACLE``), paired over the same windows: the oracle holds the world still and moves it
-    with the ego alone, so its gap is what remains of persistence's once the ego's own motion
-    is known, and a network's gap beyond it is not explained by the ego's motion."""
+    (``ORACLE``), paired over the same windows, and the share of each gap beyond the oracle's.
+    The oracle holds the world still and moves it with the ego alone, so its gap is what is left
+    of persistence's once the ego's own motion is known: persistence's gap beyond it is the
+    ego's motion exactly. For a network the same split reads its gap beyond the oracle's as
+    the part the ego's motion accounts for, supposing that what the allo grid gains apart from
+    the ego's motion is for it what it is for persistence."""
     by_key = {(e.net, e.frame): e for e in entries if e.result is not None}
     oracle_allo, oracle_ego = by_key.get((ORACLE, "allo")), by_key.get((ORACLE, "ego"))
     if oracle_allo is None or oracle_ego is None:
@@ -136,7 +142,7 @@ def oracle_gaps(entries: list[Entry]) -> str | None:
         compared = net == "persistence" or (not allo.baseline and config_difference(allo, ego or allo) is None)
         if frame != "allo" or ego is None or not compared:
             continue
-        text = _gap_of(allo, ego, oracle_allo, oracle_ego)
+        text = _gap_of(allo, ego, oracle_allo, oracle_ego, share=True)
         if text:
             parts.append(text)
     if not parts:
@@ -144,8 +150,11 @@ def oracle_gaps(entries: list[Entry]) -> str | None:
     return (f"Allo − ego MSE ×10⁻² beside that of the oracle of the ego's own motion ({display_name(ORACLE)}: the "
             "last input frame moved to the future ego poses, which no predictor has; on the allo grid it is "
             "persistence), paired over the same windows: " + "; ".join(parts) + ". The oracle's gap is what is "
-            "left of the allo grid's advantage once the ego's motion is known; a difference whose interval excludes "
-            "0 is a part of the gap that the ego's own motion does not explain.")
+            "left of the allo grid's advantage once the ego's motion is known, so a model's gap beyond it (the "
+            "difference, and its share of the model's gap) is the part the ego's own motion accounts for: for "
+            "persistence exactly, for a network if what the allo grid gains apart from the ego's motion is the same "
+            "for it as for persistence. An interval excluding 0: on the ego grid the model does not make up for "
+            "the ego's motion.")
 
 
 def markdown(entries: list[Entry], vs_base: dict[str, Relative | None], paired_windows: bool) -> str:

@@ -1,10 +1,11 @@
-"""The paper's three metrics at every ``report.plot_step_s`` horizon, as Markdown tables
-(``plots/horizons.md``).
+"""The paper's three metrics and the moving part's scores at every ``report.plot_step_s``
+horizon, as Markdown tables (``plots/horizons.md``).
 
-Fig. 3 draws these curves; the tables give their values with 95 % bootstrap intervals over
-test sequences, so that the results page of the docs, like the README's Table I, carries
-numbers a run wrote rather than numbers typed by hand (``allogrid readme`` copies it there).
-With several training seeds a cell is the mean over seeds and its interval the first seed's.
+Fig. 3 draws these curves (dynamic recall its fourth row); the tables give their values with
+95 % bootstrap intervals over test sequences, so that the results page of the docs, like the
+README's Table I, carries numbers a run wrote rather than numbers typed by hand (``allogrid
+readme`` copies it there). With several training seeds a cell is the mean over seeds and its
+interval the first seed's.
 """
 
 from __future__ import annotations
@@ -17,6 +18,9 @@ from allogrid.report.table import NA, row_name
 
 # (metric key, title, scale): the paper's Fig. 3 panels, MSE x 10^-2 as in its Table I
 METRICS = (("mse", "MSE x10^-2 (↓)", 100.0), ("ssim", "SSIM (↑)", 1.0), ("lpips", "LPIPS (↓)", 1.0))
+# the moving part (``allogrid.metrics.moving``), as Table I's columns of it
+MOVING = (("dyn_mse", "dyn. MSE (↓)", 1.0), ("dyn_recall", "dyn. recall (↑)", 1.0),
+          ("dyn_precision", "dyn. precision (↑)", 1.0))
 
 
 def marked_horizons(horizon_s: list[float], step_s: float) -> list[int]:
@@ -48,7 +52,10 @@ def markdown(entries: list[Entry], info: dict[str, str], step_s: float) -> str:
              f"{horizon_s[-1]:g} s horizon (the points of Fig. 3), [95% bootstrap interval over test "
              "sequences].", ""]
     for frame in dict.fromkeys(e.frame for e in done):
-        for metric, title, scale in METRICS:
+        for metric, title, scale in (*METRICS, *MOVING):
+            if (metric, title, scale) in MOVING and not any(
+                    metric in r["metrics"] for e in done if e.frame == frame for r in e.results):
+                continue  # scores from before the moving part's
             titles = [f"{FRAME_NAMES.get(frame, frame)}: {title}", *(f"{horizon_s[k]:g} s" for k in ks)]
             lines += ["| " + " | ".join(titles) + " |", "|" + "|".join(["---"] + ["---:"] * len(ks)) + "|"]
             for e in (e for e in done if e.frame == frame):
