@@ -34,6 +34,7 @@ FILE_ORDER = [
     "test_workflow_dvc.py",
     "test_workflow_dvc_handover.py",
     "test_workflow_dvc_plan.py",
+    "test_workflow_dvc_inputs.py",
     "test_workflow_interrupt.py",
     "test_extend.py",
     "test_rehearsal.py",

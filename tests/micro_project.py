@@ -169,3 +169,37 @@ def copy_of_reference(tmp_path_factory, name: str) -> Path:
     dest = tmp_path_factory.mktemp(name) / "project"
     shutil.copytree(shared_dir(tmp_path_factory) / "pristine", dest, symlinks=True)
     return dest
+
+
+def as_snakemake_job(stage: str) -> str:
+    """DVC's stage name as micro_project.snakemake_planned names the same Snakemake job."""
+    rule, _, item = stage.partition("@")
+    if not item:
+        return rule
+    if rule == "grids" or rule == "grids_figure":
+        return f"{rule}:scene={item}"
+    if rule == "sequences":
+        return f"{rule}:frame={item}"
+    model, frame = item.rsplit("-", 1)
+    key = "baseline" if rule == "evaluate_baseline" else "net"
+    return f"{rule}:{key}={model}, frame={frame}"
+
+
+def planned_by_snakemake(project, tmp_path, name: str, *targets: str) -> list[str]:
+    """Snakemake's plan for ``project``, read in a copy (it rewrites workflow/scenes.yaml as it parses)."""
+    twin = tmp_path / name
+    shutil.copytree(project, twin, symlinks=True)
+    return snakemake_planned(twin, *targets)
+
+
+def repro_twice(project, *cmd: str) -> tuple[str, list[str]]:
+    """The first run's refusal (its stderr) and the stages the second run ran."""
+    first = run(list(cmd), project, check=False)
+    assert first.returncode != 0, "DVC ran from lists that no longer match params.yaml"
+    assert dvc_ran(first.stdout) == ["scenes"], "the check must stop the run before any other stage"
+    return first.stderr, dvc_ran(run(list(cmd), project).stdout)
+
+
+def assert_both_tools_done(project):
+    assert snakemake_planned(project) == [], "a plain `dvc repro` must leave Snakemake nothing to do"
+    assert dvc_changed(project) == []

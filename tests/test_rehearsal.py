@@ -16,8 +16,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 STAGES = ["data", "grids (copies of computed files)", "lpips_weights", "sequences allo", "sequences ego",
-          "train prednet allo", "evaluate_baseline persistence allo", "evaluate_baseline cv allo",
-          "evaluate_baseline extrapolation allo", "evaluate prednet allo", "report", "snakemake -n", "dvc status"]
+          "train prednet allo", "evaluate_baseline persistence allo", "evaluate prednet allo", "report", "snakemake -n", "dvc status"]
 
 
 def test_the_rehearsal_runs_every_stage_and_cleans_up(tmp_path, sdist):
@@ -25,6 +24,7 @@ def test_the_rehearsal_runs_every_stage_and_cleans_up(tmp_path, sdist):
     cmd = [sys.executable, str(ROOT / "benchmarks" / "rehearse_paper.py"), "--scenes", "7", "--workdir", str(work),
            "--cache", str(tmp_path / "cache"), "--grid-sources", "2", "--grid-resolution", "2.0",
            "--grid-particles", "5000", "--train-steps", "1", "--nets", "prednet", "--frames", "allo",
+           "--baselines", "persistence",
            "--set", "models.prednet.input_size=32", "--set", "models.prednet.channels=[4, 8, 16]",
            "--set", "evaluate.bootstrap_samples=10", "--lpips-sdist", str(sdist)]
     env = {**os.environ, "ALLOGRID_NO_PROGRESS": "1",

@@ -654,3 +654,23 @@ def test_window_counts_need_the_sequences_record_of_this_version():
     meta = {"train": {"count": 4250, "paper_count": 4250, "scenes_without_window": []},
             "test": {"count": 748, "paper_count": 750, "scenes_without_window": ["scene-0001", "scene-0002"]}}
     assert window_counts(meta) == " (the paper: 750; training windows: 4,250, the paper: 4,250; 2 scenes without a window)"
+
+
+def test_moving_table_names_rows_as_table_one_does():
+    """A residual head's row keeps Table I's mark (‡, ¶ when it held the static channel) and a
+    score it lacks is Table I's n/a; the base itself has no row."""
+    from allogrid.report import moving_table
+    from allogrid.report.relative import Relative
+    from allogrid.report.results import Entry
+    from allogrid.report.table import NA
+
+    held = Entry("prednet", "allo", False, ({"net_config": {"residual": True, "hold_static": True}},))
+    plain = Entry("persistence", "allo", True, ({"net_config": {}},))
+    moving_vs = {"dyn_mse": {held.key: Relative("persistence", 0.9, 0.8, 0.95)},
+                 "dyn_recall": {held.key: None},
+                 "dyn_precision": {held.key: Relative("persistence", 0.01, -0.02, 0.04, "difference")}}
+    text = moving_table.markdown([held, plain], moving_vs)
+    row = next(line for line in text.splitlines() if line.startswith("| PredNet"))
+    assert row.startswith("| PredNet ‡ ¶ | allo | Persistence |"), row
+    assert f"| {NA} |" in row and "0.900 [0.800, 0.950] ✓" in row and "+0.010 [-0.020, +0.040] |" in row
+    assert "Persistence (baseline)" not in text

@@ -12,6 +12,7 @@ from __future__ import annotations
 from allogrid.report.paper import display_name
 from allogrid.report.relative import MOVING_VS_BASE, Relative
 from allogrid.report.results import Entry
+from allogrid.report.table import NA, row_name
 
 TITLES = {"dyn_mse": "dyn. MSE / base (↓1)", "dyn_recall": "dyn. recall − base (↑0)",
           "dyn_precision": "dyn. precision − base (↑0)"}
@@ -24,7 +25,7 @@ def _better(rel: Relative, metric: str) -> bool:
 
 def _shown(rel: Relative | None, metric: str) -> str:
     if rel is None:
-        return "n/a"
+        return NA
     mark = " ✓" if _better(rel, metric) else ""
     if rel.kind == "ratio":
         return f"{rel.value:.3f} [{rel.lo:.3f}, {rel.hi:.3f}]{mark}"
@@ -46,6 +47,6 @@ def markdown(entries: list[Entry], moving_vs: dict[str, dict[str, Relative | Non
     for e in rows:
         base = next(moving_vs[m][e.key].base for m in metrics if moving_vs[m].get(e.key) is not None)
         cells = [_shown(moving_vs[m].get(e.key), m) for m in metrics]
-        lines.append("| " + " | ".join([display_name(e.net) + (" (baseline)" if e.baseline else ""),
-                                        e.frame, display_name(base), *cells]) + " |")
+        # the row's name as Table I writes it: a residual head or a held static channel keeps its mark
+        lines.append("| " + " | ".join([row_name(e), e.frame, display_name(base), *cells]) + " |")
     return "\n".join(lines) + "\n"
