@@ -59,6 +59,7 @@ PLACEHOLDER = "scene-0000"  # as long as every official scene name (scene-NNNN)
 # The second grid source's pause in its sweep chain: 1 s from 10 s on drops the paper's window
 # across it (its windows start every 3.5 s from 2 s) and the filter warms up again after it.
 GAP_AFTER_S, GAP_S = 10.0, 1.0
+GAPPED_SOURCE = 1  # which computed source pauses (synth-train-0001)
 # A share of non-keyframe lidar sweeps left out of the tables: a rate chosen for the
 # rehearsal (nuScenes' own was not measured here), rare single drops.
 SWEEP_DROP_RATE = 0.002
@@ -138,13 +139,14 @@ def make_grid_cache(cache: Path, sources: int, resolution_m: float | None = None
     if sources >= 2:
         from allogrid.data.synth.gaps import shift_after
 
-        moved = shift_after(folder / "synth" / SYNTH_VERSION, "synth-train-0001", GAP_AFTER_S, GAP_S)
-        print(f"grid cache: synth-train-0001's sweep chain pauses {GAP_S:g} s after {GAP_AFTER_S:g} s "
+        gapped = f"synth-train-{GAPPED_SOURCE:04d}"
+        moved = shift_after(folder / "synth" / SYNTH_VERSION, gapped, GAP_AFTER_S, GAP_S)
+        print(f"grid cache: {gapped}'s sweep chain pauses {GAP_S:g} s after {GAP_AFTER_S:g} s "
               f"({moved} sweeps moved)", flush=True)
     for k in range(sources):
         grid = folder / f"synth-train-{k:04d}.npz"
         # the gapped scene is read from its tables, which the data stage's record predates
-        record = ["--dataset", str(folder / "dataset.json")] if k != 1 else []
+        record = ["--dataset", str(folder / "dataset.json")] if k != GAPPED_SOURCE else []
         if not grid.is_file():
             stage = timed([*_allogrid(), "grids", *p, *record,
                            "--scene", f"synth-train-{k:04d}", "--out", str(grid), "--threads", "2"])
