@@ -413,8 +413,8 @@ def main() -> None:
                         help="frame kinds whose sequences are made (default both; each costs the same)")
     parser.add_argument("--frames", nargs="+", default=["allo", "ego"], choices=["allo", "ego"],
                         help="frame kinds evaluated (among --sequence-frames)")
-    parser.add_argument("--baselines", nargs="+", default=["persistence", "cv", "extrapolation"],
-                        help="baselines evaluated on every frame of --frames")
+    parser.add_argument("--baselines", nargs="*", default=["persistence", "cv", "extrapolation"],
+                        help="baselines evaluated on every frame of --frames (none: the network alone)")
     parser.add_argument("--models-from", type=Path, default=None,
                         help="a kept rehearsal's folder whose trained models are copied in place of training")
     parser.add_argument("--plan-only", action="store_true",

@@ -158,6 +158,7 @@ class DynamicGridFilter:
         else:
             self._advance = advance
         self.steps = 0
+        self._pending: concurrent.futures.Future | None = None  # the next step's draws, drawn ahead
 
     # -- state ---------------------------------------------------------------------
     @property
@@ -204,12 +205,16 @@ class DynamicGridFilter:
         self.follow(ego_local)
         geom = self.geom
 
-        # the step's random numbers depend on nothing the measurement computes: on the CPU
-        # with threads to spare they are drawn on a thread of their own meanwhile (torch's
-        # generator runs on one core, and the measurement leaves the others idle much of
-        # its time); a one-thread job (scenes run as parallel jobs) stays on its one thread
+        # a step's random numbers depend on nothing a step computes: on the CPU with threads
+        # to spare, the next step's are drawn on a thread of their own while this one runs
+        # (torch's generator runs on one core, and the measurement and the serial passes
+        # leave the other idle much of a step), drawn in step order, so the stream is that
+        # of drawing them in place; a one-thread job (scenes run as parallel jobs) stays on
+        # its one thread
         ahead = self.backend == "numba" and torch.get_num_threads() > 1
-        pending = _draw_thread().submit(self._draw, self.steps > 0) if ahead else None
+        pending, self._pending = self._pending, None
+        if ahead and pending is None:
+            pending = _draw_thread().submit(self._draw, self.steps > 0)
         with record_function("grids.measure"):
             pts = _upload(points_ego, dev)
             sensor = np.asarray(sensor_xyz_ego_m, dtype=np.float64)
@@ -230,6 +235,8 @@ class DynamicGridFilter:
                     xy_local, is_obs, is_gnd, sensor_local, geom, cfg.sensor, self._cell_centres())
 
         draws = pending.result() if pending is not None else self._draw(predict=self.steps > 0)
+        if ahead:
+            self._pending = _draw_thread().submit(self._draw, True)
         # the grid's corner as data on the device (a fill, not an upload)
         self._origin[0], self._origin[1] = geom.origin_m
         cells = Cells(self.static, self.dynamic, self.free, self.velocity, self.velocity_mass, self.silent)

@@ -13,14 +13,15 @@ from __future__ import annotations
 import numpy as np
 
 from allogrid.report.paper import FRAME_NAMES
+from allogrid.report.relative import MOVING_VS_BASE
 from allogrid.report.results import Entry
-from allogrid.report.table import NA, row_name
+from allogrid.report.table import COLUMNS, NA, row_name
 
-# (metric key, title, scale): the paper's Fig. 3 panels, MSE x 10^-2 as in its Table I
-METRICS = (("mse", "MSE x10^-2 (↓)", 100.0), ("ssim", "SSIM (↑)", 1.0), ("lpips", "LPIPS (↓)", 1.0))
-# the moving part (``allogrid.metrics.moving``), as Table I's columns of it
-MOVING = (("dyn_mse", "dyn. MSE (↓)", 1.0), ("dyn_recall", "dyn. recall (↑)", 1.0),
-          ("dyn_precision", "dyn. precision (↑)", 1.0))
+# (metric key, title, scale), taken from Table I's columns so that both name them alike:
+# the paper's Fig. 3 panels (the columns with a paper value), MSE x 10^-2 as in its Table I,
+METRICS = tuple((metric, title, scale) for metric, title, scale, paper in COLUMNS if paper is not None)
+# and the moving part (``allogrid.metrics.moving``)
+MOVING = tuple((metric, title, scale) for metric, title, scale, _ in COLUMNS if metric in MOVING_VS_BASE)
 
 
 def marked_horizons(horizon_s: list[float], step_s: float) -> list[int]:
