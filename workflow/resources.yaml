@@ -4,7 +4,7 @@
 #
 # How they were measured: every rule writes logs/benchmark/<rule>/<job>.tsv (Snakemake's
 # `benchmark:`; max_rss is the peak memory in MB, s the wall time). The default's figures are
-# the largest job of each rule in the release run (`make reproduce` of commit 27598cba0690
+# the largest job of each rule in the release run (`make reproduce` of commit f52875a4ca5e
 # on a 2-core AMD EPYC with AVX-512, no AMX, its environment built). The paper's data and
 # grids figures are measured: `python benchmarks/bench_dataroot.py` (allogrid data on tables
 # of v1.0-trainval's and v1.0-test's size) and one 20 s scene through `allogrid grids` with
@@ -17,16 +17,16 @@
 # training's time is an estimate from FLOPs, its memory the CPU's at the paper size.
 default: &default
   scenes: {mem_mb: 1000, runtime: 10}         # the vars-file check: params.yaml alone, under 2 s
-  data: {mem_mb: 1000, runtime: 10}           # 227 MB, 34 s for 16 synthetic scenes on 2 workers
-  lpips_weights: {mem_mb: 1000, runtime: 10}  # 248 MB, 5 s
-  grids: {mem_mb: 1500, runtime: 10}          # 617 MB, 7-10 s a 20 s scene at 0.5 m
+  data: {mem_mb: 1000, runtime: 10}           # 203 MB, 33 s for 16 synthetic scenes on 2 workers
+  lpips_weights: {mem_mb: 1000, runtime: 10}  # 248 MB, 3 s
+  grids: {mem_mb: 1500, runtime: 10}          # 615 MB, 8-10 s a 20 s scene at 0.5 m
   grid_accuracy: {mem_mb: 1000, runtime: 10}  # 3 MB, under 1 s
   grids_figure: {mem_mb: 1000, runtime: 10}   # 248 MB, 4 s
-  sequences: {mem_mb: 1500, runtime: 10}      # 615 MB, 8-9 s for the 16 scenes
-  train: {mem_mb: 2000, runtime: 20}          # 951 MB, 312 s (PredNet, 6 epochs; PredRNN 70-71 s, LMC-Memory 114-121 s)
-  evaluate: {mem_mb: 1500, runtime: 10}       # 592 MB, 8 s
-  evaluate_baseline: {mem_mb: 1500, runtime: 10}  # 797 MB, 6 s
-  report: {mem_mb: 1000, runtime: 10}         # 180 MB, 13 s
+  sequences: {mem_mb: 1500, runtime: 10}      # 589 MB, 7 s for the 16 scenes
+  train: {mem_mb: 2000, runtime: 20}          # 951 MB, 289 s (PredNet, 6 epochs; PredRNN 70-72 s, LMC-Memory 102-107 s)
+  evaluate: {mem_mb: 1500, runtime: 10}       # 556 MB, 8 s
+  evaluate_baseline: {mem_mb: 1500, runtime: 10}  # 769 MB, 6 s
+  report: {mem_mb: 1000, runtime: 10}         # 180 MB, 11 s
 micro: *default
 paper: &paper
   scenes: {mem_mb: 1000, runtime: 10}         # 1,000 scene names from the devkit's split lists
