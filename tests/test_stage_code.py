@@ -16,13 +16,15 @@ from pathlib import Path
 
 import pytest
 
+from allogrid.models import registry
 from allogrid.workflow import STAGE_CODE, UNDECLARED_CODE, code_files
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
 # the rule (stage) -> the command module it runs
 COMMAND = {stage: stage for stage in STAGE_CODE} | {"evaluate_baseline": "evaluate"}
-NETWORKS = ("prednet", "predrnn", "lmc")  # the package's networks: each its trainings' own dep
+# the package's networks (each in models/<name>.py): each its trainings' own dep
+NETWORKS = tuple(registry.names(trainable=True))
 
 
 def module_file(name: str) -> Path | None:
