@@ -37,7 +37,7 @@ paper: &paper
   grids_figure: {mem_mb: 2000, runtime: 10}   # 1.26 GB, 12.8 s CPU (32 s wall at load 5) for one 20 s grid file at 0.1 m (95 MB)
   sequences: {mem_mb: 4000, runtime: 160}     # 2.38-2.66 GB at 20, 40 and 250 scenes (flat); 1,727 s CPU at 100 + 150: 3.9 s a training scene, 8.6 s a test scene, about 4,600 s at 850 + 150
   train: {mem_mb: 28000, runtime: 360}        # CPU at the paper size, one step at batch 4: PredNet 9.92 GB, PredRNN 10.62 GB, LMC-Memory 18.46 GB (the data read per batch: flat in the count); GPU time an estimate: LMC-Memory 1.0e18 FLOP (7.97 TFLOP x 4,250 x 30) at 100 TFLOP/s = 2.8 h
-  evaluate: {mem_mb: 6400, runtime: 360}      # PredRNN on the CPU: 199 s CPU, 2.31 GB for 15 windows: 13 s a window, 2.8 h for 750 (a GPU is faster); memory as the baseline's at 750 windows, which reads more
+  evaluate: {mem_mb: 6400, runtime: 360}      # PredNet on the CPU over all 675 test windows of a 4 + 150 rehearsal (machine D): 3,791 s CPU (5.6 s a window), 2.06 GB, flat from its 14th minute; PredRNN 13 s a window (15 windows, 2.31 GB), 2.8 h for 750 (a GPU is faster); memory as the baseline's at 750 windows, which reads more
   evaluate_baseline: {mem_mb: 6400, runtime: 70}  # the extrapolation (reads the most) over the paper's 750 windows: 4.24 GB, 2,063 s CPU (2.75 s a window)
   report: {mem_mb: 1000, runtime: 10}         # 0.14 GB, 4.8 s of CPU over the paper's 750 test windows
 paper-smoke: *paper
