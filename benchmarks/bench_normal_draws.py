@@ -28,12 +28,11 @@ from __future__ import annotations
 import argparse
 import math
 import platform
-import statistics
-import time
 
 import numba
 import numpy as np
 import torch
+from bench_grid_kernels import median_ms  # the same timing: a warm-up call, then the median
 
 U64 = np.uint64
 GOLDEN = U64(0x9E3779B97F4A7C15)  # the counter's stride (splitmix64)
@@ -125,15 +124,6 @@ def inverse_cdf(key, out):
             out[i, 2 * pair + 1] = _quantile((float(z & LOW32) + 0.5) * 2.0**-32)
 
 
-def median_ms(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e3
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--particles", type=int, default=1_000_000, help="rows of 4 normals (default 1e6)")
@@ -157,8 +147,7 @@ def main() -> None:
     print(f"{platform.processor() or platform.machine()}; torch {torch.__version__}, numba {numba.__version__}; "
           f"{args.threads} thread(s); {args.particles:,} x 4 normals; median of {args.repeats}")
     for name, fn in candidates.items():
-        fn()  # compile (numba) and warm up
-        ms = median_ms(fn, args.repeats)
+        ms = median_ms(fn, args.repeats)  # its first call (numba: compiling) untimed
         check = ""
         if not name.startswith("hash"):
             values = fn() if name.startswith("torch") else (fn(), out)[1]
