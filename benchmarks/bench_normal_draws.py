@@ -12,9 +12,10 @@ code, timed here on the same (N, 4) output:
 - ``hash only``: the splitmix64 finaliser of (key, counter), two 32-bit uniforms a hash:
   the floor of any counter-based scheme;
 - ``Box-Muller float32`` / ``float64``: two normals a hash, from a log, a square root, a
-  cosine and a sine (libm calls, not vectorised);
+  cosine and a sine;
 - ``inverse CDF (Acklam)``: one normal a uniform, a rational approximation of the normal
-  quantile (relative error about 1e-9; a log and a square root only in the 2.4 % tails).
+  quantile (relative error about 1e-9; a log and a square root only in its tails, 2.425 %
+  of the draws on each side).
 
     python benchmarks/bench_normal_draws.py                 # 1e6 particles, 2 threads
     python benchmarks/bench_normal_draws.py --threads 1 --particles 200000
@@ -150,8 +151,8 @@ def main() -> None:
         ms = median_ms(fn, args.repeats)  # its first call (numba: compiling) untimed
         check = ""
         if not name.startswith("hash"):
-            values = fn() if name.startswith("torch") else (fn(), out)[1]
-            values = values.numpy() if isinstance(values, torch.Tensor) else values
+            drawn = fn()  # torch returns its draw; a numba loop fills ``out``
+            values = out if drawn is None else drawn.numpy()
             check = f"  (mean {values.mean():+.4f}, sd {values.std():.4f})"
         print(f"  {name:32s} {ms:8.1f} ms{check}")
 

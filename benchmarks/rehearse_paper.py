@@ -428,6 +428,8 @@ def main() -> None:
     args = parser.parse_args()
     if (args.train_scenes is None) != (args.test_scenes is None):
         sys.exit("--train-scenes and --test-scenes go together")
+    if args.baselines_only and not args.baselines:
+        sys.exit("--baselines-only with no --baselines would evaluate nothing: name at least one baseline")
     if args.train_scenes is not None:
         n_train, n_test = args.train_scenes, args.test_scenes
         if not (1 <= n_train <= 850 and 1 <= n_test <= 150) or (n_train, n_test) == (850, 150):
